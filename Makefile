@@ -1,0 +1,42 @@
+# pneutdc: two commands do everything on a fresh machine.
+#   make demo   the main job (creates .venv on first use)
+#   make test   the whole test suite, linter included (creates .venv on first use)
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+PKGS   := src/pneutdc_plant src/pneutdc_controller src/pneutdc_actuator src/pneutdc_analysis
+STAMP  := $(VENV)/.installed
+# Every test run gets its own DDS domain so parallel runs never cross-talk.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export MPLBACKEND ?= Agg
+
+.PHONY: venv test lint demo reproduce benchmarks colcon clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml)
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e $(p))
+	@touch $@
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+test: lint
+	$(BIN)/python -m pytest
+
+demo: $(STAMP)
+	$(BIN)/pneutdc-sim reproduce --out runs/$$(date +%Y%m%d-%H%M%S)
+
+reproduce: $(STAMP)
+	$(BIN)/pneutdc-sim reproduce --out runs/reproduce
+
+benchmarks: $(STAMP)
+	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache .ruff_cache

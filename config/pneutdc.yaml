@@ -1,0 +1,156 @@
+# ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).
+# Generated from the ParamSpec declarations; every value here is the declared default.
+# Units are SI; ranges are inclusive unless a node documents an open bound.
+
+'/**':
+  ros__parameters:
+    # control-loop sample rate [Hz] (range 10 .. 20000)
+    sample_rate: 1000.0
+    # absolute static chamber pressure P0; FluidPressure messages carry P0 + dynamic pressure [Pa] (range 10000 .. 2e+06)
+    static_pressure: 351000.0
+
+plant_sim:
+  ros__parameters:
+    # lockstep: deterministic, publishes /clock; realtime: 1 kHz wall clock (lockstep | realtime)
+    clock_mode: lockstep
+    # samples from reading sample k to its valve command taking effect (lockstep; realtime is 1 by construction) [samples] (range 0 .. 100)
+    command_latency: 1
+    # stop after this much simulated time (0: run until shut down) [s] (range 0 .. 1e+07)
+    duration: 0.0
+    # lockstep: wait this long for the controller to appear before the first sample [s] (range 0 .. 600)
+    start_delay: 2.0
+    # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
+    command_timeout: 1.0
+    # publish /clock every this many samples (lockstep) [samples] (range 1 .. 1000)
+    clock_period: 1
+    # m, payload on the mount (Table 1) [kg] (range 0.001 .. 100000)
+    payload_mass: 87.0
+    # V, chamber volume (Table 1) [m^3] (range 1e-07 .. 10)
+    chamber_volume: 0.0002978
+    # Ap, effective piston area (Table 1) [m^2] (range 1e-06 .. 10)
+    piston_area: 0.002518
+    # kappa (Table 1) (range 1 .. 2)
+    heat_capacity_ratio: 1.4
+    # c_d, diaphragm damping (Table 1) [N s/m] (range 0 .. 1e+07)
+    diaphragm_damping: 287.0
+    # k_d, diaphragm stiffness (Table 1) [N/m] (range 0 .. 1e+09)
+    diaphragm_stiffness: 11200.0
+    # shape of the base acceleration between samples (cubic | linear | zoh)
+    base_interpolation: cubic
+    # valve: G(s) + delay + 0-5 V (commands in volts); ideal: the chamber pressure is the command (Pa) (valve | ideal)
+    actuator: valve
+    # K of the true valve-tube-chamber, Eq. (14) [Pa/(V s)] (range 1 .. 1e+09)
+    valve_gain: 27180.0
+    # a of the true valve-tube-chamber, Eq. (14) [rad/s] (range 0 .. 10000)
+    valve_pole: 0.1045
+    # unmodelled valve/tube transport delay [s] (range 0 .. 1)
+    transport_delay: 0.011
+    # extra first-order tube lag corner (0: none) [Hz] (range 0 .. 500)
+    tube_cutoff: 0.0
+    # amplitude dependence of the valve gain, K (p_rms/p_ref)^exponent (0: none) (range -2 .. 2)
+    amplitude_exponent: 0.0
+    # p_ref of the amplitude dependence [Pa] (range 0.001 .. 1e+06)
+    amplitude_reference: 300.0
+    # valve voltage that holds P0 in the true valve [V] (range -10 .. 10)
+    valve_bias_voltage: 2.5
+    # lower end of the valve input range [V] (range -10 .. 10)
+    valve_min_voltage: 0.0
+    # upper end of the valve input range [V] (range -10 .. 10)
+    valve_max_voltage: 5.0
+    # payload accelerometer white noise, rms per sample [m/s^2] (range 0 .. 10)
+    payload_accel_noise: 5.0e-06
+    # base accelerometer white noise, rms per sample [m/s^2] (range 0 .. 10)
+    base_accel_noise: 5.0e-06
+    # pressure sensor white noise, rms per sample [Pa] (range 0 .. 10000)
+    pressure_noise: 0.05
+    # payload accelerometer DC offset [m/s^2] (range -10 .. 10)
+    payload_accel_offset: 0.0
+    # base accelerometer DC offset [m/s^2] (range -10 .. 10)
+    base_accel_offset: 0.0
+    # pressure sensor DC offset [Pa] (range -100000 .. 100000)
+    pressure_offset: 0.0
+    # ground excitation (random | criterion | sine | sweep | none)
+    ground_kind: random
+    # rms base velocity (random, sine, sweep) [m/s] (range 0 .. 1)
+    ground_rms_velocity: 3.0e-05
+    # lower edge of the ground spectrum (or sweep start) [Hz] (range 0 .. 500)
+    ground_band_low: 0.5
+    # upper edge of the ground spectrum (or sweep stop) [Hz] (range 0.01 .. 500)
+    ground_band_high: 100.0
+    # criterion the ground is shaped to (ground_kind criterion)
+    ground_criterion: VC-C
+    # frequency of the sine excitation [Hz] (range 0.01 .. 500)
+    ground_frequency: 5.0
+    # length of the generated ground record; it repeats after this [s] (range 1 .. 7200)
+    ground_period: 400.0
+    # seed of the ground record and the sensor noise (range 0 .. 2.14748e+09)
+    seed: 0
+    # frame_id of the base accelerometer messages
+    base_frame_id: base
+    # frame_id of the payload accelerometer messages
+    payload_frame_id: payload
+    # frame_id of the chamber pressure messages
+    chamber_frame_id: chamber
+
+state_estimator:
+  ros__parameters:
+    # 2nd-order Butterworth cut-off on the acceleration (and pressure); 0 disables; below Nyquist [Hz] (range 0 .. 10000)
+    lowpass_cutoff: 40.0
+    # Butterworth order (range 1 .. 8)
+    lowpass_order: 2
+    # a/2pi of the modified integrator 1/(s+a), Eq. (12); 0 = ideal integrator [Hz] (range 0 .. 100)
+    integrator_corner: 0.5
+    # discretisation of the integrators (bilinear | backward_diff | zoh)
+    integrator_method: bilinear
+    # apply the same low-pass to the chamber pressure so the delayed (acceleration, pressure) pair stays consistent
+    filter_pressure: true
+
+tdc_controller:
+  ros__parameters:
+    # b, TDC gain (second element of Bc+); stable range (0, 2 m/Ap), warning above m/Ap [Pa s^2/m] (range 0 .. 1e+07)
+    gain: 35000.0
+    # fm, natural frequency of the reference model [Hz] (range 0.001 .. 100)
+    reference_frequency: 0.5
+    # zeta of the reference model (range 0 .. 10)
+    reference_damping: 1.0
+    # L, time delay of the TDC in samples [samples] (range 1 .. 1000)
+    delay_samples: 1
+    # source of u(t-L): measured chamber pressure or the controller's own past command (measured | commanded)
+    delayed_input: measured
+    # clamp of the desired dynamic pressure [Pa] (range 0.001 .. 1e+06)
+    output_limit: 5000.0
+    # bumpless enable/disable ramp [s] (range 0 .. 60)
+    ramp_time: 0.1
+    # controller's value of m (for the bound on b) [kg] (range 0.001 .. 100000)
+    payload_mass: 87.0
+    # controller's value of Ap (for the bound on b) [m^2] (range 1e-06 .. 10)
+    piston_area: 0.002518
+    # TDC on at start (otherwise switch on with the ~/enable service)
+    enabled: false
+
+actuator_compensator:
+  ros__parameters:
+    # K of the valve model G(s) = K/(s+a), Eq. (14) [Pa/(V s)] (range 1 .. 1e+09)
+    model_gain: 27180.0
+    # a of the valve model, Eq. (14) [rad/s] (range 0 .. 10000)
+    model_pole: 0.1045
+    # Kp of the PD feedback, Table 2 [V/V] (range 0 .. 1e+06)
+    proportional_gain: 15.0
+    # Kd of the PD feedback, Table 2 [V s/V] (range 0 .. 10000)
+    derivative_gain: 0.1
+    # units of the pressure error the PD gains act on (sensor_volts | kilopascal | pascal)
+    error_units: sensor_volts
+    # pressure sensor sensitivity (43 mV/kPa) [V/Pa] (range 1e-09 .. 1)
+    sensor_sensitivity: 4.2999999999999995e-05
+    # corner of the realisable derivatives (0: backward difference); below Nyquist [Hz] (range 0 .. 10000)
+    derivative_cutoff: 0.0
+    # valve voltage that holds P0 (the passive command) [V] (range -10 .. 10)
+    bias_voltage: 2.5
+    # valve range, low end (commands are clamped) [V] (range -10 .. 10)
+    min_voltage: 0.0
+    # valve range, high end [V] (range -10 .. 10)
+    max_voltage: 5.0
+    # use the inverse-model feedforward
+    feedforward: true
+    # use the PD feedback
+    feedback: true

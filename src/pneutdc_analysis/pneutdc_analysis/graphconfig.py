@@ -1,0 +1,162 @@
+"""The parameter sets of the node graph, read from ``config/pneutdc.yaml`` or defaults.
+
+The offline simulator, the launcher and the tests use this to get exactly the values the
+nodes would declare: ``NODE_PARAMETERS[node]`` are the node's own parameters, and every node
+also reads :data:`~pneutdc_plant.config.SHARED_PARAMETERS` (the ``/**`` section).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import os
+from pathlib import Path
+import sys
+from typing import Any
+
+from pneutdc_actuator.config import COMPENSATOR_PARAMETERS
+from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
+from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS
+from pneutdc_plant.errors import ConfigurationError
+from pneutdc_plant.paramspec import ParamSpec, apply_overrides, check_known, load_parameter_file
+
+__all__ = [
+    'CONFIG_FILE',
+    'NODE_PARAMETERS',
+    'GraphValues',
+    'default_config_path',
+    'graph_values',
+    'share_directory',
+]
+
+#: Name of the parameter file of the whole graph.
+CONFIG_FILE = 'pneutdc.yaml'
+
+#: Each node's own parameters (the shared ones come on top).
+NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
+    'plant_sim': PLANT_PARAMETERS,
+    'state_estimator': ESTIMATOR_PARAMETERS,
+    'tdc_controller': TDC_PARAMETERS,
+    'actuator_compensator': COMPENSATOR_PARAMETERS,
+}
+
+GraphValues = dict[str, dict[str, Any]]
+
+
+def share_directory(package: str) -> Path | None:
+    """Installed ``share/<package>`` directory: ament index first, then the Python prefix.
+
+    Returns None when neither exists (e.g. running from a source checkout).
+    """
+    try:
+        from ament_index_python.packages import (
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+
+        try:
+            return Path(get_package_share_directory(package))
+        except PackageNotFoundError:
+            pass
+    except ImportError:  # pragma: no cover - ament_index_python ships with rclpy
+        pass
+    candidate = Path(sys.prefix) / 'share' / package
+    return candidate if candidate.is_dir() else None
+
+
+def default_config_path() -> Path:
+    """Where ``pneutdc.yaml`` is: $PNEUTDC_CONFIG, the source checkout, or the share dir."""
+    env = os.environ.get('PNEUTDC_CONFIG')
+    if env:
+        return Path(env)
+    checkout = Path(__file__).resolve().parents[3] / 'config' / CONFIG_FILE
+    if checkout.is_file():
+        return checkout
+    share = share_directory('pneutdc_analysis')
+    if share is not None and (share / 'config' / CONFIG_FILE).is_file():
+        return share / 'config' / CONFIG_FILE
+    raise ConfigurationError(
+        f'cannot find {CONFIG_FILE}: set PNEUTDC_CONFIG or run from the source checkout'
+    )
+
+
+def graph_values(
+    path: str | Path | None = None,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    use_file: bool = True,
+) -> GraphValues:
+    """Validated parameter values of every node: declarations <- YAML file <- ``overrides``.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        Parameter file (default :func:`default_config_path`).
+    overrides : mapping, optional
+        ``{node: {parameter: value}}`` applied last; ``'**'`` applies to the shared ones.
+    use_file : bool
+        False to start from the declared defaults only.
+
+    Raises
+    ------
+    ConfigurationError
+        For an unknown node or parameter in the file or the overrides.
+    ParameterError
+        For a value out of range or of the wrong type.
+    """
+    from_file: dict[str, dict[str, Any]] = {}
+    if use_file:
+        cfg = Path(path) if path is not None else default_config_path()
+        from_file = load_parameter_file(cfg)
+        for node in from_file:
+            if node != '**' and node not in NODE_PARAMETERS:
+                raise ConfigurationError(
+                    f'{cfg}: unknown node {node!r} (known: {", ".join(NODE_PARAMETERS)})'
+                )
+    shared = dict(from_file.get('**', {}))
+    overrides = overrides or {}
+    shared.update(overrides.get('**', {}))
+    check_known('/**', shared, SHARED_PARAMETERS)
+    result: GraphValues = {}
+    for node, specs in NODE_PARAMETERS.items():
+        own = dict(from_file.get(node, {}))
+        own.update(overrides.get(node, {}))
+        result[node] = apply_overrides(node, SHARED_PARAMETERS + specs, {**shared, **own})
+    for node in overrides:
+        if node != '**' and node not in NODE_PARAMETERS:
+            raise ConfigurationError(f'unknown node {node!r} in overrides')
+    return result
+
+
+def _yaml_scalar(value: Any) -> str:
+    import yaml
+
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
+
+
+def render_parameter_file() -> str:
+    """The text of ``config/pneutdc.yaml``: every declaration with its default and description.
+
+    ``tests/test_config.py`` checks that the shipped file is exactly this, so the YAML and the
+    declarations cannot drift apart; regenerate it with ``pneutdc-sim --write-config``.
+    """
+    lines = [
+        '# ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).',
+        '# Generated from the ParamSpec declarations; every value here is the declared default.',
+        '# Units are SI; ranges are inclusive unless a node documents an open bound.',
+        '',
+    ]
+    sections = [('/**', SHARED_PARAMETERS)] + list(NODE_PARAMETERS.items())
+    for node, specs in sections:
+        lines.append(f'{node}:' if node != '/**' else "'/**':")
+        lines.append('  ros__parameters:')
+        for spec in specs:
+            unit = f' [{spec.unit}]' if spec.unit else ''
+            if spec.choices:
+                span = f' ({" | ".join(spec.choices)})'
+            elif spec.low is not None or spec.high is not None:
+                span = f' (range {spec.low:g} .. {spec.high:g})'
+            else:
+                span = ''
+            lines.append(f'    # {spec.description}{unit}{span}')
+            lines.append(f'    {spec.name}: {_yaml_scalar(spec.default)}')
+        lines.append('')
+    return '\n'.join(lines)

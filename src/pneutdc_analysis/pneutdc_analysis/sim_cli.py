@@ -1,0 +1,216 @@
+r"""``pneutdc-sim``: the offline closed-loop simulator on the command line.
+
+Examples::
+
+    pneutdc-sim all                       # Fig. 17 "all factors" run + its passive reference
+    pneutdc-sim fig17                     # passive, ideal, actuator_lag, lowpass, ... , all
+    pneutdc-sim transient --enable-at 50  # Fig. 18
+    pneutdc-sim actuator_id               # Fig. 7-12, Eq. (14), Eq. (17)
+    pneutdc-sim b_sweep                   # stable range of b, Eq. (10) vs Eq. (18)
+    pneutdc-sim reproduce                 # everything above, and the table beside the paper's
+    pneutdc-sim all --b 20000 --residual-delay 0.02 --seed 3 \
+        --set state_estimator.lowpass_cutoff=30
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+import sys
+from typing import Any
+
+import yaml
+
+from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.runs import (
+    RunOptions,
+    band_table,
+    run_actuator_id,
+    run_b_sweep,
+    run_scenarios,
+    run_transient,
+)
+from pneutdc_analysis.scenarios import FIG17_SET, SCENARIOS
+from pneutdc_plant.config import transport_for_residual
+from pneutdc_plant.errors import PneutdcError
+
+__all__ = ['main', 'parse_args']
+
+EXTRA = ('fig17', 'actuator_id', 'b_sweep', 'reproduce')
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        prog='pneutdc-sim',
+        description='Offline closed-loop simulation of the TDC pneumatic isolator '
+        '(Shin & Kim 2009) with the same core objects as the ROS 2 nodes.',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split('Examples::', 1)[1],
+    )
+    p.add_argument('scenario', choices=(*SCENARIOS, *EXTRA), help='what to run')
+    p.add_argument('--config', type=Path, help='parameter YAML (default: config/pneutdc.yaml)')
+    p.add_argument(
+        '--out', type=Path, help='output directory (default: runs/sim-<scenario>-<time>)'
+    )
+    p.add_argument(
+        '--duration',
+        type=float,
+        default=130.0,
+        help='recorded seconds per run (130 s: 50 averages at 0.2 Hz)',
+    )
+    p.add_argument('--settle', type=float, default=10.0, help='unrecorded lead-in [s]')
+    p.add_argument('--resolution', type=float, default=0.2, help='frequency resolution [Hz]')
+    p.add_argument('--seed', type=int, help='seed of ground and sensor noise')
+    p.add_argument('--b', type=float, help='TDC gain b [Pa s^2/m]')
+    p.add_argument('--fm', type=float, help='reference model frequency [Hz]')
+    p.add_argument('--zeta', type=float, help='reference model damping ratio')
+    p.add_argument('--delayed-input', choices=('measured', 'commanded'))
+    p.add_argument(
+        '--residual-delay',
+        type=float,
+        help='residual delay of the compensated actuator [s] (paper: 0.013); '
+        'sets transport_delay = residual - (command_latency + 1) samples',
+    )
+    p.add_argument('--ground-kind', choices=('random', 'criterion', 'sine', 'sweep', 'none'))
+    p.add_argument('--ground-rms', type=float, help='rms ground velocity [m/s]')
+    p.add_argument('--ground-criterion', help="criterion for --ground-kind criterion, e.g. 'VC-A'")
+    p.add_argument(
+        '--ground-band',
+        type=float,
+        nargs=2,
+        metavar=('LOW', 'HIGH'),
+        help='ground spectrum band [Hz]',
+    )
+    p.add_argument('--enable-at', type=float, default=50.0, help='transient: TDC on at [s]')
+    p.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='any parameter, e.g. tdc_controller.ramp_time=0.5 (repeatable)',
+    )
+    p.add_argument('--no-timeseries', action='store_true', help='do not write timeseries.npz')
+    p.add_argument('--no-progress', action='store_true', help='no progress bars')
+    return p.parse_args(argv)
+
+
+def user_overrides(args: argparse.Namespace, values: dict[str, dict[str, Any]]) -> dict:
+    """The explicit options as ``{node: {param: value}}`` overrides."""
+    out: dict[str, dict[str, Any]] = {}
+
+    def put(node: str, key: str, value: Any) -> None:
+        if value is not None:
+            out.setdefault(node, {})[key] = value
+
+    put('tdc_controller', 'gain', args.b)
+    put('tdc_controller', 'reference_frequency', args.fm)
+    put('tdc_controller', 'reference_damping', args.zeta)
+    put('tdc_controller', 'delayed_input', args.delayed_input)
+    put('plant_sim', 'seed', args.seed)
+    put('plant_sim', 'ground_kind', args.ground_kind)
+    put('plant_sim', 'ground_rms_velocity', args.ground_rms)
+    put('plant_sim', 'ground_criterion', args.ground_criterion)
+    if args.ground_band:
+        put('plant_sim', 'ground_band_low', args.ground_band[0])
+        put('plant_sim', 'ground_band_high', args.ground_band[1])
+    if args.residual_delay is not None:
+        plant = {**values['plant_sim'], **out.get('plant_sim', {})}
+        put('plant_sim', 'transport_delay', transport_for_residual(plant, args.residual_delay))
+    for item in args.set:
+        if '=' not in item or '.' not in item.split('=', 1)[0]:
+            raise PneutdcError(f'--set wants NODE.PARAM=VALUE, got {item!r}')
+        key, raw = item.split('=', 1)
+        node, param = key.split('.', 1)
+        put(node, param, yaml.safe_load(raw))
+    return out
+
+
+def _print_table(summaries: dict[str, dict[str, Any]]) -> None:
+    rows = band_table(summaries)
+    print()
+    print(
+        f'{"scenario":22s} {"rms 1.6-10 Hz":>14s} {"rms 1.6-100 Hz":>15s} '
+        f'{"peak [Hz]":>10s} {"stable":>7s}'
+    )
+    for name, row in rows.items():
+        stable = '' if row['stable'] is None else ('yes' if row['stable'] else 'NO')
+        print(
+            f'{name:22s} {row["rms_1.6-10Hz"]:14.3f} {row["rms_1.6-100Hz"]:15.4f} '
+            f'{row["peak_frequency"]:10.2f} {stable:>7s}'
+        )
+    print(
+        f'{"paper, experiment":22s} {"0.21 / 1.95":>14s} {"0.07 / 0.58":>15s}   (active / passive)'
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pneutdc-sim``; returns the process exit status."""
+    args = parse_args(argv)
+    try:
+        base = graph_values(args.config)
+        user = user_overrides(args, base)
+        values = graph_values(args.config, user)  # validates the overrides
+        del values
+        options = RunOptions(
+            duration=args.duration,
+            settle=args.settle,
+            resolution=args.resolution,
+            enable_at=args.enable_at,
+            progress=not args.no_progress and sys.stderr.isatty(),
+            save_timeseries=not args.no_timeseries,
+        )
+        stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
+        out = args.out or Path('runs') / f'sim-{args.scenario}-{stamp}'
+        name = args.scenario
+        if name in ('fig17', 'reproduce'):
+            summaries = run_scenarios(FIG17_SET, base, options, out, user)
+            _print_table(summaries)
+            if name == 'reproduce':
+                tr = run_transient(base, options, out / 'transient', user)
+                print(
+                    f'\ntransient: resonance settled {tr["settle_time"]:.2f} s after TDC on '
+                    f'(paper: about 2 s)'
+                )
+                act = run_actuator_id(base, options, out / 'actuator_id')
+                fit = act['frf_vp_fit']
+                print(
+                    f'actuator: K = {fit["gain"]:.4g} Pa/(V s), a = {fit["pole"]:.4g} rad/s '
+                    f'(paper 2.718e4, 0.1045), delay {fit["delay"] * 1e3:.1f} ms'
+                )
+                sweep = run_b_sweep(base, options, out / 'b_sweep')
+                r13 = sweep['stable_ranges']
+                print(
+                    f'b sweep at 13 ms: measured {r13["measured"].get("13 ms")}, '
+                    f'commanded {r13["commanded"].get("13 ms")}'
+                )
+        elif name == 'transient':
+            tr = run_transient(base, options, out, user)
+            print(f'resonance settled {tr["settle_time"]:.2f} s after TDC on (paper: about 2 s)')
+        elif name == 'actuator_id':
+            act = run_actuator_id(base, options, out)
+            print(
+                yaml.safe_dump(
+                    {'frf_vp_fit': act['frf_vp_fit'], 'frf_dp': act['frf_dp']}, sort_keys=False
+                )
+            )
+        elif name == 'b_sweep':
+            sweep = run_b_sweep(base, options, out)
+            print(yaml.safe_dump(sweep['stable_ranges'], sort_keys=False))
+        else:
+            summaries = run_scenarios([name], base, options, out, user)
+            _print_table(summaries)
+        print(f'\nwrote {out}')
+        return 0
+    except PneutdcError as exc:
+        print(f'pneutdc-sim: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('pneutdc-sim: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,385 @@
+"""Offline closed loop at the sample rate, built from the same core objects as the nodes.
+
+One call of :meth:`ClosedLoop.step` is one sample of the node graph:
+
+1. the plant's sensors are read at t_k (:meth:`PlantSimulator.measure`);
+2. the state estimator filters and integrates the payload acceleration (Section 3.1);
+3. the TDC computes the desired chamber pressure (Eq. 9);
+4. the compensator turns it into a valve voltage (Fig. 9), or the ideal actuator takes the
+   pressure itself;
+5. the command reaches the plant after ``command_latency`` samples (1 by default: the
+   command computed from sample k is held from t_k+1, as on the real-time graph and on a
+   DAQ that writes its output at the next tick) and the plant advances to t_k+1.
+
+Everything in the loop is linear except the clamps, so :func:`linearise` obtains the exact
+one-sample transition matrix of the loop by stepping it from unit states;
+:mod:`pneutdc_analysis.stability` takes its eigenvalues as the discrete closed-loop poles.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pneutdc_actuator.compensator import PressureCompensator
+from pneutdc_controller.estimator import StateEstimator
+from pneutdc_controller.tdc import TimeDelayController
+from pneutdc_plant.errors import InstabilityError, ParameterError
+from pneutdc_plant.plant import PlantSimulator
+
+__all__ = ['SIGNAL_SOURCES', 'ClosedLoop', 'SimulationResult', 'linearise']
+
+#: Where the TDC takes its states and its delayed (acceleration, pressure) pair from.
+SIGNAL_SOURCES = ('estimator', 'truth')
+
+#: Recorded channels: name -> unit.
+CHANNELS = {
+    'time': 's',
+    'base_accel': 'm/s^2',
+    'payload_accel': 'm/s^2',
+    'chamber_pressure': 'Pa',
+    'desired_pressure': 'Pa',
+    'valve_voltage': 'V',
+    'payload_displacement': 'm',
+    'payload_velocity': 'm/s',
+    'estimated_displacement': 'm',
+    'estimated_velocity': 'm/s',
+    'tdc_blend': '',
+}
+
+
+@dataclass
+class SimulationResult:
+    """Time series of a run (SI units), plus run metadata.
+
+    ``channels`` maps each name of :data:`CHANNELS` to an array; ``base_accel``,
+    ``payload_accel`` and ``chamber_pressure`` are what the sensors read, the
+    ``payload_displacement``/``payload_velocity`` are the truth.
+    """
+
+    sample_rate: float
+    channels: dict[str, np.ndarray]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.channels[name]
+
+    def __len__(self) -> int:
+        return len(self.channels['time'])
+
+    def save_npz(self, path: str) -> None:
+        """Write the channels to a compressed ``.npz`` file."""
+        np.savez_compressed(path, sample_rate=self.sample_rate, **self.channels)
+
+
+class ClosedLoop:
+    """Plant, estimator, TDC and compensator wired as in the paper's Fig. 5.
+
+    Parameters
+    ----------
+    plant : PlantSimulator
+        The simulated table.
+    estimator : StateEstimator
+        Section 3.1 estimator (also used for the delayed pair when ``pair_source`` is
+        'estimator').
+    tdc : TimeDelayController
+        Eq. (9).
+    compensator : PressureCompensator or None
+        Fig. 9 compensator; None when the plant has the ideal pressure actuator, which then
+        receives the desired pressure itself.
+    command_latency : int
+        Samples between reading sample k and the command taking effect (>= 0).
+    state_source, pair_source : {'estimator', 'truth'}
+        Where the TDC gets x_p, x_p' and the delayed (x_p'', p) pair from. 'truth' is for the
+        paper's idealised simulations only.
+    divergence_limit : float
+        |payload acceleration| above which the run stops with InstabilityError [m/s^2].
+    """
+
+    def __init__(
+        self,
+        plant: PlantSimulator,
+        estimator: StateEstimator,
+        tdc: TimeDelayController,
+        compensator: PressureCompensator | None = None,
+        command_latency: int = 1,
+        state_source: str = 'estimator',
+        pair_source: str = 'estimator',
+        divergence_limit: float = 50.0,
+    ) -> None:
+        for name, value in (('state_source', state_source), ('pair_source', pair_source)):
+            if value not in SIGNAL_SOURCES:
+                raise ParameterError(f'{name} must be one of {SIGNAL_SOURCES}, got {value!r}')
+        if int(command_latency) != command_latency or command_latency < 0:
+            raise ParameterError(
+                f'command_latency must be a whole number >= 0, got {command_latency}'
+            )
+        self.plant = plant
+        self.estimator = estimator
+        self.tdc = tdc
+        self.compensator = compensator
+        self.command_latency = int(command_latency)
+        self.state_source = state_source
+        self.pair_source = pair_source
+        self.divergence_limit = float(divergence_limit)
+        self._idle = compensator.config.bias_voltage if compensator is not None else 0.0
+        self._pending: deque[float] = deque([self._idle] * self.command_latency)
+        self.reference = 0.0
+        self._needs_truth = state_source == 'truth' or pair_source == 'truth'
+
+    @property
+    def idle_command(self) -> float:
+        """Command of the passive table: bias voltage (valve) or zero pressure (ideal)."""
+        return self._idle
+
+    def step(self) -> tuple[Any, ...]:
+        """Run one sample; return (measurement, estimate, desired pressure, command)."""
+        plant = self.plant
+        meas = plant.measure()
+        est = self.estimator.step(meas.payload_accel, meas.chamber_pressure)
+        if self._needs_truth:
+            truth = plant.truth()
+            if self.state_source == 'truth':
+                x, v = truth.payload_displacement, truth.payload_velocity
+            else:
+                x, v = est.displacement, est.velocity
+            if self.pair_source == 'truth':
+                a, p = truth.payload_accel, truth.chamber_pressure
+            else:
+                a, p = est.accel, est.pressure
+        else:
+            x, v, a, p = est
+        tdc = self.tdc
+        desired = tdc.step(x, v, a, p, self.reference)
+        comp = self.compensator
+        if comp is None:
+            command = desired
+        elif tdc.active:
+            command = comp.step(desired, meas.chamber_pressure)
+        else:
+            command = comp.hold()
+        if self.command_latency:
+            self._pending.append(command)
+            applied = self._pending.popleft()
+        else:
+            applied = command
+        plant.advance(applied)
+        return meas, est, desired, command
+
+    def enable(self) -> None:
+        """Switch TDC on (bumpless) and restart the compensator's derivatives."""
+        if self.compensator is not None and not self.tdc.active:
+            self.compensator.reset()
+        self.tdc.enable()
+
+    def disable(self) -> None:
+        """Switch TDC off (ramps to passive)."""
+        self.tdc.disable()
+
+    def run(
+        self,
+        duration: float,
+        settle: float = 0.0,
+        enable_at: float | None = None,
+        progress: Any = None,
+    ) -> SimulationResult:
+        """Simulate ``settle`` seconds unrecorded, then record ``duration`` seconds.
+
+        Parameters
+        ----------
+        duration : float
+            Recorded length [s].
+        settle : float
+            Unrecorded lead-in so start-up transients die out [s].
+        enable_at : float, optional
+            Recorded time at which TDC is switched on (transient runs); None leaves the TDC
+            as it is.
+        progress : callable, optional
+            Called as ``progress(samples_done)`` every 1000 samples (e.g. ``tqdm.update``).
+
+        Raises
+        ------
+        InstabilityError
+            When the payload acceleration exceeds ``divergence_limit``.
+        """
+        fs = self.plant.sample_rate
+        n_settle = int(round(settle * fs))
+        n = int(round(duration * fs))
+        if n < 1:
+            raise ParameterError(f'duration {duration} s gives no samples at {fs} Hz')
+        k_on = None if enable_at is None else int(round(enable_at * fs))
+        step = self.step
+        limit = self.divergence_limit
+        for i in range(n_settle):
+            meas = step()[0]
+            if not abs(meas.payload_accel) < limit:
+                raise InstabilityError(self._diverged(meas.payload_accel, i / fs - settle))
+            if progress is not None and i % 1000 == 999:
+                progress(1000)
+        cols: dict[str, list[float]] = {name: [] for name in CHANNELS}
+        base, payload, pressure = (
+            cols['base_accel'],
+            cols['payload_accel'],
+            cols['chamber_pressure'],
+        )
+        desired_c, volts = cols['desired_pressure'], cols['valve_voltage']
+        est_x, est_v, blend = (
+            cols['estimated_displacement'],
+            cols['estimated_velocity'],
+            cols['tdc_blend'],
+        )
+        true_x, true_v = cols['payload_displacement'], cols['payload_velocity']
+        truth = self.plant.truth
+        tdc = self.tdc
+        for i in range(n):
+            if i == k_on:
+                self.enable()
+            tr = truth()
+            meas, est, desired, command = step()
+            if not abs(meas.payload_accel) < limit:
+                raise InstabilityError(self._diverged(meas.payload_accel, i / fs))
+            base.append(meas.base_accel)
+            payload.append(meas.payload_accel)
+            pressure.append(meas.chamber_pressure)
+            desired_c.append(desired)
+            volts.append(command)
+            est_x.append(est.displacement)
+            est_v.append(est.velocity)
+            true_x.append(tr.payload_displacement)
+            true_v.append(tr.payload_velocity)
+            blend.append(tdc.blend)
+            if progress is not None and i % 1000 == 999:
+                progress(1000)
+        cols['time'] = (np.arange(n) / fs).tolist()
+        channels = {name: np.asarray(values, dtype=float) for name, values in cols.items()}
+        return SimulationResult(fs, channels)
+
+    def _diverged(self, value: float, t: float) -> str:
+        return (
+            f'payload acceleration reached {value:.3g} m/s^2 at t = {t:.3f} s '
+            f'(limit {self.divergence_limit:g}): the closed loop is unstable with '
+            f'b = {self.tdc.config.gain:g}, delayed_input = {self.tdc.config.delayed_input}'
+        )
+
+
+def _state_of(loop: ClosedLoop) -> list[float]:
+    return [value for _, get, _ in _state_slots(loop) for value in get()]
+
+
+def _state_slots(loop: ClosedLoop) -> list[tuple[str, Any, Any]]:
+    """(name, getter, setter) of every state variable of the loop that is linear."""
+    slots: list[tuple[str, Any, Any]] = []
+    plant = loop.plant
+    iso = plant.isolator
+
+    def iso_get() -> list[float]:
+        return [iso.relative_displacement, iso.relative_velocity]
+
+    def iso_set(values: list[float]) -> None:
+        iso.relative_displacement, iso.relative_velocity = values
+
+    slots.append(('isolator', iso_get, iso_set))
+    act = plant.actuator
+    if hasattr(act, '_internal'):
+
+        def act_get() -> list[float]:
+            return [act._internal, act.pressure, *act._delay]
+
+        def act_set(values: list[float]) -> None:
+            act._internal, act.pressure = values[0], values[1]
+            act._delay = deque(values[2:])
+
+    else:
+
+        def act_get() -> list[float]:
+            return [act.pressure]
+
+        def act_set(values: list[float]) -> None:
+            act.pressure = values[0]
+
+    slots.append(('actuator', act_get, act_set))
+
+    def pend_get() -> list[float]:
+        return [v - loop._idle for v in loop._pending]
+
+    def pend_set(values: list[float]) -> None:
+        loop._pending = deque(v + loop._idle for v in values)
+
+    slots.append(('latency', pend_get, pend_set))
+    est = loop.estimator
+    for name in ('accel_filter', 'pressure_filter'):
+        filt = getattr(est, name)
+        if hasattr(filt, '_state'):
+
+            def f_get(filt: Any = filt) -> list[float]:
+                return [v for sec in filt._state for v in sec]
+
+            def f_set(values: list[float], filt: Any = filt) -> None:
+                filt._state = [list(values[i : i + 2]) for i in range(0, len(values), 2)]
+
+            slots.append((name, f_get, f_set))
+    sections = [est.velocity_integrator, est.displacement_integrator]
+    if loop.compensator is not None:
+        sections += [loop.compensator._ff_derivative, loop.compensator._fb_derivative]
+    for sec in sections:
+
+        def s_get(sec: Any = sec) -> list[float]:
+            return [sec._x, sec._y]
+
+        def s_set(values: list[float], sec: Any = sec) -> None:
+            sec._x, sec._y = values
+
+        slots.append(('section', s_get, s_set))
+    tdc = loop.tdc
+
+    def tdc_get() -> list[float]:
+        order = list(range(tdc._slot, len(tdc._accel_hist))) + list(range(tdc._slot))
+        return [tdc._accel_hist[i] for i in order] + [tdc._input_hist[i] for i in order]
+
+    def tdc_set(values: list[float]) -> None:
+        n = len(tdc._accel_hist)
+        tdc._accel_hist = list(values[:n])
+        tdc._input_hist = list(values[n:])
+        tdc._slot = 0
+
+    slots.append(('tdc', tdc_get, tdc_set))
+    return slots
+
+
+def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:
+    """One-sample transition matrix of the loop with zero ground motion and no noise.
+
+    Every state variable is set to ``epsilon`` in turn (the others zero), the loop is
+    stepped once and the new state divided by ``epsilon`` gives that column. The clamps are
+    never reached at this amplitude, so the result is exact for the linear loop.
+
+    The loop is modified; build a fresh one for simulation. The plant must have a
+    ground motion of zero amplitude and noise-free sensors; the TDC must be fully on.
+    """
+    plant = loop.plant
+    if np.any(plant.ground.acceleration != 0.0):
+        raise ParameterError('linearise needs a plant with zero ground motion')
+    if plant.noise.payload_accel_noise or plant.noise.pressure_noise:
+        raise ParameterError('linearise needs noise-free sensors')
+    if loop.tdc.blend != 1.0:
+        raise ParameterError('linearise needs the TDC fully enabled (ramp finished)')
+    slots = _state_slots(loop)
+    sizes = [len(get()) for _, get, _ in slots]
+    total = sum(sizes)
+    matrix = np.zeros((total, total))
+    for column in range(total):
+        unit = [0.0] * total
+        unit[column] = epsilon
+        offset = 0
+        for (_, _, setter), size in zip(slots, sizes, strict=True):
+            setter(unit[offset : offset + size])
+            offset += size
+        loop.plant.index = 0
+        loop.step()
+        matrix[:, column] = np.asarray(_state_of(loop)) / epsilon
+    if not np.all(np.isfinite(matrix)):
+        raise InstabilityError('linearisation produced non-finite entries')
+    return matrix

@@ -1,0 +1,47 @@
+"""Packaging for pneutdc_analysis: ament_python for colcon, and a plain pip package."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'pneutdc_analysis'
+# The parameter files live once, in the repository's top-level config/ directory.
+config_dir = os.path.join('..', '..', 'config')
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(glob(os.path.join(config_dir, '*.yaml')))),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    python_requires='>=3.10',
+    install_requires=[
+        'numpy',
+        'scipy',
+        'pyyaml',
+        'pneutdc_plant',
+        'pneutdc_controller',
+        'pneutdc_actuator',
+        'matplotlib',
+        'rosbags>=0.11,<0.12',
+        'tqdm',
+    ],
+    zip_safe=True,
+    maintainer='pneutdc developers',
+    maintainer_email='maintainers@pneutdc.invalid',
+    description=(
+        'Offline closed-loop simulator, stability analysis, transmissibility and '
+        'vibration-criterion analysis from rosbag2 bags, recorder and graph launcher.'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'pneutdc-sim = pneutdc_analysis.sim_cli:main',
+        ],
+    },
+)

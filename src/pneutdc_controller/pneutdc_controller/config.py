@@ -1,0 +1,138 @@
+"""Parameters of the ``state_estimator`` and ``tdc_controller`` nodes and their core configs.
+
+One declaration per parameter (:class:`~pneutdc_plant.paramspec.ParamSpec`), mirrored by
+``config/pneutdc.yaml``; :func:`estimator_config` and :func:`tdc_config` build the frozen
+configs (which check the cross-parameter rules) for the nodes and the offline simulator alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from pneutdc_controller.estimator import EstimatorConfig
+from pneutdc_controller.filters import INTEGRATOR_METHODS
+from pneutdc_controller.tdc import DELAYED_INPUTS, TdcConfig
+from pneutdc_plant.paramspec import ParamSpec
+
+__all__ = ['ESTIMATOR_PARAMETERS', 'TDC_PARAMETERS', 'estimator_config', 'tdc_config']
+
+S = ParamSpec
+_E = EstimatorConfig()
+_T = TdcConfig()
+
+#: Parameters of the state estimator (Section 3.1).
+ESTIMATOR_PARAMETERS: tuple[ParamSpec, ...] = (
+    S(
+        'lowpass_cutoff',
+        _E.lowpass_cutoff,
+        '2nd-order Butterworth cut-off on the acceleration '
+        '(and pressure); 0 disables; below Nyquist',
+        'Hz',
+        0.0,
+        1e4,
+    ),
+    S('lowpass_order', _E.lowpass_order, 'Butterworth order', '', 1.0, 8.0),
+    S(
+        'integrator_corner',
+        _E.integrator_corner,
+        'a/2pi of the modified integrator 1/(s+a), Eq. (12); 0 = ideal integrator',
+        'Hz',
+        0.0,
+        100.0,
+    ),
+    S(
+        'integrator_method',
+        _E.integrator_method,
+        'discretisation of the integrators',
+        choices=INTEGRATOR_METHODS,
+    ),
+    S(
+        'filter_pressure',
+        _E.filter_pressure,
+        'apply the same low-pass to the chamber pressure so '
+        'the delayed (acceleration, pressure) pair stays consistent',
+    ),
+)
+
+#: Parameters of the time delay controller (Eqs. 8-10).
+TDC_PARAMETERS: tuple[ParamSpec, ...] = (
+    S(
+        'gain',
+        _T.gain,
+        'b, TDC gain (second element of Bc+); stable range (0, 2 m/Ap), warning above m/Ap',
+        'Pa s^2/m',
+        0.0,
+        1e7,
+    ),
+    S(
+        'reference_frequency',
+        _T.reference_frequency,
+        'fm, natural frequency of the reference model',
+        'Hz',
+        1e-3,
+        100.0,
+    ),
+    S('reference_damping', _T.reference_damping, 'zeta of the reference model', '', 0.0, 10.0),
+    S(
+        'delay_samples',
+        _T.delay_samples,
+        'L, time delay of the TDC in samples',
+        'samples',
+        1.0,
+        1000.0,
+    ),
+    S(
+        'delayed_input',
+        _T.delayed_input,
+        "source of u(t-L): measured chamber pressure or the controller's own past command",
+        choices=DELAYED_INPUTS,
+    ),
+    S('output_limit', _T.output_limit, 'clamp of the desired dynamic pressure', 'Pa', 1e-3, 1e6),
+    S('ramp_time', _T.ramp_time, 'bumpless enable/disable ramp', 's', 0.0, 60.0),
+    S(
+        'payload_mass',
+        _T.payload_mass,
+        "controller's value of m (for the bound on b)",
+        'kg',
+        1e-3,
+        1e5,
+    ),
+    S(
+        'piston_area',
+        _T.piston_area,
+        "controller's value of Ap (for the bound on b)",
+        'm^2',
+        1e-6,
+        10.0,
+    ),
+    S('enabled', False, 'TDC on at start (otherwise switch on with the ~/enable service)'),
+)
+
+
+def estimator_config(values: Mapping[str, Any]) -> EstimatorConfig:
+    """EstimatorConfig from parameter values (plus ``sample_rate`` from the shared section)."""
+    return EstimatorConfig(
+        sample_rate=values['sample_rate'],
+        lowpass_cutoff=values['lowpass_cutoff'],
+        lowpass_order=int(values['lowpass_order']),
+        integrator_corner=values['integrator_corner'],
+        integrator_method=values['integrator_method'],
+        filter_pressure=values['filter_pressure'],
+    )
+
+
+def tdc_config(values: Mapping[str, Any]) -> TdcConfig:
+    """TdcConfig from parameter values (raises ParameterError, e.g. for b out of range)."""
+    return TdcConfig(
+        gain=values['gain'],
+        reference_frequency=values['reference_frequency'],
+        reference_damping=values['reference_damping'],
+        delay_samples=int(values['delay_samples']),
+        delayed_input=values['delayed_input'],
+        output_limit=values['output_limit'],
+        ramp_time=values['ramp_time'],
+        sample_rate=values['sample_rate'],
+        payload_mass=values['payload_mass'],
+        piston_area=values['piston_area'],
+    )

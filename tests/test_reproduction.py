@@ -1,0 +1,154 @@
+"""The paper's simulation results (Fig. 3, 10, 12, 17, 18; Eq. 10, 14, 17, 18) from the simulator.
+
+Each test names the figure or SPEC section it checks. Runs are shorter than the defaults of
+``pneutdc-sim`` (130 s) to keep the suite fast; tolerances allow for that.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pneutdc_analysis.actuator_id import identify_valve, pressure_tracking
+from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.report import Record, analyse_transmissibility
+from pneutdc_analysis.runs import simulate
+from pneutdc_analysis.scenarios import SCENARIOS, apply_scenario, build_loop
+from pneutdc_analysis.spectral import transmissibility
+from pneutdc_analysis.transient import resonance_settling
+from pneutdc_plant.config import build_isolator, residual_delay
+from pneutdc_plant.errors import InstabilityError
+
+pytestmark = pytest.mark.slow
+
+
+def _record(run):
+    return Record(run['base_accel'], run['payload_accel'], run.sample_rate)
+
+
+@pytest.fixture(scope='module')
+def values():
+    return graph_values()
+
+
+@pytest.fixture(scope='module')
+def passive(values):
+    return simulate(values, 'passive', 80.0, 10.0)
+
+
+@pytest.fixture(scope='module')
+def all_factors(values, passive):
+    run = simulate(values, 'all', 80.0, 10.0)
+    return analyse_transmissibility(_record(passive), _record(run)).summary
+
+
+def test_passive_matches_analytic_transmissibility_fig3(values):
+    # Must show 1 (Fig. 3, SPEC section 1): |(cs+k)/(ms^2+cs+k)| within 3 % over 1-100 Hz
+    # wherever coherence > 0.99; 0.05 Hz resolution keeps the Hann bias at the peak small.
+    run = simulate(values, 'passive', 400.0, 10.0)
+    frf = transmissibility(run['base_accel'], run['payload_accel'], 1000.0, resolution=0.05)
+    table1 = build_isolator(values['plant_sim'])
+    mask = frf.band(1.0, 100.0) & (frf.coherence > 0.99)
+    assert mask.sum() > 0.9 * frf.band(1.0, 100.0).sum()
+    err = np.abs(frf.magnitude[mask] / np.abs(table1.transmissibility(frf.frequency[mask])) - 1)
+    assert err.max() < 0.03
+    f_peak = frf.frequency[frf.band(0.5, 100.0)][np.argmax(frf.magnitude[frf.band(0.5, 100.0)])]
+    assert 2.3 <= f_peak <= 3.2
+
+
+def _ideal_analytic(table1, frequency, delay, fm=0.5, zeta=1.0):
+    # Eq. (9) with true states and an ideal actuator cancels c(x'-xb') + k(x-xb) up to its
+    # change over the effective delay:
+    # m x'' = -(1 - e^{-s delay})(cs + k)(x - xb) - m(wm^2 x + 2 zeta wm x')
+    s = 2j * np.pi * frequency
+    m, c, k = table1.payload_mass, table1.diaphragm_damping, table1.stiffness
+    wm = 2 * np.pi * fm
+    e = (1 - np.exp(-s * delay)) * (c * s + k)
+    return np.abs(e / (m * s**2 + e + m * (wm**2 + 2 * zeta * wm * s)))
+
+
+@pytest.mark.parametrize(('fs', 'mean_ratio_below'), [(1000.0, 0.10), (10000.0, 0.01)])
+def test_ideal_tdc_follows_eq9_and_the_papers_one_percent_needs_a_short_delay(
+    fs, mean_ratio_below
+):
+    # Must show 2 (Fig. 3): ideal TDC, true states, ideal actuator, b = m/Ap. The sampled loop
+    # cancels the unknown dynamics with an effective delay of L + 1 samples (L, half a sample of
+    # command hold, half a sample because the accelerometer samples the force held since the
+    # last command); that cancellation error limits the mean active/passive ratio over 0.5-100 Hz
+    # to ~9 % at 1 kHz. The paper's "< 1 %" is reached for L = 0.1 ms (10 kHz). Both runs agree
+    # with the analytic closed loop.
+    values = graph_values(overrides={'**': {'sample_rate': fs}})
+    duration = 60.0 if fs == 1000.0 else 30.0
+    p = simulate(values, 'passive', duration, 5.0)
+    a = simulate(values, 'ideal', duration, 5.0)
+    analysis = analyse_transmissibility(_record(p), _record(a))
+    ratio = analysis.summary['improvement']['mean_active_over_passive_0.5-100Hz']
+    assert ratio < mean_ratio_below
+    frf = analysis.curves['active']
+    band = frf.band(1.0, 100.0)
+    expected = _ideal_analytic(build_isolator(values['plant_sim']), frf.frequency[band], 2.0 / fs)
+    assert np.median(np.abs(frf.magnitude[band] / expected - 1)) < 0.05
+
+
+def test_all_factors_meets_the_experiment_figures_fig14_fig17(all_factors):
+    # Must show 3 (Fig. 17 "all", Fig. 14): estimator + compensated valve (13 ms), b = 35 000.
+    s = all_factors
+    assert s['active']['rms_1.6-10Hz'] <= 0.25
+    assert s['improvement']['rms_1.6-10Hz'] >= 6.0
+    assert s['active']['rms_1.6-100Hz'] <= 0.09
+    assert s['improvement']['rms_1.6-100Hz'] >= 5.0
+    assert s['passive_better_10-40Hz']['any']  # the lag costs isolation above 10 Hz
+
+
+def test_all_factors_is_stable_by_its_poles(values):
+    from pneutdc_analysis.stability import closed_loop_poles
+
+    poles = closed_loop_poles(apply_scenario(values, SCENARIOS['all']), SCENARIOS['all'])
+    assert poles.stable and poles.marginal == 1
+
+
+def test_transient_resonance_dies_within_3_s_fig18(values):
+    # Must show 4 (Fig. 18): TDC switched on at 50 s while the table runs.
+    run = simulate(values, 'transient', 70.0, 5.0, enable_at=50.0)
+    res = resonance_settling(run['time'], run['payload_accel'], 50.0, 1000.0)
+    assert res.settle_time < 3.0
+    assert res.residual_ratio < 2.0  # and it stays down
+    assert res.passive_level > 5 * res.active_level
+    blend = run['tdc_blend']
+    assert blend[49990] == 0.0 and blend[50200] == 1.0  # bumpless 0.1 s ramp
+
+
+def test_actuator_identification_recovers_eq14(values):
+    # Must show 5 (Fig. 8, Eq. 14): random voltage into the simulated valve, fit over 0.5-15 Hz.
+    ident = identify_valve(values['plant_sim'], duration=400.0, seed=0)
+    assert ident.fit.gain == pytest.approx(2.718e4, rel=0.03)
+    assert ident.fit.pole == pytest.approx(0.1045, rel=0.03)
+
+
+def test_compensated_actuator_delay_and_low_frequency_phase_fig10_fig12(values):
+    # Must show 5 (Fig. 10, 12, Eq. 16-17): FRF_DP delay ~ configured residual delay (13 ms);
+    # feedforward + feedback tracks 1.6 Pa rms with less phase error below 2 Hz than FF alone.
+    configured = residual_delay(values['plant_sim'])
+    assert configured == pytest.approx(0.013)
+    both = pressure_tracking(values, 1.6, duration=200.0, seed=1)
+    ff = pressure_tracking(values, 1.6, duration=200.0, seed=1, feedback=False)
+    assert abs(both.delay - configured) < 0.002
+    assert abs(ff.delay - configured) < 0.0005
+    assert both.low_frequency_phase_error < 0.5 * ff.low_frequency_phase_error
+    big = pressure_tracking(values, 80.0, duration=100.0, seed=2)
+    assert abs(big.delay - both.delay) < 0.0005  # linear: same at 80 Pa
+
+
+def test_unstable_configuration_ends_in_a_saturated_limit_cycle(values, passive):
+    # Eq. (9) with the controller's own past command (delayed_input = commanded) and the 13 ms
+    # actuator at b = 35 000: the poles say unstable; in time the oscillation grows until the
+    # output limit and the 0-5 V valve clamp hold it in a limit cycle far above passive motion.
+    user = {'tdc_controller': {'delayed_input': 'commanded'}}
+    run = simulate(values, 'all', 20.0, 0.0, user=user)
+    late = run['payload_accel'][10000:]
+    assert np.std(late) > 30 * np.std(passive['payload_accel'])
+    assert run.meta['tdc_limited'] > 1000  # the +/-5000 Pa output limit holds it
+    with pytest.raises(InstabilityError, match='delayed_input = commanded'):
+        loop = build_loop(apply_scenario(values, SCENARIOS['all'], user), SCENARIOS['all'])
+        loop.divergence_limit = 0.02
+        loop.run(20.0)
