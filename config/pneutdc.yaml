@@ -18,7 +18,7 @@ plant_sim:
     # stop after this much simulated time (0: run until shut down) [s] (range 0 .. 1e+07)
     duration: 0.0
     # lockstep: wait this long for the controller to appear before the first sample [s] (range 0 .. 600)
-    start_delay: 2.0
+    start_delay: 20.0
     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
     command_timeout: 1.0
     # publish /clock every this many samples (lockstep) [samples] (range 1 .. 1000)
@@ -104,6 +104,10 @@ state_estimator:
     integrator_method: bilinear
     # apply the same low-pass to the chamber pressure so the delayed (acceleration, pressure) pair stays consistent
     filter_pressure: true
+    # largest accepted |payload acceleration|; beyond it a sample is rejected (PCB 393B05: +/-0.5 g) [m/s^2] (range 1e-06 .. 10000)
+    accel_range: 4.9
+    # largest accepted |dynamic chamber pressure|; beyond it a sample is rejected (PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa) [Pa] (range 0.001 .. 1e+07)
+    pressure_range: 116000.0
 
 tdc_controller:
   ros__parameters:
@@ -154,3 +158,5 @@ actuator_compensator:
     feedforward: true
     # use the PD feedback
     feedback: true
+    # largest accepted |dynamic chamber pressure| or |desired pressure| at the node boundary; beyond it a sample is rejected [Pa] (range 0.001 .. 1e+07)
+    pressure_range: 116000.0

@@ -154,6 +154,7 @@ class PressureCompensator:
         self.feedforward_voltage = 0.0
         self.feedback_voltage = 0.0
         self.output = c.bias_voltage
+        self.engaged = False
 
     def _apply_config(self, c: CompensatorConfig) -> None:
         self._inv_gain = 1.0 / c.model_gain
@@ -193,6 +194,22 @@ class PressureCompensator:
         self.output = self._bias
         self.saturated = False
         return self._bias
+
+    def command(self, desired: float, measured: float, active: bool) -> float:
+        """Valve voltage for one sample, following the TDC's on/off state.
+
+        While the TDC is off (``active`` False) the valve holds its bias voltage: the passive
+        table. When it comes on, the derivatives restart from rest (bumpless) and the
+        compensator runs. The offline simulator and the compensator node both call this, so
+        they switch at the same sample.
+        """
+        if not active:
+            self.engaged = False
+            return self.hold()
+        if not self.engaged:
+            self.reset()
+            self.engaged = True
+        return self.step(desired, measured)
 
     def step(self, desired: float, measured: float) -> float:
         """Valve voltage for one sample.

@@ -74,6 +74,16 @@ COMPENSATOR_PARAMETERS: tuple[ParamSpec, ...] = (
     S('max_voltage', _C.max_voltage, 'valve range, high end', 'V', -10.0, 10.0),
     S('feedforward', _C.feedforward, 'use the inverse-model feedforward'),
     S('feedback', _C.feedback, 'use the PD feedback'),
+    S(
+        'pressure_range',
+        1.16e5,
+        'largest accepted |dynamic chamber pressure| or |desired pressure| at the node '
+        'boundary; beyond it a sample is rejected',
+        'Pa',
+        1e-3,
+        1e7,
+        read_only=True,
+    ),
 )
 
 

@@ -197,6 +197,7 @@ def build_loop(
         command_latency=int(plant_values['command_latency']),
         state_source=chosen.state_source,
         pair_source=chosen.pair_source,
+        static_pressure=plant_values['static_pressure'],
     )
     if chosen.tdc and chosen.enable_at is None:
         tdc.enable(immediately=True)  # already running when the record starts

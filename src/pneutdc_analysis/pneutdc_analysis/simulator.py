@@ -97,6 +97,10 @@ class ClosedLoop:
         paper's idealised simulations only.
     divergence_limit : float
         |payload acceleration| above which the run stops with InstabilityError [m/s^2].
+    static_pressure : float, optional
+        P0 [Pa]. The nodes exchange the *absolute* chamber pressure (sensor_msgs/FluidPressure
+        convention) and subtract P0; given P0, the loop rounds the measured pressure the same
+        way, (P0 + p) - P0, so that it and the node graph agree bit for bit.
     """
 
     def __init__(
@@ -109,6 +113,7 @@ class ClosedLoop:
         state_source: str = 'estimator',
         pair_source: str = 'estimator',
         divergence_limit: float = 50.0,
+        static_pressure: float | None = None,
     ) -> None:
         for name, value in (('state_source', state_source), ('pair_source', pair_source)):
             if value not in SIGNAL_SOURCES:
@@ -129,6 +134,7 @@ class ClosedLoop:
         self._pending: deque[float] = deque([self._idle] * self.command_latency)
         self.reference = 0.0
         self._needs_truth = state_source == 'truth' or pair_source == 'truth'
+        self._p0 = static_pressure
 
     @property
     def idle_command(self) -> float:
@@ -139,7 +145,10 @@ class ClosedLoop:
         """Run one sample; return (measurement, estimate, desired pressure, command)."""
         plant = self.plant
         meas = plant.measure()
-        est = self.estimator.step(meas.payload_accel, meas.chamber_pressure)
+        measured_pressure = meas.chamber_pressure
+        if self._p0 is not None:
+            measured_pressure = (self._p0 + measured_pressure) - self._p0
+        est = self.estimator.step(meas.payload_accel, measured_pressure)
         if self._needs_truth:
             truth = plant.truth()
             if self.state_source == 'truth':
@@ -157,10 +166,8 @@ class ClosedLoop:
         comp = self.compensator
         if comp is None:
             command = desired
-        elif tdc.active:
-            command = comp.step(desired, meas.chamber_pressure)
         else:
-            command = comp.hold()
+            command = comp.command(desired, measured_pressure, tdc.blend > 0.0)
         if self.command_latency:
             self._pending.append(command)
             applied = self._pending.popleft()
@@ -170,9 +177,7 @@ class ClosedLoop:
         return meas, est, desired, command
 
     def enable(self) -> None:
-        """Switch TDC on (bumpless) and restart the compensator's derivatives."""
-        if self.compensator is not None and not self.tdc.active:
-            self.compensator.reset()
+        """Switch TDC on (bumpless; the compensator engages at the same sample)."""
         self.tdc.enable()
 
     def disable(self) -> None:
@@ -366,6 +371,9 @@ def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:
         raise ParameterError('linearise needs noise-free sensors')
     if loop.tdc.blend != 1.0:
         raise ParameterError('linearise needs the TDC fully enabled (ramp finished)')
+    loop._p0 = None  # the absolute-pressure rounding of the messages is not dynamics
+    if loop.compensator is not None:
+        loop.compensator.engaged = True  # running, so command() does not restart it
     slots = _state_slots(loop)
     sizes = [len(get()) for _, get, _ in slots]
     total = sum(sizes)

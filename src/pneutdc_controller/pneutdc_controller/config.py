@@ -31,8 +31,9 @@ ESTIMATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         'Hz',
         0.0,
         1e4,
+        read_only=True,
     ),
-    S('lowpass_order', _E.lowpass_order, 'Butterworth order', '', 1.0, 8.0),
+    S('lowpass_order', _E.lowpass_order, 'Butterworth order', '', 1.0, 8.0, read_only=True),
     S(
         'integrator_corner',
         _E.integrator_corner,
@@ -40,18 +41,41 @@ ESTIMATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         'Hz',
         0.0,
         100.0,
+        read_only=True,
     ),
     S(
         'integrator_method',
         _E.integrator_method,
         'discretisation of the integrators',
         choices=INTEGRATOR_METHODS,
+        read_only=True,
     ),
     S(
         'filter_pressure',
         _E.filter_pressure,
         'apply the same low-pass to the chamber pressure so '
         'the delayed (acceleration, pressure) pair stays consistent',
+        read_only=True,
+    ),
+    S(
+        'accel_range',
+        4.9,
+        'largest accepted |payload acceleration|; beyond it a sample is rejected '
+        '(PCB 393B05: +/-0.5 g)',
+        'm/s^2',
+        1e-6,
+        1e4,
+        read_only=True,
+    ),
+    S(
+        'pressure_range',
+        1.16e5,
+        'largest accepted |dynamic chamber pressure|; beyond it a sample is rejected '
+        '(PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa)',
+        'Pa',
+        1e-3,
+        1e7,
+        read_only=True,
     ),
 )
 
@@ -81,12 +105,14 @@ TDC_PARAMETERS: tuple[ParamSpec, ...] = (
         'samples',
         1.0,
         1000.0,
+        read_only=True,
     ),
     S(
         'delayed_input',
         _T.delayed_input,
         "source of u(t-L): measured chamber pressure or the controller's own past command",
         choices=DELAYED_INPUTS,
+        read_only=True,
     ),
     S('output_limit', _T.output_limit, 'clamp of the desired dynamic pressure', 'Pa', 1e-3, 1e6),
     S('ramp_time', _T.ramp_time, 'bumpless enable/disable ramp', 's', 0.0, 60.0),
@@ -97,6 +123,7 @@ TDC_PARAMETERS: tuple[ParamSpec, ...] = (
         'kg',
         1e-3,
         1e5,
+        read_only=True,
     ),
     S(
         'piston_area',
@@ -105,6 +132,7 @@ TDC_PARAMETERS: tuple[ParamSpec, ...] = (
         'm^2',
         1e-6,
         10.0,
+        read_only=True,
     ),
     S('enabled', False, 'TDC on at start (otherwise switch on with the ~/enable service)'),
 )

@@ -83,7 +83,7 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
     ),
     S(
         'start_delay',
-        2.0,
+        20.0,
         'lockstep: wait this long for the controller to appear before the first sample',
         's',
         0.0,

@@ -1,0 +1,377 @@
+"""``pneutdc-launch``: start the whole node graph without ``ros2 launch``.
+
+Each node runs as its own process (``python -m <module> --ros-args ...``) with one log file
+per node, in an isolated DDS domain if asked; Ctrl-C (or the plant reaching its
+``duration``) stops the nodes in order, the recorder last, so its bag is closed. With
+``--single-process`` every node runs in this process on one executor.
+
+Examples::
+
+    pneutdc-launch --mode active --duration 60 --record runs/active_bag
+    pneutdc-launch --mode passive --clock realtime --duration 30 --domain-id auto
+    pneutdc-launch --single-process --duration 10 --set tdc_controller.gain=30000
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+import yaml
+
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_plant.errors import ConfigurationError, PneutdcError
+
+__all__ = ['GraphProcess', 'LaunchSpec', 'NODES', 'launch', 'main', 'node_command']
+
+#: Node name -> Python module of its console script (package order as in the README).
+NODES: dict[str, str] = {
+    'plant_sim': 'pneutdc_plant.plant_sim_node',
+    'sensor_bridge': 'pneutdc_plant.sensor_bridge_node',
+    'state_estimator': 'pneutdc_controller.state_estimator_node',
+    'tdc_controller': 'pneutdc_controller.tdc_controller_node',
+    'actuator_compensator': 'pneutdc_actuator.compensator_node',
+    'recorder': 'pneutdc_analysis.recorder_node',
+}
+#: Start order (the recorder first so it sees the first sample; the plant last).
+START_ORDER = (
+    'recorder',
+    'state_estimator',
+    'tdc_controller',
+    'actuator_compensator',
+    'sensor_bridge',
+    'plant_sim',
+)
+#: Stop order after the plant is done (the recorder last so it writes everything).
+STOP_ORDER = (
+    'plant_sim',
+    'sensor_bridge',
+    'actuator_compensator',
+    'tdc_controller',
+    'state_estimator',
+    'recorder',
+)
+
+
+@dataclass
+class LaunchSpec:
+    """What to start.
+
+    Parameters
+    ----------
+    nodes : sequence of str
+        Node names (keys of :data:`NODES`).
+    params_file : Path
+        ROS 2 parameter YAML for every node.
+    overrides : mapping
+        ``{node: {param: value}}`` passed as ``-p node:param:=value``.
+    domain_id : int, optional
+        ROS_DOMAIN_ID of every process (None: inherit).
+    namespace : str
+        Namespace of every node ('' for none).
+    log_dir : Path, optional
+        One ``<node>.log`` per node; None sends the output to this terminal.
+    rt_priority : int
+        SCHED_FIFO priority for the control-loop processes (0: normal scheduling); the
+        recorder always runs at normal priority so logging never delays the loop.
+    executor : str
+        'events' or 'single'.
+    """
+
+    nodes: Sequence[str]
+    params_file: Path
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    domain_id: int | None = None
+    namespace: str = ''
+    log_dir: Path | None = None
+    rt_priority: int = 0
+    executor: str = 'events'
+
+
+def _ros_value(value: Any) -> str:
+    text = yaml.safe_dump(value, default_flow_style=True).strip()
+    return text.removesuffix('...').strip()
+
+
+def ros_args(spec: LaunchSpec, nodes: Sequence[str]) -> list[str]:
+    """``--ros-args`` for the given nodes: params file, qualified overrides, namespace."""
+    args = ['--ros-args', '--params-file', str(spec.params_file)]
+    for node in nodes:
+        for key, value in spec.overrides.get(node, {}).items():
+            args += ['-p', f'{node}:{key}:={_ros_value(value)}']
+    for key, value in spec.overrides.get('**', {}).items():
+        args += ['-p', f'{key}:={_ros_value(value)}']
+    if spec.namespace:
+        args += ['-r', f'__ns:=/{spec.namespace.strip("/")}']
+    return args
+
+
+def node_command(spec: LaunchSpec, node: str) -> list[str]:
+    """Command line that starts ``node`` as its own process."""
+    cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, [node])]
+    if spec.rt_priority and node != 'recorder':
+        cmd = ['chrt', '-f', str(spec.rt_priority), *cmd]
+    return cmd
+
+
+def graph_environment(domain_id: int | None, executor: str = 'events') -> dict[str, str]:
+    """Environment of the node processes: localhost discovery and the chosen domain."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PNEUTDC_EXECUTOR'] = executor
+    env['PYTHONUNBUFFERED'] = '1'
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env
+
+
+class GraphProcess:
+    """The running node processes of one launch."""
+
+    def __init__(self, spec: LaunchSpec) -> None:
+        self.spec = spec
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: list[Any] = []
+
+    def start(self) -> None:
+        """Start every node in :data:`START_ORDER`."""
+        env = graph_environment(self.spec.domain_id, self.spec.executor)
+        if self.spec.log_dir is not None:
+            self.spec.log_dir.mkdir(parents=True, exist_ok=True)
+        for node in START_ORDER:
+            if node not in self.spec.nodes:
+                continue
+            out: Any = None
+            if self.spec.log_dir is not None:
+                out = open(self.spec.log_dir / f'{node}.log', 'w')
+                self._logs.append(out)
+            self.procs[node] = subprocess.Popen(
+                node_command(self.spec, node),
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT if out is not None else None,
+                start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
+            )
+
+    def failed(self) -> dict[str, int]:
+        """Nodes that have exited with a non-zero status."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() not in (None, 0)}
+
+    def wait_for(self, node: str, timeout: float | None = None, poll: float = 0.1) -> int | None:
+        """Wait for ``node`` to exit (None on timeout); stop early if another node fails."""
+        t_end = None if timeout is None else time.monotonic() + timeout
+        proc = self.procs[node]
+        while proc.poll() is None:
+            if self.failed():
+                return None
+            if t_end is not None and time.monotonic() > t_end:
+                return None
+            time.sleep(poll)
+        return proc.returncode
+
+    def stop(self, grace: float = 10.0) -> dict[str, int | None]:
+        """SIGINT every node in :data:`STOP_ORDER`, then SIGKILL what is still there."""
+        for node in STOP_ORDER:
+            proc = self.procs.get(node)
+            if proc is None or proc.poll() is not None:
+                continue
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for f in self._logs:
+            f.close()
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def log(self, node: str) -> str:
+        """Text of a node's log (empty without a log directory)."""
+        if self.spec.log_dir is None:
+            return ''
+        path = self.spec.log_dir / f'{node}.log'
+        return path.read_text() if path.exists() else ''
+
+
+def pick_domain_id() -> int:
+    """A ROS_DOMAIN_ID in 100..199 unlikely to collide with another run."""
+    return 100 + (os.getpid() + random.randrange(100)) % 100
+
+
+def launch(
+    spec: LaunchSpec,
+    timeout: float | None = None,
+    until: str = 'plant_sim',
+) -> tuple[int, GraphProcess]:
+    """Start the graph, wait for ``until`` to finish (or Ctrl-C / timeout), stop it.
+
+    Returns the exit status (0 when ``until`` finished and every node stopped cleanly) and
+    the finished :class:`GraphProcess`.
+    """
+    graph = GraphProcess(spec)
+    status = 0
+    try:
+        graph.start()
+        code = graph.wait_for(until, timeout)
+        if code != 0:
+            status = 1
+    except KeyboardInterrupt:
+        status = 130
+    finally:
+        codes = graph.stop()
+    bad = {n: c for n, c in codes.items() if c not in (0, None, -signal.SIGINT)}
+    if bad and status == 0:
+        status = 1
+    return status, graph
+
+
+def run_single_process(spec: LaunchSpec) -> int:
+    """Every node in this process, on one executor (``--single-process``)."""
+    from pneutdc_plant.rosnode import run
+
+    factories = [_factory(node) for node in START_ORDER if node in spec.nodes]
+    os.environ.update(graph_environment(spec.domain_id, spec.executor))
+    return run(factories, ['pneutdc-launch', *ros_args(spec, spec.nodes)], spec.executor)
+
+
+def _factory(node: str) -> Any:
+    import importlib
+
+    module = importlib.import_module(NODES[node])
+    classes = [
+        getattr(module, name)
+        for name in getattr(module, '__all__', [])
+        if name.endswith('Node') and isinstance(getattr(module, name), type)
+    ]
+    if len(classes) != 1:
+        raise ConfigurationError(f'{NODES[node]} must export exactly one *Node class')
+    return classes[0]
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """``NODE.PARAM=VALUE`` strings (values parsed as YAML) -> ``{node: {param: value}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, raw = item.partition('=')
+        node, dot, param = key.partition('.')
+        if not sep or not dot or not param:
+            raise ConfigurationError(f'--set wants NODE.PARAM=VALUE, got {item!r}')
+        out.setdefault(node, {})[param] = yaml.safe_load(raw)
+    return out
+
+
+def build_spec(args: argparse.Namespace) -> LaunchSpec:
+    """LaunchSpec from the command line."""
+    overrides = parse_overrides(args.set)
+    plant = overrides.setdefault('plant_sim', {})
+    plant.setdefault('clock_mode', args.clock)
+    if args.duration is not None:
+        plant.setdefault('duration', args.duration)
+    overrides.setdefault('tdc_controller', {}).setdefault('enabled', args.mode == 'active')
+    nodes = [
+        'sensor_bridge' if args.rig else 'plant_sim',
+        'state_estimator',
+        'tdc_controller',
+        'actuator_compensator',
+    ]
+    if args.record:
+        nodes.append('recorder')
+        rec = overrides.setdefault('recorder', {})
+        rec.setdefault('path', str(args.record))
+        rec.setdefault('storage', args.storage)
+    domain = args.domain_id
+    domain_id = pick_domain_id() if domain == 'auto' else (int(domain) if domain else None)
+    return LaunchSpec(
+        nodes=nodes,
+        params_file=args.params or default_config_path(),
+        overrides=overrides,
+        domain_id=domain_id,
+        namespace=args.namespace,
+        log_dir=args.log_dir,
+        rt_priority=args.rt_priority,
+        executor=args.executor,
+    )
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse the command line."""
+    p = argparse.ArgumentParser(
+        prog='pneutdc-launch',
+        description='Start the pneutdc node graph (one process per node) without ros2 launch.',
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split('Examples::', 1)[1],
+    )
+    p.add_argument(
+        '--mode',
+        choices=('passive', 'active'),
+        default='active',
+        help='TDC off or on from the start (default active)',
+    )
+    p.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument('--duration', type=float, help='simulated seconds, then stop (0: forever)')
+    p.add_argument('--record', type=Path, help='record the control-loop topics to this bag')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument('--params', type=Path, help='parameter YAML (default config/pneutdc.yaml)')
+    p.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='parameter override (repeatable)',
+    )
+    p.add_argument('--domain-id', help="ROS_DOMAIN_ID for the graph, or 'auto'")
+    p.add_argument('--namespace', default='', help='namespace of every node')
+    p.add_argument('--log-dir', type=Path, help='write one <node>.log per node here')
+    p.add_argument(
+        '--single-process',
+        action='store_true',
+        help='run every node in this process on one executor',
+    )
+    p.add_argument(
+        '--rt-priority',
+        type=int,
+        default=0,
+        help='SCHED_FIFO priority of the control-loop processes (needs permission)',
+    )
+    p.add_argument('--executor', choices=('events', 'single'), default='events')
+    p.add_argument(
+        '--rig',
+        action='store_true',
+        help='use the sensor_bridge to a real DAQ instead of the simulated plant',
+    )
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pneutdc-launch``."""
+    args = parse_args(argv)
+    try:
+        spec = build_spec(args)
+        if args.single_process:
+            return run_single_process(spec)
+        if spec.domain_id is not None:
+            print(f'ROS_DOMAIN_ID={spec.domain_id}', file=sys.stderr)
+        until = 'sensor_bridge' if args.rig else 'plant_sim'
+        status, graph = launch(spec, until=until)
+        for node, code in graph.failed().items():
+            print(f'pneutdc-launch: {node} exited with status {code}', file=sys.stderr)
+            tail = graph.log(node).strip().splitlines()[-5:]
+            for line in tail:
+                print(f'  {node}: {line}', file=sys.stderr)
+        return status
+    except PneutdcError as exc:
+        print(f'pneutdc-launch: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

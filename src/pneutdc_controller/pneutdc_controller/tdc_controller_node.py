@@ -1,0 +1,134 @@
+"""``tdc_controller``: Eq. (9) as a ROS 2 node (thin shell around TimeDelayController).
+
+Subscribes ``payload/state_estimate`` (JointState named vector of the estimator), publishes
+``tdc/pressure_demand`` (JointState named vector: ``desired_pressure`` [Pa, dynamic] and
+``blend``, the bumpless ramp factor in [0, 1]; the compensator drives the valve only while
+``blend`` > 0) and the latched ``tdc/active`` (std_msgs/Bool). ``~/enable``
+(std_srvs/SetBool) switches TDC on and off with the bumpless ramp; so does the ``enabled``
+parameter. Gains, reference model, output limit and ramp time can be set live; a rejected
+value answers with the reason (e.g. b outside (0, 2 m/Ap)).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool
+
+from pneutdc_controller.config import TDC_PARAMETERS, tdc_config
+from pneutdc_controller.state_estimator_node import STATE_NAMES
+from pneutdc_controller.tdc import TdcConfig, TimeDelayController
+from pneutdc_plant.config import SHARED_PARAMETERS
+from pneutdc_plant.rosnode import (
+    CONTROL_QOS,
+    LATCHED_QOS,
+    Diagnostics,
+    LiveParameters,
+    declare,
+    named_values,
+    ns_from_stamp,
+    read_named,
+    run,
+)
+from pneutdc_plant.samples import StampPairer
+
+__all__ = ['DEMAND_NAMES', 'TdcControllerNode', 'main']
+
+#: Names in ``tdc/pressure_demand``.
+DEMAND_NAMES = ('desired_pressure', 'blend')
+
+
+class TdcControllerNode(Node):
+    """TDC node; see the module docstring."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('tdc_controller', **kwargs)
+        specs = SHARED_PARAMETERS + TDC_PARAMETERS
+        self.values = declare(self, specs)
+        config = tdc_config(self.values)
+        for warning in config.warnings:
+            self.get_logger().warning(warning)
+        self.core = TimeDelayController(config)
+        if self.values['enabled']:
+            self.core.enable(immediately=True)
+        self.live = LiveParameters(self, specs, self.values, self._build, self._apply)
+        period_ns = int(round(1e9 / self.values['sample_rate']))
+        self.pairer = StampPairer(('state',), period_ns)
+        self.pub = self.create_publisher(JointState, 'tdc/pressure_demand', CONTROL_QOS)
+        self.pub_active = self.create_publisher(Bool, 'tdc/active', LATCHED_QOS)
+        self.create_subscription(JointState, 'payload/state_estimate', self._on_state, CONTROL_QOS)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.diagnostics = Diagnostics(self)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.bad_messages = 0
+        self._active = None
+        self._publish_active()
+
+    def _build(self, values: dict[str, Any]) -> TdcConfig:
+        return tdc_config(values)
+
+    def _apply(self, config: TdcConfig) -> None:
+        self.core.reconfigure(config)
+        for warning in config.warnings:
+            self.get_logger().warning(warning)
+        if self.values['enabled'] and not self.core.enabled:
+            self.core.enable()
+        elif not self.values['enabled'] and self.core.enabled:
+            self.core.disable()
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if request.data:
+            self.core.enable()
+        else:
+            self.core.disable()
+        self.values['enabled'] = bool(request.data)
+        response.success = True
+        response.message = 'TDC ramping on' if request.data else 'TDC ramping off'
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_active(self) -> None:
+        active = self.core.active
+        if active != self._active:
+            self._active = active
+            self.pub_active.publish(Bool(data=active))
+
+    def _on_state(self, msg: JointState) -> None:
+        values = read_named(msg, STATE_NAMES)
+        if values is None:
+            self.bad_messages += 1
+            return
+        for s in self.pairer.push('state', ns_from_stamp(msg.header.stamp), values):
+            x, v, a, p = s.values['state']
+            u = self.core.step(x, v, a, p)
+            self.pub.publish(named_values(s.stamp, 'chamber', DEMAND_NAMES, (u, self.core.blend)))
+        self._publish_active()
+
+    def _publish_diagnostics(self) -> None:
+        c = self.pairer.counters
+        values = {
+            'enabled': self.core.enabled,
+            'blend': self.core.blend,
+            'gain': self.core.config.gain,
+            'output_limited': self.core.limited,
+            'last_demand_pa': self.core.output,
+            'bad_messages': self.bad_messages,
+            'rejected_parameter_sets': self.live.rejected,
+            **c.as_dict(),
+        }
+        warn = c.rejected() or c.filled or self.bad_messages or self.core.config.warnings
+        level = Diagnostics.WARN if warn else Diagnostics.OK
+        message = 'TDC on' if self.core.enabled else 'TDC off (passive)'
+        self.diagnostics.publish([(level, 'tdc', message, values)])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``tdc_controller``."""
+    return run([TdcControllerNode], args)
+
+
+if __name__ == '__main__':  # pragma: no cover
+    raise SystemExit(main())

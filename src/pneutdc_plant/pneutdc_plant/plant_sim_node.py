@@ -1,0 +1,289 @@
+"""``plant_sim``: the simulated table as a ROS 2 node (a thin shell around PlantSimulator).
+
+Publishes, per sample k, with ``header.stamp`` = the sample time:
+
+* ``base/accel``, ``payload/accel`` (sensor_msgs/Imu, vertical acceleration in
+  ``linear_acceleration.z`` [m/s^2]);
+* ``chamber/pressure`` (sensor_msgs/FluidPressure, *absolute* pressure P0 + dynamic [Pa]);
+* ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
+
+and holds the latest ``valve/command`` (std_msgs/Float64 [V]; [Pa] with the ideal actuator)
+over each sample interval.
+
+Clock modes:
+
+* **lockstep**: sample k+1 is published only once the command it depends on has arrived
+  (the command computed from sample j acts from sample j + ``command_latency``), so a run is
+  deterministic, reproduces the offline simulator bit for bit, and goes as fast as the graph
+  allows. Stamps are simulated time from 0. With latency 1, two samples are in flight.
+* **realtime**: a 1 kHz wall-clock loop (like a DAQ): the latest command received is held
+  over each interval (zero-order hold); late and missing commands are counted, and the loop
+  latency from publishing sample k to receiving its command is measured. Stamps are the
+  scheduled sample times.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+import math
+import threading
+import time
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, Imu
+from std_msgs.msg import Float64
+
+from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS, build_plant
+from pneutdc_plant.errors import ParameterError
+from pneutdc_plant.rosnode import (
+    CONTROL_QOS,
+    Diagnostics,
+    declare,
+    fluid_pressure,
+    imu,
+    run,
+    stamp_from_ns,
+)
+
+__all__ = ['PlantSimNode', 'main']
+
+_LATENCY_WINDOW = 200_000  # samples of latency kept for the statistics
+
+
+class PlantSimNode(Node):
+    """Simulated plant node; see the module docstring for topics and clock modes."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('plant_sim', **kwargs)
+        self.values = declare(self, SHARED_PARAMETERS + PLANT_PARAMETERS)
+        v = self.values
+        fs = v['sample_rate']
+        period_ns = 1e9 / fs
+        if abs(period_ns - round(period_ns)) > 1e-6:
+            raise ParameterError(f'sample_rate {fs} Hz does not give a whole number of ns')
+        self.period_ns = int(round(period_ns))
+        self.plant = build_plant(v)
+        self.latency = int(v['command_latency'])
+        self.idle = v['valve_bias_voltage'] if v['actuator'] == 'valve' else 0.0
+        self.p0 = v['static_pressure']
+        self.lockstep = v['clock_mode'] == 'lockstep'
+        if not self.lockstep and self.latency != 1:
+            self.get_logger().warning('realtime mode holds the latest command: latency is 1')
+        self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
+        self._variances = (
+            v['base_accel_noise'] ** 2,
+            v['payload_accel_noise'] ** 2,
+            v['pressure_noise'] ** 2,
+        )
+        self._frames = (v['base_frame_id'], v['payload_frame_id'], v['chamber_frame_id'])
+        self.pub_base = self.create_publisher(Imu, 'base/accel', CONTROL_QOS)
+        self.pub_payload = self.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
+        self.pub_pressure = self.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
+        self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.lockstep else None
+        sub = self.create_subscription(Float64, 'valve/command', self._on_command, CONTROL_QOS)
+        self._command_topic = sub.topic_name
+        self.diagnostics = Diagnostics(self)
+        self.done = False
+        self.published = 0
+        self.commands_received = 0
+        self.missing_commands = 0
+        self.late_commands = 0
+        self.non_finite_commands = 0
+        self._applied = self.idle
+        self._lock = threading.Lock()
+        self._publish_wall: dict[int, int] = {}
+        self._t0_ns = 0
+        self.latencies_ns: deque[int] = deque(maxlen=_LATENCY_WINDOW)
+        self._commands: dict[int, float] = {}
+        self._started = False
+        self._wait_since = time.monotonic()
+        self._t_start = time.monotonic()
+        self.create_timer(1.0, self._publish_diagnostics)
+        if self.lockstep:
+            self.create_timer(0.02, self._lockstep_watchdog)
+        else:
+            self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
+        self.create_timer(0.05, self._try_start)
+
+    # -- start-up -------------------------------------------------------------------------
+    def _graph_ready(self) -> bool:
+        # The estimator reads payload/accel; the compensator publishes valve/command (and
+        # reads chamber/pressure, as the estimator does).
+        return (
+            self.count_subscribers(self.pub_payload.topic_name) > 0
+            and self.count_subscribers(self.pub_pressure.topic_name) > 1
+            and self.count_publishers(self._command_topic) > 0
+        )
+
+    def _try_start(self) -> None:
+        if self._started:
+            return
+        waited = time.monotonic() - self._t_start
+        if not self._graph_ready() and waited < self.values['start_delay']:
+            return
+        if not self._graph_ready():
+            self.get_logger().warning(
+                f'no controller after {waited:.1f} s: starting anyway (commands held at bias)'
+            )
+        else:
+            time.sleep(0.5)  # let the remaining endpoint matching settle
+        self._started = True
+        self._t_run = time.monotonic()
+        self.get_logger().info(
+            f'{self.values["clock_mode"]} run, {self.values["sample_rate"]:g} Hz, '
+            f'ground: {self.plant.ground.description}'
+        )
+        if self.lockstep:
+            self._wait_since = time.monotonic()
+            self._advance_ready()
+        else:
+            self._thread.start()
+
+    # -- publishing -----------------------------------------------------------------------
+    def _publish_sample(self) -> None:
+        meas = self.plant.measure()
+        k = meas.index
+        t_ns = k * self.period_ns
+        if not self.lockstep:
+            t_ns += self._t0_ns
+        vb, vp, vpr = self._variances
+        fb, fp, fc = self._frames
+        self.pub_base.publish(imu(t_ns, fb, meas.base_accel, vb))
+        self.pub_payload.publish(imu(t_ns, fp, meas.payload_accel, vp))
+        self.pub_pressure.publish(fluid_pressure(t_ns, fc, self.p0 + meas.chamber_pressure, vpr))
+        self._publish_wall[k] = time.perf_counter_ns()
+        if self.pub_clock is not None and k % self.values['clock_period'] == 0:
+            self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
+        self.published += 1
+        if self.n_total is not None and self.published >= self.n_total:
+            self._finish()
+
+    def _finish(self) -> None:
+        if not self.done:
+            wall = time.monotonic() - self._t_run
+            self.get_logger().info(
+                f'finished: {self.published} samples in {wall:.2f} s wall '
+                f'({self.plant.time / wall:.2f}x real time), {self.commands_received} commands, '
+                f'{self.missing_commands} missing, {self.late_commands} late, '
+                f'latency {self.latency_stats()}'
+            )
+        self.done = True
+
+    # -- lockstep -------------------------------------------------------------------------
+    def _on_command(self, msg: Float64) -> None:
+        now = time.perf_counter_ns()
+        value = msg.data
+        with self._lock:
+            n = self.commands_received  # the n-th command answers sample n
+            self.commands_received += 1
+            sent = self._publish_wall.pop(n, None)
+            if sent is not None:
+                self.latencies_ns.append(now - sent)
+            if n % 1000 == 0:  # forget samples whose command never came
+                for old in [i for i in self._publish_wall if i < n]:
+                    del self._publish_wall[old]
+            if not math.isfinite(value):
+                self.non_finite_commands += 1
+                value = self._applied  # never hand NaN to the valve
+            if self.lockstep:
+                self._commands[n] = value
+            else:
+                if n < self.published - 1:
+                    self.late_commands += 1
+                self._applied = value
+        if self.lockstep and self._started:
+            self._wait_since = time.monotonic()
+            self._advance_ready()
+
+    def _needed(self, j: int) -> int:
+        """Index of the command that acts over the interval ending at sample j."""
+        return j - 1 - self.latency
+
+    def _advance_ready(self) -> None:
+        while not self.done:
+            j = self.plant.index + 1 if self.published else 0
+            if self.published:
+                need = self._needed(j)
+                if need >= 0:
+                    if need not in self._commands:
+                        return
+                    self._applied = self._commands.pop(need)
+                else:
+                    self._applied = self.idle
+                self.plant.advance(self._applied)
+            self._publish_sample()
+
+    def _lockstep_watchdog(self) -> None:
+        if not self._started or self.done:
+            return
+        if time.monotonic() - self._wait_since < self.values['command_timeout']:
+            return
+        need = self._needed(self.plant.index + 1)
+        if need >= 0 and need not in self._commands:
+            self.missing_commands += 1
+            self._commands[need] = self._applied  # hold the last command
+            self.commands_received += 1
+            self.get_logger().warning(
+                f'no valve command for sample {need} within '
+                f'{self.values["command_timeout"]} s: holding {self._applied:.4f}',
+                throttle_duration_sec=5.0,
+            )
+        self._wait_since = time.monotonic()
+        self._advance_ready()
+
+    # -- realtime -------------------------------------------------------------------------
+    def _realtime_loop(self) -> None:
+        period = self.period_ns
+        self._t0_ns = time.time_ns()
+        start = time.monotonic_ns()
+        k = 0
+        while not self.done:
+            deadline = start + k * period
+            delay = deadline - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay / 1e9)
+            with self._lock:
+                if k > 0:
+                    if self.commands_received < k:
+                        self.missing_commands += 1  # command for sample k-1 not here
+                    self.plant.advance(self._applied)
+                self._publish_sample()
+            k += 1
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def latency_stats(self) -> dict[str, float]:
+        """Loop latency percentiles [ms] over the kept window."""
+        if not self.latencies_ns:
+            return {}
+        data = sorted(self.latencies_ns)
+        pick = lambda q: data[min(len(data) - 1, int(q * len(data)))] / 1e6  # noqa: E731
+        return {'p50_ms': pick(0.5), 'p99_ms': pick(0.99), 'max_ms': data[-1] / 1e6}
+
+    def _publish_diagnostics(self) -> None:
+        level = Diagnostics.OK
+        message = 'running' if self._started else 'waiting for the controller'
+        if self.missing_commands or self.non_finite_commands:
+            level = Diagnostics.WARN
+            message = 'commands missing or non-finite'
+        values = {
+            'clock_mode': self.values['clock_mode'],
+            'samples_published': self.published,
+            'commands_received': self.commands_received,
+            'missing_commands': self.missing_commands,
+            'late_commands': self.late_commands,
+            'non_finite_commands': self.non_finite_commands,
+            'valve_saturations': self.plant.actuator.saturations,
+            'sim_time_s': self.plant.time,
+            **self.latency_stats(),
+        }
+        self.diagnostics.publish([(level, 'plant', message, values)])
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``plant_sim``."""
+    return run([PlantSimNode], args)
+
+
+if __name__ == '__main__':  # pragma: no cover
+    raise SystemExit(main())

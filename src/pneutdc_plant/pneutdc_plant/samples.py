@@ -1,0 +1,226 @@
+"""The node boundary for sampled data: validate, order and pair samples by their time stamp.
+
+ROS-free (plain Python). A node pushes every incoming message here as (channel, stamp,
+values); :class:`StampPairer` returns the samples that are complete, in stamp order, one per
+sample period. It enforces what a 1 kHz control loop needs of its inputs:
+
+* a value that is NaN, infinite, or beyond the sensor's range is **rejected** (counted by
+  channel and reason) and never reaches the controller;
+* a stamp that is not after the last sample delivered (duplicate, late, backwards) is
+  rejected: no sample is ever processed twice;
+* a stamp that skips sample periods (lost samples) is **held over**: the missing periods are
+  delivered with the last good values, flagged, so filters and integrators keep their time
+  base; more than ``max_fill`` missing periods at once is a *jump*, delivered without fill;
+* when one channel of a sample never arrives but a later sample is complete, the incomplete
+  one is delivered with that channel held (``held`` > 0).
+
+Stamps are integers in nanoseconds, the sample time (not the arrival time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+import math
+
+from pneutdc_plant.errors import ParameterError
+
+__all__ = ['PairedSample', 'PairerCounters', 'StampPairer']
+
+
+@dataclass(frozen=True)
+class PairedSample:
+    """One complete sample.
+
+    Attributes
+    ----------
+    stamp : int
+        Sample time [ns].
+    values : dict
+        Channel name -> tuple of floats.
+    held : int
+        Number of channels whose values were held from the previous sample.
+    fill : bool
+        True for a sample period that no message covered (a lost sample, held over).
+    """
+
+    stamp: int
+    values: dict[str, tuple[float, ...]]
+    held: int = 0
+    fill: bool = False
+
+
+@dataclass
+class PairerCounters:
+    """Counts of what the pairer accepted and rejected."""
+
+    accepted: dict[str, int] = field(default_factory=dict)
+    non_finite: dict[str, int] = field(default_factory=dict)
+    out_of_range: dict[str, int] = field(default_factory=dict)
+    stale_stamp: dict[str, int] = field(default_factory=dict)
+    misaligned: int = 0
+    delivered: int = 0
+    held_channels: int = 0
+    filled: int = 0
+    jumps: int = 0
+
+    def rejected(self) -> int:
+        """Total rejected messages."""
+        return (
+            sum(self.non_finite.values())
+            + sum(self.out_of_range.values())
+            + sum(self.stale_stamp.values())
+        )
+
+    def as_dict(self) -> dict[str, object]:
+        """Flat dict for diagnostics."""
+        return {
+            'delivered': self.delivered,
+            'rejected': self.rejected(),
+            'non_finite': dict(self.non_finite),
+            'out_of_range': dict(self.out_of_range),
+            'stale_stamp': dict(self.stale_stamp),
+            'misaligned_stamps': self.misaligned,
+            'held_channels': self.held_channels,
+            'filled_samples': self.filled,
+            'jumps': self.jumps,
+        }
+
+
+class StampPairer:
+    """Pair the channels of each sample by stamp; validate, hold over, reject.
+
+    Parameters
+    ----------
+    channels : sequence of str
+        Channel names; a sample is complete when every channel has a value for its stamp.
+    period_ns : int
+        Sample period [ns].
+    limits : mapping, optional
+        Channel -> largest accepted magnitude of any of its values (sensor range).
+    max_fill : int
+        Largest number of lost sample periods filled with held values at once.
+    max_pending : int
+        Incomplete samples kept waiting for their other channels.
+
+    Examples
+    --------
+    >>> p = StampPairer(('accel', 'pressure'), 1_000_000)
+    >>> p.push('accel', 0, (0.1,))
+    []
+    >>> [s.stamp for s in p.push('pressure', 0, (5.0,))]
+    [0]
+    >>> p.push('accel', 1_000_000, (float('nan'),)), p.counters.non_finite
+    ([], {'accel': 1})
+    """
+
+    def __init__(
+        self,
+        channels: Sequence[str],
+        period_ns: int,
+        limits: Mapping[str, float] | None = None,
+        max_fill: int = 20,
+        max_pending: int = 50,
+    ) -> None:
+        if not channels:
+            raise ParameterError('a StampPairer needs at least one channel')
+        if int(period_ns) <= 0:
+            raise ParameterError(f'sample period must be > 0 ns, got {period_ns}')
+        self.channels = tuple(channels)
+        self.period = int(period_ns)
+        self.limits = dict(limits or {})
+        self.max_fill = int(max_fill)
+        self.max_pending = int(max_pending)
+        self.counters = PairerCounters()
+        self._pending: dict[int, dict[str, tuple[float, ...]]] = {}
+        self._last_stamp: int | None = None
+        self._last_values: dict[str, tuple[float, ...]] = {}
+
+    @property
+    def last_stamp(self) -> int | None:
+        """Stamp of the last sample delivered [ns]."""
+        return self._last_stamp
+
+    def reset(self) -> None:
+        """Forget the sample history (the next stamp is accepted as a fresh start)."""
+        self._pending.clear()
+        self._last_stamp = None
+        self._last_values.clear()
+
+    def _reject(self, table: dict[str, int], channel: str) -> list[PairedSample]:
+        table[channel] = table.get(channel, 0) + 1
+        return []
+
+    def push(self, channel: str, stamp: int, values: tuple[float, ...]) -> list[PairedSample]:
+        """Add one message; return the samples that became complete (oldest first)."""
+        if channel not in self.channels:
+            raise ParameterError(f'unknown channel {channel!r}; channels: {self.channels}')
+        c = self.counters
+        limit = self.limits.get(channel)
+        for v in values:
+            if not math.isfinite(v):
+                return self._reject(c.non_finite, channel)
+            if limit is not None and abs(v) > limit:
+                return self._reject(c.out_of_range, channel)
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            return self._reject(c.stale_stamp, channel)
+        slot = self._pending.setdefault(stamp, {})
+        if channel in slot:
+            return self._reject(c.stale_stamp, channel)
+        slot[channel] = tuple(values)
+        c.accepted[channel] = c.accepted.get(channel, 0) + 1
+        return self._drain()
+
+    def _drain(self) -> list[PairedSample]:
+        out: list[PairedSample] = []
+        while self._pending:
+            stamps = sorted(self._pending)
+            oldest = stamps[0]
+            slot = self._pending[oldest]
+            complete = len(slot) == len(self.channels)
+            later_complete = any(len(self._pending[s]) == len(self.channels) for s in stamps[1:])
+            overflow = len(self._pending) > self.max_pending
+            if not (complete or later_complete or overflow):
+                break
+            del self._pending[oldest]
+            held = 0
+            if not complete:
+                missing = [ch for ch in self.channels if ch not in slot]
+                if any(ch not in self._last_values for ch in missing):
+                    continue  # nothing to hold yet: drop the incomplete first sample
+                held = len(missing)
+                slot = {**{ch: self._last_values[ch] for ch in missing}, **slot}
+            out.extend(self._deliver(oldest, slot, held))
+        return out
+
+    def _deliver(
+        self, stamp: int, slot: dict[str, tuple[float, ...]], held: int
+    ) -> list[PairedSample]:
+        c = self.counters
+        out: list[PairedSample] = []
+        if self._last_stamp is not None:
+            steps, rest = divmod(stamp - self._last_stamp, self.period)
+            if rest:
+                c.misaligned += 1
+                steps += 1 if 2 * rest >= self.period else 0
+            missing = steps - 1
+            if 0 < missing <= self.max_fill:
+                for i in range(1, missing + 1):
+                    out.append(
+                        PairedSample(
+                            self._last_stamp + i * self.period,
+                            dict(self._last_values),
+                            len(self.channels),
+                            True,
+                        )
+                    )
+                c.filled += missing
+            elif missing > self.max_fill:
+                c.jumps += 1
+        ordered = {ch: slot[ch] for ch in self.channels}
+        out.append(PairedSample(stamp, ordered, held, False))
+        c.delivered += len(out)
+        c.held_channels += held
+        self._last_stamp = stamp
+        self._last_values = ordered
+        return out
