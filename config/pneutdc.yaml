@@ -17,10 +17,14 @@ plant_sim:
     command_latency: 1
     # stop after this much simulated time (0: run until shut down) [s] (range 0 .. 1e+07)
     duration: 0.0
-    # lockstep: wait this long for the controller to appear before the first sample [s] (range 0 .. 600)
+    # wait up to this long for the controller (and the recorder, if waited for) before the first sample; then start anyway with the valve at bias [s] (range 0 .. 600)
     start_delay: 20.0
+    # lockstep: start only once the recorder reports every recorded topic has a publisher (pneutdc-launch sets this when it records)
+    wait_for_recorder: false
     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
     command_timeout: 1.0
+    # write run statistics (samples, commands, missing/late, latency percentiles) as JSON to this file when the run ends
+    stats_file: ''
     # publish /clock every this many samples (lockstep) [samples] (range 1 .. 1000)
     clock_period: 1
     # m, payload on the mount (Table 1) [kg] (range 0.001 .. 100000)
@@ -160,3 +164,18 @@ actuator_compensator:
     feedback: true
     # largest accepted |dynamic chamber pressure| or |desired pressure| at the node boundary; beyond it a sample is rejected [Pa] (range 0.001 .. 1e+07)
     pressure_range: 116000.0
+
+recorder:
+  ros__parameters:
+    # bag directory to create (must not exist); '' = runs/bag-<time>
+    path: ''
+    # rosbag2 storage plugin (mcap | sqlite3)
+    storage: mcap
+    # comma-separated topics to record; an entry "name:pkg/msg/Type" adds a topic of another type
+    topics: base/accel,payload/accel,chamber/pressure,payload/state_estimate,tdc/pressure_demand,valve/command,tdc/active,/diagnostics
+    # seconds between flushes to disk: a crash loses at most this much [s] (range 0.01 .. 60)
+    flush_period: 1.0
+    # refuse to start with less free disk space than this [B] (range 0 .. 1e+15)
+    min_free_bytes: 50000000.0
+    # subscription queue of the recorder (reliable): room to absorb a slow disk [messages] (range 1 .. 1e+06)
+    queue_depth: 2000

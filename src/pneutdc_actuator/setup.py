@@ -8,6 +8,13 @@ from setuptools import find_packages, setup
 package_name = 'pneutdc_actuator'
 # The parameter files live once, in the repository's top-level config/ directory.
 config_dir = os.path.join('..', '..', 'config')
+config_files = sorted(glob(os.path.join(config_dir, '*.yaml')))
+if not config_files:
+    # Without this check a copy of src/ alone builds without share/<pkg>/config, silently.
+    raise SystemExit(
+        f'{package_name}: no parameter files in {os.path.abspath(config_dir)}: build from a '
+        'checkout of the whole pneutdc repository (config/ sits beside src/)'
+    )
 
 setup(
     name=package_name,
@@ -16,7 +23,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', sorted(glob(os.path.join(config_dir, '*.yaml')))),
+        ('share/' + package_name + '/config', config_files),
     ],
     python_requires='>=3.10',
     install_requires=['numpy', 'scipy', 'pyyaml', 'pneutdc_plant', 'pneutdc_controller'],

@@ -10,6 +10,7 @@
   <exec_depend>pneutdc_plant</exec_depend>
   <exec_depend>pneutdc_controller</exec_depend>
   <exec_depend>pneutdc_actuator</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -22,6 +23,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
   <!-- rosbags (pip: rosbags>=0.11,<0.12) has no rosdep key; install it with pip. -->
   <test_depend>python3-pytest</test_depend>
 

@@ -8,6 +8,13 @@ from setuptools import find_packages, setup
 package_name = 'pneutdc_analysis'
 # The parameter files live once, in the repository's top-level config/ directory.
 config_dir = os.path.join('..', '..', 'config')
+config_files = sorted(glob(os.path.join(config_dir, '*.yaml')))
+if not config_files:
+    # Without this check a copy of src/ alone builds without share/<pkg>/config, silently.
+    raise SystemExit(
+        f'{package_name}: no parameter files in {os.path.abspath(config_dir)}: build from a '
+        'checkout of the whole pneutdc repository (config/ sits beside src/)'
+    )
 
 setup(
     name=package_name,
@@ -16,7 +23,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', sorted(glob(os.path.join(config_dir, '*.yaml')))),
+        ('share/' + package_name + '/config', config_files),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
@@ -29,6 +36,7 @@ setup(
         'pneutdc_actuator',
         'matplotlib',
         'rosbags>=0.11,<0.12',
+        'ruamel.yaml',
         'tqdm',
     ],
     zip_safe=True,
@@ -42,6 +50,11 @@ setup(
     entry_points={
         'console_scripts': [
             'pneutdc-sim = pneutdc_analysis.sim_cli:main',
+            'pneutdc-launch = pneutdc_analysis.launcher:main',
+            'pneutdc-demo = pneutdc_analysis.demo:main',
+            'pneutdc-transmissibility = pneutdc_analysis.transmissibility:cli',
+            'recorder = pneutdc_analysis.recorder_node:main',
+            'transmissibility = pneutdc_analysis.transmissibility:main',
         ],
     },
 )

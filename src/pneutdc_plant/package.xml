@@ -3,11 +3,12 @@
 <package format="3">
   <name>pneutdc_plant</name>
   <version>0.1.0</version>
-  <description>Plant model of a single-chamber pneumatic vibration isolator (Shin & Kim 2009), its sensors, ground-motion generators, and the ROS 2 plant simulator and rig sensor bridge.</description>
+  <description>Plant model of a single-chamber pneumatic vibration isolator (Shin &amp; Kim 2009), its sensors, ground-motion generators, and the ROS 2 plant simulator and rig sensor bridge.</description>
   <maintainer email="maintainers@pneutdc.invalid">pneutdc developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

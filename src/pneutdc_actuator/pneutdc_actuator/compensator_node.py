@@ -17,16 +17,10 @@ from std_msgs.msg import Float64
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
 from pneutdc_actuator.config import COMPENSATOR_PARAMETERS, compensator_config
+from pneutdc_plant.cdr import FloatCodec, decode_fluid_pressure, decode_named
 from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.rosnode import (
-    CONTROL_QOS,
-    Diagnostics,
-    LiveParameters,
-    declare,
-    ns_from_stamp,
-    read_named,
-    run,
-)
+from pneutdc_plant.errors import RecordError
+from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, LiveParameters, declare, run
 from pneutdc_plant.samples import StampPairer
 
 __all__ = ['CompensatorNode', 'main']
@@ -50,8 +44,12 @@ class CompensatorNode(Node):
             ('demand', 'pressure'), period_ns, limits={'demand': limit, 'pressure': limit}
         )
         self.pub = self.create_publisher(Float64, 'valve/command', CONTROL_QOS)
-        self.create_subscription(JointState, 'tdc/pressure_demand', self._on_demand, CONTROL_QOS)
-        self.create_subscription(FluidPressure, 'chamber/pressure', self._on_pressure, CONTROL_QOS)
+        self.create_subscription(
+            JointState, 'tdc/pressure_demand', self._on_demand, CONTROL_QOS, raw=True
+        )
+        self.create_subscription(
+            FluidPressure, 'chamber/pressure', self._on_pressure, CONTROL_QOS, raw=True
+        )
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
         self.bad_messages = 0
@@ -59,25 +57,29 @@ class CompensatorNode(Node):
     def _build(self, values: dict[str, Any]) -> CompensatorConfig:
         return compensator_config(values)
 
-    def _on_demand(self, msg: JointState) -> None:
-        values = read_named(msg, DEMAND_NAMES)
-        if values is None:
+    def _on_demand(self, raw: bytes) -> None:
+        try:
+            decoded = decode_named(raw, DEMAND_NAMES)
+        except RecordError:
+            decoded = None
+        if decoded is None:
             self.bad_messages += 1
             return
-        self._emit(self.pairer.push('demand', ns_from_stamp(msg.header.stamp), values))
+        self._emit(self.pairer.push('demand', *decoded))
 
-    def _on_pressure(self, msg: FluidPressure) -> None:
-        self._emit(
-            self.pairer.push(
-                'pressure', ns_from_stamp(msg.header.stamp), (msg.fluid_pressure - self.p0,)
-            )
-        )
+    def _on_pressure(self, raw: bytes) -> None:
+        try:
+            stamp, absolute = decode_fluid_pressure(raw)
+        except RecordError:
+            self.bad_messages += 1
+            return
+        self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
 
     def _emit(self, samples: list) -> None:
         for s in samples:
             desired, blend = s.values['demand']
             volts = self.core.command(desired, s.values['pressure'][0], blend > 0.0)
-            self.pub.publish(Float64(data=volts))
+            self.pub.publish(FloatCodec.encode(volts))
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters

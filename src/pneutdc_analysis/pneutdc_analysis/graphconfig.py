@@ -14,6 +14,7 @@ import sys
 from typing import Any
 
 from pneutdc_actuator.config import COMPENSATOR_PARAMETERS
+from pneutdc_analysis.recording import RECORDER_PARAMETERS
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
 from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS
 from pneutdc_plant.errors import ConfigurationError
@@ -37,6 +38,7 @@ NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'state_estimator': ESTIMATOR_PARAMETERS,
     'tdc_controller': TDC_PARAMETERS,
     'actuator_compensator': COMPENSATOR_PARAMETERS,
+    'recorder': RECORDER_PARAMETERS,
 }
 
 GraphValues = dict[str, dict[str, Any]]

@@ -31,7 +31,16 @@ import yaml
 from pneutdc_analysis.graphconfig import default_config_path
 from pneutdc_plant.errors import ConfigurationError, PneutdcError
 
-__all__ = ['GraphProcess', 'LaunchSpec', 'NODES', 'launch', 'main', 'node_command']
+__all__ = [
+    'NODES',
+    'GraphProcess',
+    'LaunchSpec',
+    'launch',
+    'main',
+    'node_command',
+    'pick_domain_id',
+    'release_domain_id',
+]
 
 #: Node name -> Python module of its console script (package order as in the README).
 NODES: dict[str, str] = {
@@ -51,6 +60,9 @@ START_ORDER = (
     'sensor_bridge',
     'plant_sim',
 )
+#: Niceness of the recorder: it uses the CPU the control loop leaves idle and catches up
+#: from its queue (reliable QoS, publishers keep 1000 samples).
+RECORDER_NICE = 10
 #: Stop order after the plant is done (the recorder last so it writes everything).
 STOP_ORDER = (
     'plant_sim',
@@ -118,7 +130,9 @@ def ros_args(spec: LaunchSpec, nodes: Sequence[str]) -> list[str]:
 def node_command(spec: LaunchSpec, node: str) -> list[str]:
     """Command line that starts ``node`` as its own process."""
     cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, [node])]
-    if spec.rt_priority and node != 'recorder':
+    if node == 'recorder':
+        cmd = ['nice', '-n', str(RECORDER_NICE), *cmd]  # logging must not delay the loop
+    elif spec.rt_priority:
         cmd = ['chrt', '-f', str(spec.rt_priority), *cmd]
     return cmd
 
@@ -202,20 +216,62 @@ class GraphProcess:
         return path.read_text() if path.exists() else ''
 
 
-def pick_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 100..199 unlikely to collide with another run."""
-    return 100 + (os.getpid() + random.randrange(100)) % 100
+_DOMAIN_LOCKS: dict[int, int] = {}
+
+
+def pick_domain_id(first: int = 101, last: int = 200) -> int:
+    """A ROS_DOMAIN_ID in [first, last) that no other pneutdc process on this machine holds.
+
+    Each id is claimed with an exclusive ``flock`` on ``<tmp>/pneutdc-domain-<id>.lock``, held
+    until this process exits or :func:`release_domain_id`; parallel test runs and demos
+    therefore never share a domain (with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+    graphs in different domains never see each other).
+
+    Raises
+    ------
+    ConfigurationError
+        When every id in the range is taken.
+    """
+    import fcntl
+    import tempfile
+
+    n = last - first
+    start = (os.getpid() + random.randrange(n)) % n
+    for i in range(n):
+        domain = first + (start + i) % n
+        if domain in _DOMAIN_LOCKS:
+            continue
+        path = os.path.join(tempfile.gettempdir(), f'pneutdc-domain-{domain}.lock')
+        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _DOMAIN_LOCKS[domain] = fd
+        return domain
+    raise ConfigurationError(f'every ROS_DOMAIN_ID in {first}..{last - 1} is in use')
+
+
+def release_domain_id(domain: int) -> None:
+    """Give back a domain id claimed by :func:`pick_domain_id`."""
+    fd = _DOMAIN_LOCKS.pop(domain, None)
+    if fd is not None:
+        os.close(fd)
 
 
 def launch(
     spec: LaunchSpec,
     timeout: float | None = None,
     until: str = 'plant_sim',
+    drain: float = 1.5,
 ) -> tuple[int, GraphProcess]:
     """Start the graph, wait for ``until`` to finish (or Ctrl-C / timeout), stop it.
 
-    Returns the exit status (0 when ``until`` finished and every node stopped cleanly) and
-    the finished :class:`GraphProcess`.
+    ``drain`` seconds pass between ``until`` finishing and the other nodes being stopped, so
+    the recorder receives what is still in flight (reliable QoS retransmits only while the
+    publisher lives). Returns the exit status (0 when ``until`` finished and every node
+    stopped cleanly) and the finished :class:`GraphProcess`.
     """
     graph = GraphProcess(spec)
     status = 0
@@ -224,6 +280,8 @@ def launch(
         code = graph.wait_for(until, timeout)
         if code != 0:
             status = 1
+        elif 'recorder' in spec.nodes:
+            time.sleep(drain)
     except KeyboardInterrupt:
         status = 130
     finally:
@@ -285,6 +343,7 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     ]
     if args.record:
         nodes.append('recorder')
+        plant.setdefault('wait_for_recorder', True)
         rec = overrides.setdefault('recorder', {})
         rec.setdefault('path', str(args.record))
         rec.setdefault('storage', args.storage)

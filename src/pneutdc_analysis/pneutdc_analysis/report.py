@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pneutdc_analysis import octave, plots, spectral
+from pneutdc_plant.errors import RecordError
 from pneutdc_plant.parameters import IsolatorParameters
 
 __all__ = [
@@ -79,6 +80,20 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def _third_octave(
+    accel: np.ndarray, sample_rate: float, low: float | None = None
+) -> octave.ThirdOctaveSpectrum:
+    """Band velocities from 1 Hz, or from the lowest band a short record can resolve."""
+    candidates = [low] if low is not None else [1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3]
+    for f_low in candidates:
+        try:
+            return octave.third_octave_velocity(accel, sample_rate, low=f_low * 0.999)
+        except RecordError:
+            if f_low == candidates[-1]:
+                raise
+    raise AssertionError('unreachable')  # pragma: no cover
+
+
 def _curve_summary(frf: spectral.FrequencyResponse) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, (lo, hi) in BANDS.items():
@@ -136,9 +151,10 @@ def analyse_transmissibility(
         curves[name] = frf
         summary[name] = _curve_summary(frf)
         if 'floor' not in third:
-            floor = octave.third_octave_velocity(rec.base_accel, rec.sample_rate)
-            third['floor'] = floor
-        third[f'payload_{name}'] = octave.third_octave_velocity(rec.payload_accel, rec.sample_rate)
+            third['floor'] = _third_octave(rec.base_accel, rec.sample_rate)
+        third[f'payload_{name}'] = _third_octave(
+            rec.payload_accel, rec.sample_rate, third['floor'].centres[0]
+        )
     if not curves:
         raise ValueError('transmissibility_summary needs a passive or an active record')
     first = next(iter(curves.values()))

@@ -14,15 +14,10 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, estimator_config
 from pneutdc_controller.estimator import StateEstimator
+from pneutdc_plant.cdr import NamedVectorCodec, decode_fluid_pressure, decode_imu_z
 from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.rosnode import (
-    CONTROL_QOS,
-    Diagnostics,
-    declare,
-    named_values,
-    ns_from_stamp,
-    run,
-)
+from pneutdc_plant.errors import RecordError
+from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, declare, run
 from pneutdc_plant.samples import StampPairer
 
 __all__ = ['STATE_NAMES', 'StateEstimatorNode', 'main']
@@ -52,36 +47,43 @@ class StateEstimatorNode(Node):
             limits={'accel': v['accel_range'], 'pressure': v['pressure_range']},
         )
         self.pub = self.create_publisher(JointState, 'payload/state_estimate', CONTROL_QOS)
-        self.create_subscription(Imu, 'payload/accel', self._on_accel, CONTROL_QOS)
-        self.create_subscription(FluidPressure, 'chamber/pressure', self._on_pressure, CONTROL_QOS)
+        self.create_subscription(Imu, 'payload/accel', self._on_accel, CONTROL_QOS, raw=True)
+        self.create_subscription(
+            FluidPressure, 'chamber/pressure', self._on_pressure, CONTROL_QOS, raw=True
+        )
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._frame = 'payload'
+        self._codec = NamedVectorCodec('payload', STATE_NAMES)
+        self.bad_messages = 0
 
-    def _on_accel(self, msg: Imu) -> None:
-        self._emit(
-            self.pairer.push(
-                'accel', ns_from_stamp(msg.header.stamp), (msg.linear_acceleration.z,)
-            )
-        )
+    def _on_accel(self, raw: bytes) -> None:
+        try:
+            stamp, accel = decode_imu_z(raw)
+        except RecordError:
+            self.bad_messages += 1
+            return
+        self._emit(self.pairer.push('accel', stamp, (accel,)))
 
-    def _on_pressure(self, msg: FluidPressure) -> None:
-        self._emit(
-            self.pairer.push(
-                'pressure', ns_from_stamp(msg.header.stamp), (msg.fluid_pressure - self.p0,)
-            )
-        )
+    def _on_pressure(self, raw: bytes) -> None:
+        try:
+            stamp, absolute = decode_fluid_pressure(raw)
+        except RecordError:
+            self.bad_messages += 1
+            return
+        self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
 
     def _emit(self, samples: list) -> None:
         for s in samples:
             est = self.core.step(s.values['accel'][0], s.values['pressure'][0])
-            self.pub.publish(named_values(s.stamp, self._frame, STATE_NAMES, est))
+            self.pub.publish(self._codec.encode(s.stamp, est))
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters
-        level = Diagnostics.WARN if c.rejected() or c.filled or c.jumps else Diagnostics.OK
-        message = 'rejected or lost input samples' if level else 'running'
-        self.diagnostics.publish([(level, 'estimator', message, c.as_dict())])
+        bad = c.rejected() or c.filled or c.jumps or self.bad_messages
+        level = Diagnostics.WARN if bad else Diagnostics.OK
+        message = 'rejected or lost input samples' if bad else 'running'
+        values = {'bad_messages': self.bad_messages, **c.as_dict()}
+        self.diagnostics.publish([(level, 'estimator', message, values)])
 
 
 def main(args: list[str] | None = None) -> int:

@@ -21,16 +21,15 @@ from std_srvs.srv import SetBool
 from pneutdc_controller.config import TDC_PARAMETERS, tdc_config
 from pneutdc_controller.state_estimator_node import STATE_NAMES
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
+from pneutdc_plant.cdr import NamedVectorCodec, decode_named
 from pneutdc_plant.config import SHARED_PARAMETERS
+from pneutdc_plant.errors import RecordError
 from pneutdc_plant.rosnode import (
     CONTROL_QOS,
     LATCHED_QOS,
     Diagnostics,
     LiveParameters,
     declare,
-    named_values,
-    ns_from_stamp,
-    read_named,
     run,
 )
 from pneutdc_plant.samples import StampPairer
@@ -59,7 +58,10 @@ class TdcControllerNode(Node):
         self.pairer = StampPairer(('state',), period_ns)
         self.pub = self.create_publisher(JointState, 'tdc/pressure_demand', CONTROL_QOS)
         self.pub_active = self.create_publisher(Bool, 'tdc/active', LATCHED_QOS)
-        self.create_subscription(JointState, 'payload/state_estimate', self._on_state, CONTROL_QOS)
+        self.create_subscription(
+            JointState, 'payload/state_estimate', self._on_state, CONTROL_QOS, raw=True
+        )
+        self._codec = NamedVectorCodec('chamber', DEMAND_NAMES)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -96,15 +98,18 @@ class TdcControllerNode(Node):
             self._active = active
             self.pub_active.publish(Bool(data=active))
 
-    def _on_state(self, msg: JointState) -> None:
-        values = read_named(msg, STATE_NAMES)
-        if values is None:
+    def _on_state(self, raw: bytes) -> None:
+        try:
+            decoded = decode_named(raw, STATE_NAMES)
+        except RecordError:
+            decoded = None
+        if decoded is None:
             self.bad_messages += 1
             return
-        for s in self.pairer.push('state', ns_from_stamp(msg.header.stamp), values):
+        for s in self.pairer.push('state', *decoded):
             x, v, a, p = s.values['state']
             u = self.core.step(x, v, a, p)
-            self.pub.publish(named_values(s.stamp, 'chamber', DEMAND_NAMES, (u, self.core.blend)))
+            self.pub.publish(self._codec.encode(s.stamp, (u, self.core.blend)))
         self._publish_active()
 
     def _publish_diagnostics(self) -> None:

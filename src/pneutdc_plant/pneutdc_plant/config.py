@@ -84,10 +84,18 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'start_delay',
         20.0,
-        'lockstep: wait this long for the controller to appear before the first sample',
+        'wait up to this long for the controller (and the recorder, if waited for) before '
+        'the first sample; then start anyway with the valve at bias',
         's',
         0.0,
         600.0,
+        read_only=True,
+    ),
+    S(
+        'wait_for_recorder',
+        False,
+        'lockstep: start only once the recorder reports every recorded topic has a publisher '
+        '(pneutdc-launch sets this when it records)',
         read_only=True,
     ),
     S(
@@ -98,6 +106,13 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         's',
         0.001,
         60.0,
+    ),
+    S(
+        'stats_file',
+        '',
+        'write run statistics (samples, commands, missing/late, latency percentiles) as JSON '
+        'to this file when the run ends',
+        read_only=True,
     ),
     S(
         'clock_period',

@@ -24,7 +24,6 @@ Clock modes:
 
 from __future__ import annotations
 
-from collections import deque
 import math
 import threading
 import time
@@ -32,23 +31,22 @@ import time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu
-from std_msgs.msg import Float64
+from std_msgs.msg import Bool, Float64
 
+from pneutdc_plant.cdr import ImuCodec, PressureCodec, decode_float64
 from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS, build_plant
-from pneutdc_plant.errors import ParameterError
+from pneutdc_plant.errors import ParameterError, RecordError
 from pneutdc_plant.rosnode import (
     CONTROL_QOS,
+    LATCHED_QOS,
     Diagnostics,
     declare,
-    fluid_pressure,
-    imu,
     run,
     stamp_from_ns,
 )
+from pneutdc_plant.timing import LatencyHistogram
 
 __all__ = ['PlantSimNode', 'main']
-
-_LATENCY_WINDOW = 200_000  # samples of latency kept for the statistics
 
 
 class PlantSimNode(Node):
@@ -77,12 +75,20 @@ class PlantSimNode(Node):
             v['pressure_noise'] ** 2,
         )
         self._frames = (v['base_frame_id'], v['payload_frame_id'], v['chamber_frame_id'])
+        vb, vp, vpr = self._variances
+        fb, fp, fc = self._frames
+        self._codecs = (ImuCodec(fb, vb), ImuCodec(fp, vp), PressureCodec(fc, vpr))
         self.pub_base = self.create_publisher(Imu, 'base/accel', CONTROL_QOS)
         self.pub_payload = self.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
         self.pub_pressure = self.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.lockstep else None
-        sub = self.create_subscription(Float64, 'valve/command', self._on_command, CONTROL_QOS)
+        sub = self.create_subscription(
+            Float64, 'valve/command', self._on_command, CONTROL_QOS, raw=True
+        )
         self._command_topic = sub.topic_name
+        self._recorder_ready = False
+        if v['wait_for_recorder']:
+            self.create_subscription(Bool, 'recorder/ready', self._on_recorder_ready, LATCHED_QOS)
         self.diagnostics = Diagnostics(self)
         self.done = False
         self.published = 0
@@ -94,7 +100,8 @@ class PlantSimNode(Node):
         self._lock = threading.Lock()
         self._publish_wall: dict[int, int] = {}
         self._t0_ns = 0
-        self.latencies_ns: deque[int] = deque(maxlen=_LATENCY_WINDOW)
+        self.latency = LatencyHistogram()
+        self.tick_lateness = LatencyHistogram()
         self._commands: dict[int, float] = {}
         self._started = False
         self._wait_since = time.monotonic()
@@ -107,9 +114,15 @@ class PlantSimNode(Node):
         self.create_timer(0.05, self._try_start)
 
     # -- start-up -------------------------------------------------------------------------
+    def _on_recorder_ready(self, msg: Bool) -> None:
+        self._recorder_ready = bool(msg.data)
+
     def _graph_ready(self) -> bool:
         # The estimator reads payload/accel; the compensator publishes valve/command (and
-        # reads chamber/pressure, as the estimator does).
+        # reads chamber/pressure, as the estimator does); the recorder, when waited for,
+        # says when every recorded topic has a publisher.
+        if self.values['wait_for_recorder'] and not self._recorder_ready:
+            return False
         return (
             self.count_subscribers(self.pub_payload.topic_name) > 0
             and self.count_subscribers(self.pub_pressure.topic_name) > 1
@@ -147,11 +160,11 @@ class PlantSimNode(Node):
         t_ns = k * self.period_ns
         if not self.lockstep:
             t_ns += self._t0_ns
-        vb, vp, vpr = self._variances
-        fb, fp, fc = self._frames
-        self.pub_base.publish(imu(t_ns, fb, meas.base_accel, vb))
-        self.pub_payload.publish(imu(t_ns, fp, meas.payload_accel, vp))
-        self.pub_pressure.publish(fluid_pressure(t_ns, fc, self.p0 + meas.chamber_pressure, vpr))
+        base, payload, pressure = self._codecs
+        # payload and pressure first: the estimator waits for both; the base only for the bag
+        self.pub_payload.publish(payload.encode(t_ns, meas.payload_accel))
+        self.pub_pressure.publish(pressure.encode(t_ns, self.p0 + meas.chamber_pressure))
+        self.pub_base.publish(base.encode(t_ns, meas.base_accel))
         self._publish_wall[k] = time.perf_counter_ns()
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
@@ -159,7 +172,31 @@ class PlantSimNode(Node):
         if self.n_total is not None and self.published >= self.n_total:
             self._finish()
 
+    def stats(self) -> dict[str, object]:
+        """Run statistics (also written to ``stats_file`` at the end)."""
+        wall = time.monotonic() - self._t_run if self._started else 0.0
+        out: dict[str, object] = {
+            'clock_mode': self.values['clock_mode'],
+            'samples_published': self.published,
+            'commands_received': self.commands_received,
+            'missing_commands': self.missing_commands,
+            'late_commands': self.late_commands,
+            'non_finite_commands': self.non_finite_commands,
+            'wall_time_s': wall,
+            'sim_time_s': self.plant.time,
+            'real_time_factor': self.plant.time / wall if wall > 0 else None,
+            'latency_ms': self.latency_stats(),
+        }
+        if self.tick_lateness.count:
+            out['tick_lateness_ms'] = self.tick_lateness.summary_ms()
+        return out
+
     def _finish(self) -> None:
+        if not self.done and self.values['stats_file']:
+            import json
+
+            with open(self.values['stats_file'], 'w') as f:
+                json.dump(self.stats(), f, indent=1)
         if not self.done:
             wall = time.monotonic() - self._t_run
             self.get_logger().info(
@@ -171,15 +208,18 @@ class PlantSimNode(Node):
         self.done = True
 
     # -- lockstep -------------------------------------------------------------------------
-    def _on_command(self, msg: Float64) -> None:
+    def _on_command(self, raw: bytes) -> None:
         now = time.perf_counter_ns()
-        value = msg.data
+        try:
+            value = decode_float64(raw)
+        except RecordError:
+            value = math.nan
         with self._lock:
             n = self.commands_received  # the n-th command answers sample n
             self.commands_received += 1
             sent = self._publish_wall.pop(n, None)
             if sent is not None:
-                self.latencies_ns.append(now - sent)
+                self.latency.add(now - sent)
             if n % 1000 == 0:  # forget samples whose command never came
                 for old in [i for i in self._publish_wall if i < n]:
                     del self._publish_wall[old]
@@ -243,6 +283,7 @@ class PlantSimNode(Node):
             delay = deadline - time.monotonic_ns()
             if delay > 0:
                 time.sleep(delay / 1e9)
+            self.tick_lateness.add(time.monotonic_ns() - deadline)
             with self._lock:
                 if k > 0:
                     if self.commands_received < k:
@@ -251,14 +292,23 @@ class PlantSimNode(Node):
                 self._publish_sample()
             k += 1
 
+    def close(self) -> None:
+        """Before the process exits: let every subscriber acknowledge the last samples.
+
+        Only after a normal end (``duration`` reached); after Ctrl-C/SIGTERM rclpy has
+        already shut the context down.
+        """
+        from rclpy.duration import Duration
+
+        if not self.context.ok():
+            return
+        for pub in (self.pub_base, self.pub_payload, self.pub_pressure):
+            pub.wait_for_all_acked(Duration(seconds=1.0))
+
     # -- diagnostics ----------------------------------------------------------------------
     def latency_stats(self) -> dict[str, float]:
-        """Loop latency percentiles [ms] over the kept window."""
-        if not self.latencies_ns:
-            return {}
-        data = sorted(self.latencies_ns)
-        pick = lambda q: data[min(len(data) - 1, int(q * len(data)))] / 1e6  # noqa: E731
-        return {'p50_ms': pick(0.5), 'p99_ms': pick(0.99), 'max_ms': data[-1] / 1e6}
+        """Loop latency percentiles [ms], sample published to its command received."""
+        return self.latency.summary_ms()
 
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK

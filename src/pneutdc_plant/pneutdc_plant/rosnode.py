@@ -19,8 +19,10 @@ parameters, validates live changes, stamps samples and shuts down the same way:
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
+import gc
 import os
 import sys
+import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -59,11 +61,12 @@ __all__ = [
 ]
 
 #: QoS of the 1 kHz control-loop topics: reliable (a lock-step run must not lose a sample),
-#: keep last 50 (room for the samples in flight), volatile.
+#: keep last 1000 (one second: a subscriber such as the recorder may lag that much without
+#: loss), volatile.
 CONTROL_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=50,
+    depth=1000,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: QoS of state topics (e.g. tdc/active): the last value reaches late subscribers.
@@ -289,14 +292,23 @@ def make_executor(kind: str | None = None) -> Any:
     raise ParameterError(f'executor must be events or single, got {kind!r}')
 
 
-def spin(executor: Any, nodes: Sequence[Node] = ()) -> None:
+def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
     """Spin until shutdown, or until a node sets its ``done`` attribute.
 
     ``EventsExecutor.spin()`` of the rclpy 7.1.6 wheels dispatches one callback and then
     blocks (measured here), so both executors are driven by ``spin_once`` on the same,
-    persistent executor (which is what ``spin`` does internally).
+    persistent executor (which is what ``spin`` does internally). When several nodes share
+    the executor, it keeps spinning ``drain`` seconds after the first is done so the others
+    (the recorder) handle the last messages.
     """
-    while rclpy.ok() and not any(getattr(n, 'done', False) for n in nodes):
+    deadline = None
+    while rclpy.ok():
+        if deadline is None and any(getattr(n, 'done', False) for n in nodes):
+            if len(nodes) == 1:
+                return
+            deadline = time.monotonic() + drain
+        if deadline is not None and time.monotonic() > deadline:
+            return
         executor.spin_once(timeout_sec=0.1)
 
 
@@ -323,6 +335,11 @@ def run(
         ex = make_executor(executor)
         for node in nodes:
             ex.add_node(node)
+        # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
+        # lives for the whole run; keep the cyclic garbage collector from scanning it: its
+        # full passes otherwise stall a 1 kHz loop by ~50 ms.
+        gc.collect()
+        gc.freeze()
         try:
             spin(ex, nodes)
         except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,0 +1,176 @@
+"""Node graph at 1 kHz: realtime latency and deadlines, lockstep real-time factor.
+
+1. **Realtime**, 60 s (``--realtime-seconds``), the full graph as separate processes with the
+   recorder: loop latency from the plant publishing sample k to it receiving the valve
+   command for sample k (p50/p99/max), cycles whose command missed the next tick (the 1 ms
+   deadline), messages lost (samples published minus commands received; recorded messages
+   per topic), the plant's tick lateness, and the CPU of every node.
+2. **Lockstep**, 20 simulated seconds, separate processes, with and without the recorder:
+   real-time factor (simulated seconds per wall second).
+3. **Lockstep, single process** (every node on one executor): real-time factor.
+
+Targets (issue "ROS 2 node graph"): realtime p99 < 1 ms, < 0.1 % missed, none lost;
+lockstep >= 2x real time over separate processes. Prints its figures; asserts nothing.
+Usage: ``.venv/bin/python benchmarks/bench_graph.py [--realtime-seconds 60] [--rt-priority 0]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+import time
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, pick_domain_id
+
+GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator']
+CLK = os.sysconf('SC_CLK_TCK')
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK
+
+
+def run_graph(tmp: Path, name: str, plant: dict, record: bool, rt_priority: int = 0) -> dict:
+    nodes = GRAPH + (['recorder'] if record else [])
+    stats = tmp / f'{name}_stats.json'
+    overrides = {
+        'plant_sim': {'stats_file': str(stats), 'wait_for_recorder': record, **plant},
+        'tdc_controller': {'enabled': True},
+    }
+    if record:
+        overrides['recorder'] = {'path': str(tmp / f'{name}_bag')}
+    spec = LaunchSpec(
+        nodes=nodes,
+        params_file=default_config_path(),
+        overrides=overrides,
+        domain_id=pick_domain_id(),
+        log_dir=tmp / f'{name}_logs',
+        rt_priority=rt_priority,
+    )
+    graph = GraphProcess(spec)
+    graph.start()
+    cpu: dict[str, float] = {}
+    started = {n: time.monotonic() for n in graph.procs}
+    try:
+        while graph.procs['plant_sim'].poll() is None:
+            for n, p in graph.procs.items():
+                value = _cpu_seconds(p.pid)
+                if value is not None:
+                    cpu[n] = value
+            if graph.failed():
+                raise RuntimeError(f'{name}: {graph.failed()}')
+            time.sleep(0.5)
+        time.sleep(1.5)  # the recorder drains
+    finally:
+        for n, p in graph.procs.items():
+            value = _cpu_seconds(p.pid)
+            if value is not None:
+                cpu[n] = value
+        graph.stop()
+    result = json.loads(stats.read_text())
+    wall = {n: time.monotonic() - t for n, t in started.items()}
+    result['cpu_percent'] = {n: 100.0 * cpu.get(n, 0.0) / wall[n] for n in nodes}
+    if record:
+        result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
+    return result
+
+
+def single_process(tmp: Path, seconds: float) -> float:
+    domain = pick_domain_id()
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    stats = tmp / 'single_stats.json'
+    cmd = [
+        sys.executable,
+        '-m',
+        'pneutdc_analysis.launcher',
+        '--single-process',
+        '--duration',
+        str(seconds),
+        '--domain-id',
+        str(domain),
+        '--set',
+        f'plant_sim.stats_file={stats}',
+        '--set',
+        'plant_sim.start_delay=2.0',
+    ]
+    subprocess.run(cmd, env=env, check=True, capture_output=True, timeout=600)
+    return json.loads(stats.read_text())['real_time_factor']
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--realtime-seconds', type=float, default=60.0)
+    p.add_argument('--lockstep-seconds', type=float, default=20.0)
+    p.add_argument(
+        '--rt-priority',
+        type=int,
+        default=0,
+        help='SCHED_FIFO priority of the control-loop processes (0: normal)',
+    )
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        rt = run_graph(
+            tmp,
+            'realtime',
+            {'clock_mode': 'realtime', 'duration': args.realtime_seconds},
+            True,
+            args.rt_priority,
+        )
+        n = rt['samples_published']
+        lat = rt['latency_ms']
+        lost = n - rt['commands_received']
+        rec = rt['recorded']
+        print(
+            f'realtime {args.realtime_seconds:g} s at 1 kHz, separate processes + recorder'
+            f'{f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""}:'
+        )
+        print(
+            f'  loop latency (sample published -> command received): p50 {lat["p50_ms"]:.3f} ms, '
+            f'p99 {lat["p99_ms"]:.3f} ms, max {lat["max_ms"]:.3f} ms  (target p99 < 1 ms)'
+        )
+        print(
+            f'  missed 1 ms deadline: {rt["missing_commands"]} of {n} cycles '
+            f'({100.0 * rt["missing_commands"] / n:.3f} %, target < 0.1 %); '
+            f'late commands {rt["late_commands"]}'
+        )
+        recorded = min(rec.get(t, 0) for t in ('/payload/accel', '/valve/command'))
+        print(f'  messages lost: {lost} commands; recorded {recorded} of {n} per loop topic')
+        tl = rt.get('tick_lateness_ms', {})
+        print(
+            f'  plant tick lateness: p50 {tl.get("p50_ms", 0):.3f} ms, '
+            f'p99 {tl.get("p99_ms", 0):.3f} ms, max {tl.get("max_ms", 0):.3f} ms'
+        )
+        print(
+            '  CPU per node: ' + ', '.join(f'{k} {v:.0f} %' for k, v in rt['cpu_percent'].items())
+        )
+        for record in (False, True):
+            ls = run_graph(
+                tmp,
+                f'lockstep_{record}',
+                {'clock_mode': 'lockstep', 'duration': args.lockstep_seconds},
+                record,
+            )
+            label = 'with recorder' if record else 'no recorder'
+            print(
+                f'lockstep, separate processes, {label}: {ls["real_time_factor"]:.2f}x real time '
+                f'(target >= 2x); CPU '
+                + ', '.join(f'{k} {v:.0f} %' for k, v in ls['cpu_percent'].items())
+            )
+        rtf = single_process(tmp, args.lockstep_seconds)
+        print(f'lockstep, single process, one executor: {rtf:.2f}x real time')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,218 @@
+"""``pneutdc-demo`` (``make demo``): the main job, the whole node graph on the simulated plant.
+
+1. runs the graph passive (TDC off) in lock-step, every node its own process, recorded to a
+   rosbag2 bag;
+2. runs it again active (TDC on);
+3. analyses both bags (transmissibility, coherence, 1/3 octave against the vibration
+   criteria) and writes ``runs/<timestamp>/report.json`` and the plots;
+4. prints the band table beside the paper's numbers.
+
+The default record (65 s, the first 10 s left out) gives 0.2 Hz resolution with 21 averages;
+``--quick`` is the short mode for tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from datetime import datetime
+import json
+from pathlib import Path
+import sys
+import threading
+import time
+from typing import Any
+
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_analysis.launcher import LaunchSpec, launch, pick_domain_id
+from pneutdc_analysis.report import write_json
+from pneutdc_analysis.transmissibility import analyse_bags, band_lines
+from pneutdc_plant.errors import PneutdcError
+
+__all__ = ['main', 'run_demo']
+
+GRAPH = ('plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder')
+
+
+class _SimClock:
+    """Follows the plant's simulated time from its /diagnostics (for the progress bar)."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.sim_time = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, args=(domain_id,), daemon=True)
+        self._thread.start()
+
+    def _spin(self, domain_id: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain_id)
+        node = rclpy.create_node('pneutdc_demo_progress', context=ctx)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.name.endswith('plant_sim: plant'):
+                    for kv in st.values:
+                        if kv.key == 'sim_time_s':
+                            self.sim_time = float(kv.value)
+
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        try:
+            while not self._stop.is_set() and ctx.ok():
+                ex.spin_once(timeout_sec=0.2)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def _run_graph(
+    mode: str,
+    out: Path,
+    duration: float,
+    storage: str,
+    progress: bool,
+    executor: str,
+) -> dict[str, Any]:
+    bag = out / f'{mode}_bag'
+    domain = pick_domain_id()
+    spec = LaunchSpec(
+        nodes=GRAPH,
+        params_file=default_config_path(),
+        overrides={
+            'plant_sim': {
+                'clock_mode': 'lockstep',
+                'duration': duration,
+                'wait_for_recorder': True,
+            },
+            'tdc_controller': {'enabled': mode == 'active'},
+            'recorder': {'path': str(bag), 'storage': storage},
+        },
+        domain_id=domain,
+        log_dir=out / 'logs' / mode,
+        executor=executor,
+    )
+    clock = _SimClock(domain) if progress else None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=duration,
+            desc=f'{mode} graph',
+            unit='sim s',
+            leave=True,
+            bar_format='{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]',
+        )
+    t0 = time.monotonic()
+    result: dict[str, Any] = {}
+
+    def watch() -> None:
+        while 'status' not in result:
+            if bar is not None and clock is not None:
+                bar.n = min(duration, clock.sim_time)
+                bar.refresh()
+            time.sleep(0.5)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        status, graph = launch(spec, timeout=duration * 20 + 120)
+    finally:
+        result['status'] = 'done'
+        watcher.join(timeout=2.0)
+        if bar is not None:
+            bar.n = duration
+            bar.refresh()
+            bar.close()
+        if clock is not None:
+            clock.close()
+    wall = time.monotonic() - t0
+    if status != 0:
+        logs = {n: graph.log(n).strip().splitlines()[-8:] for n in spec.nodes}
+        detail = '\n'.join(f'  {n}: {line}' for n, lines in logs.items() for line in lines)
+        raise PneutdcError(f'the {mode} graph run failed (status {status}):\n{detail}')
+    plant_log = graph.log('plant_sim')
+    line = next((x for x in plant_log.splitlines() if 'finished:' in x), '')
+    return {'bag': str(bag), 'domain_id': domain, 'wall_time': wall, 'plant': line.strip()}
+
+
+def run_demo(
+    out: Path,
+    duration: float = 65.0,
+    skip: float = 10.0,
+    resolution: float = 0.2,
+    storage: str = 'mcap',
+    progress: bool = True,
+    executor: str = 'events',
+) -> dict[str, Any]:
+    """Passive run, active run, analysis; returns the report (also written to report.json)."""
+    out.mkdir(parents=True, exist_ok=True)
+    runs = {}
+    for mode in ('passive', 'active'):
+        runs[mode] = _run_graph(mode, out, duration, storage, progress, executor)
+    summary = analyse_bags(
+        runs['passive']['bag'], runs['active']['bag'], out, resolution=resolution, skip=skip
+    )
+    report = {
+        'demo': {
+            'graph': 'lockstep, one process per node (plant_sim, state_estimator, '
+            'tdc_controller, actuator_compensator, recorder)',
+            'duration_per_run_s': duration,
+            'skipped_s': skip,
+            'runs': runs,
+            'config': str(default_config_path()),
+        },
+        **summary,
+    }
+    write_json(out / 'report.json', report)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``pneutdc-demo``."""
+    p = argparse.ArgumentParser(prog='pneutdc-demo', description=__doc__.split('\n\n')[0])
+    p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
+    p.add_argument('--duration', type=float, default=65.0, help='simulated seconds per run')
+    p.add_argument('--skip', type=float, default=10.0, help='start-up seconds left out')
+    p.add_argument('--resolution', type=float, default=0.2, help='[Hz]')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument('--executor', choices=('events', 'single'), default='events')
+    p.add_argument('--quick', action='store_true', help='short runs (20 s, 0.5 Hz) for tests')
+    p.add_argument('--no-progress', action='store_true')
+    args = p.parse_args(argv)
+    if args.quick:
+        args.duration, args.skip, args.resolution = 20.0, 2.0, 0.5
+    out = args.out or Path('runs') / datetime.now().strftime('%Y%m%d-%H%M%S')
+    try:
+        report = run_demo(
+            out,
+            args.duration,
+            args.skip,
+            args.resolution,
+            args.storage,
+            progress=not args.no_progress and sys.stderr.isatty(),
+            executor=args.executor,
+        )
+    except PneutdcError as exc:
+        print(f'pneutdc-demo: error: {exc}', file=sys.stderr)
+        return 1
+    print()
+    print('\n'.join(band_lines(report)))
+    for mode, r in report['demo']['runs'].items():
+        print(f'{mode}: {r["wall_time"]:.1f} s wall; {r["plant"].split("]: ")[-1]}')
+    print(f'\nwrote {out}/report.json and the plots; bags in {out}/passive_bag, {out}/active_bag')
+    print(json.dumps({k: report[k] for k in ('improvement',) if k in report}, indent=1))
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""``recorder``: writes the control-loop topics to a rosbag2 bag (thin shell around BagWriter).
+
+Subscribes to every topic of ``topics`` with ``raw=True`` (the CDR bytes go to the bag
+untouched, as ``ros2 bag record`` does), stores the QoS the publishers offer and the type
+hash of every connection, and flushes every ``flush_period`` so a crash loses at most that
+much. SIGINT and SIGTERM close the bag properly. Bag timestamps are receive times; the
+analysis aligns samples by their header stamps.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+import importlib
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+
+from pneutdc_analysis.bags import BagWriter, QosSpec, TopicSpec
+from pneutdc_analysis.recording import RECORDER_PARAMETERS, parse_topic_list
+from pneutdc_plant.errors import ConfigurationError
+from pneutdc_plant.rosnode import CONTROL_QOS, LATCHED_QOS, Diagnostics, declare, run
+
+__all__ = ['RecorderNode', 'main']
+
+#: Topics whose publishers the recorder does not wait for before it reports ready.
+_OPTIONAL = ('diagnostics', 'active')
+
+
+def _message_class(msgtype: str) -> Any:
+    pkg, _, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    except (ImportError, AttributeError):
+        raise ConfigurationError(f'recorder: message type {msgtype} is not installed') from None
+
+
+class RecorderNode(Node):
+    """Recorder node; see the module docstring."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__('recorder', **kwargs)
+        self.values = declare(self, RECORDER_PARAMETERS)
+        v = self.values
+        try:
+            topics = parse_topic_list(v['topics'])
+        except ValueError as exc:
+            raise ConfigurationError(str(exc)) from None
+        path = Path(v['path'] or f'runs/bag-{datetime.now():%Y%m%d-%H%M%S}')
+        depth = int(v['queue_depth'])
+        self.counts: dict[str, int] = {}
+        qos_of: dict[str, QoSProfile] = {}
+        specs = []
+        for name, msgtype in topics.items():
+            latched = name.endswith('tdc/active')
+            qos_of[name] = QoSProfile(
+                reliability=ReliabilityPolicy.RELIABLE,
+                history=HistoryPolicy.KEEP_LAST,
+                depth=1 if latched else depth,
+                durability=(
+                    DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+                ),
+            )
+            offered = LATCHED_QOS if latched else CONTROL_QOS
+            full = self.resolve_topic_name(name)
+            specs.append(TopicSpec(full, msgtype, QosSpec.from_profile(offered)))
+        # BagWriter checks the path, disk space and types before it creates anything.
+        self.writer = BagWriter(
+            path,
+            specs,
+            storage=v['storage'],
+            flush_period=v['flush_period'],
+            min_free_bytes=v['min_free_bytes'],
+        )
+        for (name, msgtype), spec in zip(topics.items(), specs, strict=True):
+            self.counts[spec.name] = 0
+            self.create_subscription(
+                _message_class(msgtype),
+                name,
+                self._make_callback(spec.name),
+                qos_of[name],
+                raw=True,
+            )
+        self.get_logger().info(f'recording {len(specs)} topics to {path} ({v["storage"]})')
+        self.diagnostics = Diagnostics(self)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.path = path
+        # Latched "ready" once every recorded control-loop topic has a publisher, so that the
+        # plant (wait_for_recorder) starts only when the first sample will be recorded.
+        self._wanted = [s.name for s in specs if s.name.rsplit('/', 1)[-1] not in _OPTIONAL]
+        self._ready_pub = self.create_publisher(Bool, 'recorder/ready', LATCHED_QOS)
+        self._ready = False
+        self._ready_timer = self.create_timer(0.1, self._check_ready)
+
+    def _check_ready(self) -> None:
+        if self._ready:
+            return
+        if all(self.count_publishers(t) > 0 for t in self._wanted):
+            self._ready = True
+            self._ready_timer.cancel()
+            self._ready_pub.publish(Bool(data=True))
+            self.get_logger().info('every recorded topic has a publisher: ready')
+
+    def _make_callback(self, topic: str) -> Any:
+        write = self.writer.write
+        clock = self.get_clock()
+        counts = self.counts
+
+        def callback(raw: bytes) -> None:
+            write(topic, clock.now().nanoseconds, raw)
+            counts[topic] += 1
+
+        return callback
+
+    def _publish_diagnostics(self) -> None:
+        values = {'path': str(self.path), **{f'messages {k}': n for k, n in self.counts.items()}}
+        self.diagnostics.publish([(Diagnostics.OK, 'recorder', 'recording', values)])
+
+    def close(self) -> None:
+        """Close the bag (called on shutdown, also after SIGINT/SIGTERM)."""
+        writer = getattr(self, 'writer', None)
+        if writer is not None and not writer.closed:
+            writer.close()
+            self.get_logger().info(f'closed {self.path}: {sum(self.counts.values())} messages')
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``recorder``."""
+    return run([RecorderNode], args)
+
+
+if __name__ == '__main__':  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,81 @@
+"""Helpers for tests that start real ROS 2 node processes over loopback DDS.
+
+Each test run gets its own ROS_DOMAIN_ID and localhost-only discovery, so runs on the same
+machine (and a lab's live graph) do not see each other. Only 100 domain ids are used, so two
+concurrent runs can still share one: run the nodes in a :func:`unique_namespace` too (every
+pneutdc topic name is relative), and the graphs stay apart even then. Usage::
+
+    env = ros_env(unique_domain_id())
+    ns = unique_namespace('bridge')
+    proc = start_node('pneutdc_plant.sensor_bridge_node', ['--ros-args', '-r', f'__ns:={ns}'],
+                      env, log)
+    try:
+        ...
+    finally:
+        stop(proc)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+
+__all__ = ['ros_env', 'start_node', 'stop', 'unique_domain_id', 'unique_namespace']
+
+
+def unique_domain_id(offset: int = 0) -> int:
+    """ROS_DOMAIN_ID in 100..199 derived from this process id (plus ``offset``)."""
+    return 100 + (os.getpid() + offset) % 100
+
+
+def unique_namespace(prefix: str = 'pneutdc_test') -> str:
+    """Absolute namespace unlikely to be used by any other graph, e.g. ``/bridge_4242_17``."""
+    return f'/{prefix}_{os.getpid()}_{random.randrange(1_000_000)}'
+
+
+def ros_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Environment for node processes: the domain, localhost discovery, unbuffered output."""
+    env = dict(os.environ)
+    env.pop('ROS_LOCALHOST_ONLY', None)  # deprecated in Jazzy; conflicts with the range
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    if extra:
+        env.update(extra)
+    return env
+
+
+def start_node(
+    module: str, args: Sequence[str], env: Mapping[str, str], log_path: str | Path
+) -> subprocess.Popen:
+    """Start ``python -m module args...``; stdout and stderr go to ``log_path``."""
+    log = open(log_path, 'w')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', module, *args],
+        env=dict(env),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    proc.log_file = log  # type: ignore[attr-defined]
+    proc.log_path = Path(log_path)  # type: ignore[attr-defined]
+    return proc
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT the process, wait up to ``timeout`` s, then kill it; return its exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    log = getattr(proc, 'log_file', None)
+    if log is not None:
+        log.close()
+    return proc.returncode

@@ -1,0 +1,253 @@
+"""The node graph over real processes and loopback DDS (issue: ROS 2 node graph, must show 1-2).
+
+Every test starts the real nodes as separate processes (``pneutdc_analysis.launcher``) in a
+DDS domain of its own (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), records a bag with the
+recorder node, and checks the bag and the analysis.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphconfig import default_config_path, graph_values
+from pneutdc_analysis.launcher import LaunchSpec, launch, pick_domain_id
+from pneutdc_analysis.runs import simulate
+from pneutdc_analysis.transmissibility import analyse_bags
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+DURATION = 8.0
+GRAPH = ('plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder')
+
+
+def _spec(tmp: Path, name: str, **plant: object) -> LaunchSpec:
+    return LaunchSpec(
+        nodes=GRAPH,
+        params_file=default_config_path(),
+        overrides={
+            'plant_sim': {
+                'clock_mode': 'lockstep',
+                'duration': DURATION,
+                'wait_for_recorder': True,
+                **plant,
+            },
+            'tdc_controller': {'enabled': True},
+            'recorder': {'path': str(tmp / f'{name}_bag')},
+        },
+        domain_id=pick_domain_id(),
+        log_dir=tmp / f'{name}_logs',
+    )
+
+
+@pytest.fixture(scope='module')
+def offline():
+    """The offline simulator's record of the same configuration and seed."""
+    return simulate(graph_values(), 'all', DURATION, 0.0)
+
+
+@pytest.fixture(scope='module')
+def graph_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('graph')
+    spec = _spec(tmp, 'active')
+    status, graph = launch(spec, timeout=240)
+    assert status == 0, {n: graph.log(n)[-2000:] for n in spec.nodes}
+    return tmp / 'active_bag', graph
+
+
+def test_lockstep_graph_reproduces_the_offline_simulator(graph_run, offline):
+    # Must show 1: same seed and configuration -> payload acceleration equal within 1e-9.
+    bag, _ = graph_run
+    s = bags.read_series(
+        bag, {'/payload/accel': 'imu.z', '/valve/command': 'float64', '/base/accel': 'imu.z'}
+    )
+    n = int(DURATION * 1000)
+    payload = s['/payload/accel'].values
+    assert payload.size == n
+    ref = offline['payload_accel']
+    assert np.max(np.abs(payload - ref)) <= 1e-9 * np.max(np.abs(ref))
+    assert np.array_equal(s['/base/accel'].values, offline['base_accel'])
+    assert np.allclose(s['/valve/command'].values, offline['valve_voltage'], rtol=1e-9, atol=0)
+    stamps = s['/payload/accel'].stamp_ns
+    assert np.all(np.diff(stamps) == 1_000_000) and stamps[0] == 0
+
+
+def test_bag_holds_every_loop_topic_with_qos_and_type_hashes(graph_run):
+    bag, _ = graph_run
+    topics = {t.name: t for t in bags.list_topics(bag)}
+    n = int(DURATION * 1000)
+    for name in (
+        '/base/accel',
+        '/payload/accel',
+        '/chamber/pressure',
+        '/payload/state_estimate',
+        '/tdc/pressure_demand',
+        '/valve/command',
+    ):
+        assert topics[name].count == n, name
+        assert topics[name].type_hash.startswith('RIHS01_'), name
+        assert topics[name].qos[0].reliability == 'reliable'
+    assert topics['/tdc/active'].count >= 1
+    assert topics['/diagnostics'].count >= 4
+    meta = (bag / 'metadata.yaml').read_text()
+    assert meta.count('RIHS01_') >= 8  # a type hash per connection
+
+
+def test_every_node_reports_on_diagnostics(graph_run):
+    bag, _ = graph_run
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    names = set()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                names.add(st.name.split(':')[0])
+    assert {
+        '/plant_sim',
+        '/state_estimator',
+        '/tdc_controller',
+        '/actuator_compensator',
+        '/recorder',
+    } <= names
+
+
+def test_bag_analysis_writes_the_simulator_summary(graph_run, offline, tmp_path):
+    # The bag analysis gives the same numbers as the analysis of the offline record.
+    bag, _ = graph_run
+    from pneutdc_analysis.report import Record, analyse_transmissibility
+
+    summary = analyse_bags(None, bag, tmp_path, resolution=1.0, plots=False)
+    ref = analyse_transmissibility(
+        None, Record(offline['base_accel'], offline['payload_accel'], 1000.0), resolution=1.0
+    ).summary
+    for key in ('rms_1.6-10Hz', 'rms_1.6-100Hz', 'peak_frequency', 'averages'):
+        assert summary['active'][key] == pytest.approx(ref['active'][key], rel=1e-9)
+    assert summary['data_quality']['active']['payload']['gaps'] == 0
+    assert json.loads((tmp_path / 'summary.json').read_text())['source'] == 'rosbag2'
+
+
+def test_transmissibility_cli_errors_are_one_clear_line(graph_run, tmp_path):
+    bag, _ = graph_run
+
+    def cli(*args):
+        return subprocess.run(
+            [sys.executable, '-m', 'pneutdc_analysis.transmissibility', *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+
+    proc = cli('--active', str(bag), '--payload-topic', '/nope', '--out', str(tmp_path / 'a'))
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    assert '/nope' in proc.stderr and '/payload/accel' in proc.stderr  # lists what is there
+    proc = cli(
+        '--active', str(bag), '--payload-topic', '/chamber/pressure', '--out', str(tmp_path / 'b')
+    )
+    assert proc.returncode == 2 and 'FluidPressure' in proc.stderr and 'Imu' in proc.stderr
+    proc = cli('--active', str(bag), '--resolution', '0.05', '--out', str(tmp_path / 'c'))
+    assert proc.returncode == 2 and 'too short' in proc.stderr
+    proc = cli('--active', str(bag), '--out', str(tmp_path / 'd'), '--no-plots')
+    assert proc.returncode == 0, proc.stderr
+    assert 'active' in proc.stdout
+
+
+def test_single_process_graph_gives_the_same_record(tmp_path, offline):
+    # --single-process: every node in one process on one executor; lockstep stays exact.
+    spec = _spec(tmp_path, 'single')
+    env = dict(
+        os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(spec.domain_id)
+    )
+    code = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            'import sys; from pneutdc_analysis.launcher import main; sys.exit(main(sys.argv[1:]))',
+            '--single-process',
+            '--duration',
+            str(DURATION),
+            '--record',
+            str(tmp_path / 'bag1'),
+            '--domain-id',
+            str(spec.domain_id),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert code.returncode == 0, code.stderr[-3000:]
+    s = bags.read_series(tmp_path / 'bag1', {'/payload/accel': 'imu.z'})
+    assert np.array_equal(s['/payload/accel'].values, offline['payload_accel'])
+
+
+def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
+    # Realtime mode, TDC switched on with ~/enable and a gain refused live with its reason.
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import SetBool
+
+    spec = _spec(tmp_path, 'rt', clock_mode='realtime', duration=12.0)
+    spec.overrides['tdc_controller']['enabled'] = False
+    from pneutdc_analysis.launcher import GraphProcess
+
+    graph = GraphProcess(spec)
+    graph.start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=spec.domain_id)
+    node = rclpy.create_node('test_client', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        enable = node.create_client(SetBool, '/tdc_controller/enable')
+        params = node.create_client(SetParameters, '/tdc_controller/set_parameters')
+        t_end = time.monotonic() + 30
+        while not (enable.service_is_ready() and params.service_is_ready()):
+            ex.spin_once(timeout_sec=0.1)
+            assert time.monotonic() < t_end, 'tdc_controller services never appeared'
+
+        def call(client, request):
+            future = client.call_async(request)
+            while not future.done():
+                ex.spin_once(timeout_sec=0.1)
+            return future.result()
+
+        def set_gain(value):
+            p = Parameter(
+                name='gain',
+                value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value),
+            )
+            return call(params, SetParameters.Request(parameters=[p])).results[0]
+
+        bad = set_gain(80000.0)
+        assert not bad.successful and '(0, 69102)' in bad.reason
+        assert set_gain(30000.0).successful
+        time.sleep(3.0)
+        res = call(enable, SetBool.Request(data=True))
+        assert res.success and 'on' in res.message
+        assert graph.wait_for('plant_sim', timeout=60) == 0
+        time.sleep(1.5)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        graph.stop()
+    s = bags.read_series(
+        tmp_path / 'rt_bag', {'/tdc/pressure_demand': 'joint:blend', '/payload/accel': 'imu.z'}
+    )
+    blend = s['/tdc/pressure_demand'].values
+    assert blend[0] == 0.0 and blend[-1] == 1.0  # off, then switched on live
+    stamps = s['/payload/accel'].stamp_ns
+    assert np.all(np.diff(stamps) == 1_000_000)  # realtime stamps are the sample times
+    plant_log = graph.log('plant_sim')
+    assert 'finished: 12000 samples' in plant_log
