@@ -1,6 +1,7 @@
 # ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).
 # Generated from the ParamSpec declarations; every value here is the declared default.
 # Units are SI; ranges are inclusive unless a node documents an open bound.
+# /**/<node> matches the node in any namespace (several isolators on one machine).
 
 '/**':
   ros__parameters:
@@ -9,7 +10,7 @@
     # absolute static chamber pressure P0; FluidPressure messages carry P0 + dynamic pressure [Pa] (range 10000 .. 2e+06)
     static_pressure: 351000.0
 
-plant_sim:
+'/**/plant_sim':
   ros__parameters:
     # lockstep: deterministic, publishes /clock; realtime: 1 kHz wall clock (lockstep | realtime)
     clock_mode: lockstep
@@ -96,7 +97,7 @@ plant_sim:
     # frame_id of the chamber pressure messages
     chamber_frame_id: chamber
 
-state_estimator:
+'/**/state_estimator':
   ros__parameters:
     # 2nd-order Butterworth cut-off on the acceleration (and pressure); 0 disables; below Nyquist [Hz] (range 0 .. 10000)
     lowpass_cutoff: 40.0
@@ -113,7 +114,7 @@ state_estimator:
     # largest accepted |dynamic chamber pressure|; beyond it a sample is rejected (PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa) [Pa] (range 0.001 .. 1e+07)
     pressure_range: 116000.0
 
-tdc_controller:
+'/**/tdc_controller':
   ros__parameters:
     # b, TDC gain (second element of Bc+); stable range (0, 2 m/Ap), warning above m/Ap [Pa s^2/m] (range 0 .. 1e+07)
     gain: 35000.0
@@ -136,7 +137,7 @@ tdc_controller:
     # TDC on at start (otherwise switch on with the ~/enable service)
     enabled: false
 
-actuator_compensator:
+'/**/actuator_compensator':
   ros__parameters:
     # K of the valve model G(s) = K/(s+a), Eq. (14) [Pa/(V s)] (range 1 .. 1e+09)
     model_gain: 27180.0
@@ -165,7 +166,7 @@ actuator_compensator:
     # largest accepted |dynamic chamber pressure| or |desired pressure| at the node boundary; beyond it a sample is rejected [Pa] (range 0.001 .. 1e+07)
     pressure_range: 116000.0
 
-recorder:
+'/**/recorder':
   ros__parameters:
     # bag directory to create (must not exist); '' = runs/bag-<time>
     path: ''
@@ -179,3 +180,64 @@ recorder:
     min_free_bytes: 50000000.0
     # subscription queue of the recorder (reliable): room to absorb a slow disk [messages] (range 1 .. 1e+06)
     queue_depth: 2000
+
+'/**/sensor_bridge':
+  ros__parameters:
+    # DAQ scans in (Float64MultiArray, V)
+    daq_input_topic: daq/analog_in
+    # valve voltage out to the DAQ (Float64, V)
+    daq_output_topic: daq/analog_out
+    # scan index of the payload accelerometer (range 0 .. 1023)
+    payload_accel_channel: 0
+    # scan index of the base accelerometer (range 0 .. 1023)
+    base_accel_channel: 1
+    # scan index of the dynamic chamber pressure sensor (range 0 .. 1023)
+    pressure_channel: 2
+    # scan index of the DAQ sample counter (-1: none; scans are counted instead) (range -1 .. 1023)
+    counter_channel: 3
+    # payload accelerometer: volts per SI unit [V/(m/s^2)] (range 1e-12 .. 1e+12)
+    payload_accel_sensitivity: 1.0197162129779282
+    # payload accelerometer: SI value that reads 0 V (subtracted after scaling back) [m/s^2] (range -1e+09 .. 1e+09)
+    payload_accel_cal_offset: 0.0
+    # payload accelerometer: +1, or -1 for a sensor mounted upside down (range -1 .. 1)
+    payload_accel_sign: 1
+    # payload accelerometer: output range of the sensor electronics, +/- volts; beyond it the scan is rejected [V] (range 1e-06 .. 1000)
+    payload_accel_full_scale: 5.0
+    # payload accelerometer: white noise rms per sample, published as the message variance (noise^2) [m/s^2] (range 0 .. 1e+06)
+    payload_accel_noise: 5.0e-06
+    # base accelerometer: volts per SI unit [V/(m/s^2)] (range 1e-12 .. 1e+12)
+    base_accel_sensitivity: 1.0197162129779282
+    # base accelerometer: SI value that reads 0 V (subtracted after scaling back) [m/s^2] (range -1e+09 .. 1e+09)
+    base_accel_cal_offset: 0.0
+    # base accelerometer: +1, or -1 for a sensor mounted upside down (range -1 .. 1)
+    base_accel_sign: 1
+    # base accelerometer: output range of the sensor electronics, +/- volts; beyond it the scan is rejected [V] (range 1e-06 .. 1000)
+    base_accel_full_scale: 5.0
+    # base accelerometer: white noise rms per sample, published as the message variance (noise^2) [m/s^2] (range 0 .. 1e+06)
+    base_accel_noise: 5.0e-06
+    # dynamic pressure sensor: volts per SI unit [V/Pa] (range 1e-12 .. 1e+12)
+    pressure_sensitivity: 4.2999999999999995e-05
+    # dynamic pressure sensor: SI value that reads 0 V (subtracted after scaling back) [Pa] (range -1e+09 .. 1e+09)
+    pressure_cal_offset: 0.0
+    # dynamic pressure sensor: +1, or -1 for a sensor mounted upside down (range -1 .. 1)
+    pressure_sign: 1
+    # dynamic pressure sensor: output range of the sensor electronics, +/- volts; beyond it the scan is rejected [V] (range 1e-06 .. 1000)
+    pressure_full_scale: 5.0
+    # dynamic pressure sensor: white noise rms per sample, published as the message variance (noise^2) [Pa] (range 0 .. 1e+06)
+    pressure_noise: 0.05
+    # lower end of the valve input range (commands below are clamped) [V] (range -10 .. 10)
+    valve_min_voltage: 0.0
+    # upper end of the valve input range (commands above are clamped) [V] (range -10 .. 10)
+    valve_max_voltage: 5.0
+    # valve voltage that holds P0; sent for a NaN/inf command [V] (range -10 .. 10)
+    valve_bias_voltage: 2.5
+    # answer a rejected scan with the held valve output on the DAQ output topic, so a DAQ driver that waits for one output per scan never stalls
+    hold_on_reject: true
+    # stop after this much DAQ time, counted in DAQ samples (0: run until shut down) [s] (range 0 .. 1e+07)
+    duration: 0.0
+    # frame_id of the base accelerometer messages
+    base_frame_id: base
+    # frame_id of the payload accelerometer messages
+    payload_frame_id: payload
+    # frame_id of the chamber pressure messages
+    chamber_frame_id: chamber

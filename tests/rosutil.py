@@ -29,8 +29,14 @@ __all__ = ['ros_env', 'start_node', 'stop', 'unique_domain_id', 'unique_namespac
 
 
 def unique_domain_id(offset: int = 0) -> int:
-    """ROS_DOMAIN_ID in 100..199 derived from this process id (plus ``offset``)."""
-    return 100 + (os.getpid() + offset) % 100
+    """A ROS_DOMAIN_ID no other pneutdc process on this machine holds (a file lock claims it).
+
+    ``offset`` is accepted for compatibility; every call returns a new free id.
+    """
+    from pneutdc_analysis.launcher import pick_domain_id
+
+    del offset
+    return pick_domain_id()
 
 
 def unique_namespace(prefix: str = 'pneutdc_test') -> str:

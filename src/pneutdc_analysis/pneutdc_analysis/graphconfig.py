@@ -16,6 +16,7 @@ from typing import Any
 from pneutdc_actuator.config import COMPENSATOR_PARAMETERS
 from pneutdc_analysis.recording import RECORDER_PARAMETERS
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
+from pneutdc_plant.bridge import BRIDGE_PARAMETERS
 from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS
 from pneutdc_plant.errors import ConfigurationError
 from pneutdc_plant.paramspec import ParamSpec, apply_overrides, check_known, load_parameter_file
@@ -39,6 +40,7 @@ NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'tdc_controller': TDC_PARAMETERS,
     'actuator_compensator': COMPENSATOR_PARAMETERS,
     'recorder': RECORDER_PARAMETERS,
+    'sensor_bridge': BRIDGE_PARAMETERS,
 }
 
 GraphValues = dict[str, dict[str, Any]]
@@ -144,11 +146,12 @@ def render_parameter_file() -> str:
         '# ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).',
         '# Generated from the ParamSpec declarations; every value here is the declared default.',
         '# Units are SI; ranges are inclusive unless a node documents an open bound.',
+        '# /**/<node> matches the node in any namespace (several isolators on one machine).',
         '',
     ]
     sections = [('/**', SHARED_PARAMETERS)] + list(NODE_PARAMETERS.items())
     for node, specs in sections:
-        lines.append(f'{node}:' if node != '/**' else "'/**':")
+        lines.append(f"'/**/{node}':" if node != '/**' else "'/**':")
         lines.append('  ros__parameters:')
         for spec in specs:
             unit = f' [{spec.unit}]' if spec.unit else ''

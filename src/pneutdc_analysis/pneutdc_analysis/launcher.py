@@ -33,6 +33,7 @@ from pneutdc_plant.errors import ConfigurationError, PneutdcError
 
 __all__ = [
     'NODES',
+    'write_overrides',
     'GraphProcess',
     'LaunchSpec',
     'launch',
@@ -114,22 +115,35 @@ def _ros_value(value: Any) -> str:
     return text.removesuffix('...').strip()
 
 
-def ros_args(spec: LaunchSpec, nodes: Sequence[str]) -> list[str]:
-    """``--ros-args`` for the given nodes: params file, qualified overrides, namespace."""
+def write_overrides(spec: LaunchSpec, directory: Path) -> Path:
+    """Write ``spec.overrides`` as a parameter file with ``/**/<node>`` keys.
+
+    ``/**/<node>`` matches the node in any namespace, where ``-p node:param:=value`` and a
+    plain ``node:`` section do not.
+    """
+    data: dict[str, Any] = {}
+    for node, values in spec.overrides.items():
+        key = '/**' if node == '**' else f'/**/{node}'
+        data[key] = {'ros__parameters': dict(values)}
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / 'overrides.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def ros_args(spec: LaunchSpec, overrides_file: Path | None = None) -> list[str]:
+    """``--ros-args``: the parameter file, the overrides file, the namespace."""
     args = ['--ros-args', '--params-file', str(spec.params_file)]
-    for node in nodes:
-        for key, value in spec.overrides.get(node, {}).items():
-            args += ['-p', f'{node}:{key}:={_ros_value(value)}']
-    for key, value in spec.overrides.get('**', {}).items():
-        args += ['-p', f'{key}:={_ros_value(value)}']
+    if overrides_file is not None:
+        args += ['--params-file', str(overrides_file)]
     if spec.namespace:
         args += ['-r', f'__ns:=/{spec.namespace.strip("/")}']
     return args
 
 
-def node_command(spec: LaunchSpec, node: str) -> list[str]:
+def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None) -> list[str]:
     """Command line that starts ``node`` as its own process."""
-    cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, [node])]
+    cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, overrides_file)]
     if node == 'recorder':
         cmd = ['nice', '-n', str(RECORDER_NICE), *cmd]  # logging must not delay the loop
     elif spec.rt_priority:
@@ -161,6 +175,13 @@ class GraphProcess:
         env = graph_environment(self.spec.domain_id, self.spec.executor)
         if self.spec.log_dir is not None:
             self.spec.log_dir.mkdir(parents=True, exist_ok=True)
+            where = self.spec.log_dir
+        else:
+            import tempfile
+
+            self._tmp = tempfile.TemporaryDirectory(prefix='pneutdc-launch-')
+            where = Path(self._tmp.name)
+        overrides = write_overrides(self.spec, where)
         for node in START_ORDER:
             if node not in self.spec.nodes:
                 continue
@@ -169,7 +190,7 @@ class GraphProcess:
                 out = open(self.spec.log_dir / f'{node}.log', 'w')
                 self._logs.append(out)
             self.procs[node] = subprocess.Popen(
-                node_command(self.spec, node),
+                node_command(self.spec, node, overrides),
                 env=env,
                 stdout=out,
                 stderr=subprocess.STDOUT if out is not None else None,
@@ -294,11 +315,15 @@ def launch(
 
 def run_single_process(spec: LaunchSpec) -> int:
     """Every node in this process, on one executor (``--single-process``)."""
+    import tempfile
+
     from pneutdc_plant.rosnode import run
 
     factories = [_factory(node) for node in START_ORDER if node in spec.nodes]
     os.environ.update(graph_environment(spec.domain_id, spec.executor))
-    return run(factories, ['pneutdc-launch', *ros_args(spec, spec.nodes)], spec.executor)
+    with tempfile.TemporaryDirectory(prefix='pneutdc-launch-') as tmp:
+        overrides = write_overrides(spec, spec.log_dir or Path(tmp))
+        return run(factories, ['pneutdc-launch', *ros_args(spec, overrides)], spec.executor)
 
 
 def _factory(node: str) -> Any:
@@ -334,6 +359,8 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     plant.setdefault('clock_mode', args.clock)
     if args.duration is not None:
         plant.setdefault('duration', args.duration)
+    if args.rig and args.duration is not None:
+        overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
     overrides.setdefault('tdc_controller', {}).setdefault('enabled', args.mode == 'active')
     nodes = [
         'sensor_bridge' if args.rig else 'plant_sim',
@@ -410,9 +437,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def _sigterm_as_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
+    if not args.single_process:
+        # SIGTERM stops the nodes like Ctrl-C does (they run in sessions of their own).
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         spec = build_spec(args)
         if args.single_process:

@@ -62,11 +62,11 @@ class PlantSimNode(Node):
             raise ParameterError(f'sample_rate {fs} Hz does not give a whole number of ns')
         self.period_ns = int(round(period_ns))
         self.plant = build_plant(v)
-        self.latency = int(v['command_latency'])
+        self.command_latency = int(v['command_latency'])
         self.idle = v['valve_bias_voltage'] if v['actuator'] == 'valve' else 0.0
         self.p0 = v['static_pressure']
         self.lockstep = v['clock_mode'] == 'lockstep'
-        if not self.lockstep and self.latency != 1:
+        if not self.lockstep and self.command_latency != 1:
             self.get_logger().warning('realtime mode holds the latest command: latency is 1')
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
         self._variances = (
@@ -100,7 +100,7 @@ class PlantSimNode(Node):
         self._lock = threading.Lock()
         self._publish_wall: dict[int, int] = {}
         self._t0_ns = 0
-        self.latency = LatencyHistogram()
+        self.loop_latency = LatencyHistogram()
         self.tick_lateness = LatencyHistogram()
         self._commands: dict[int, float] = {}
         self._started = False
@@ -219,7 +219,7 @@ class PlantSimNode(Node):
             self.commands_received += 1
             sent = self._publish_wall.pop(n, None)
             if sent is not None:
-                self.latency.add(now - sent)
+                self.loop_latency.add(now - sent)
             if n % 1000 == 0:  # forget samples whose command never came
                 for old in [i for i in self._publish_wall if i < n]:
                     del self._publish_wall[old]
@@ -238,7 +238,7 @@ class PlantSimNode(Node):
 
     def _needed(self, j: int) -> int:
         """Index of the command that acts over the interval ending at sample j."""
-        return j - 1 - self.latency
+        return j - 1 - self.command_latency
 
     def _advance_ready(self) -> None:
         while not self.done:
@@ -308,7 +308,7 @@ class PlantSimNode(Node):
     # -- diagnostics ----------------------------------------------------------------------
     def latency_stats(self) -> dict[str, float]:
         """Loop latency percentiles [ms], sample published to its command received."""
-        return self.latency.summary_ms()
+        return self.loop_latency.summary_ms()
 
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK

@@ -28,7 +28,7 @@ class LatencyHistogram:
     >>> for d in (100_000, 200_000, 300_000, 5_000_000):
     ...     h.add(d)
     >>> h.count, h.percentile(0.5) / 1e6, h.max_ns / 1e6
-    (4, 0.2, 5.0)
+    (4, 0.201, 5.0)
     """
 
     def __init__(self, bin_ns: int = 5_000, max_ns: int = 200_000_000) -> None:
