@@ -25,9 +25,9 @@ Clock modes:
 from __future__ import annotations
 
 import math
-import threading
 import time
 
+import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu
@@ -97,7 +97,6 @@ class PlantSimNode(Node):
         self.late_commands = 0
         self.non_finite_commands = 0
         self._applied = self.idle
-        self._lock = threading.Lock()
         self._publish_wall: dict[int, int] = {}
         self._t0_ns = 0
         self.loop_latency = LatencyHistogram()
@@ -109,9 +108,7 @@ class PlantSimNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
-        else:
-            self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
-        self.create_timer(0.05, self._try_start)
+        self._start_timer = self.create_timer(0.05, self._try_start)
 
     # -- start-up -------------------------------------------------------------------------
     def _on_recorder_ready(self, msg: Bool) -> None:
@@ -142,6 +139,7 @@ class PlantSimNode(Node):
         else:
             time.sleep(0.5)  # let the remaining endpoint matching settle
         self._started = True
+        self._start_timer.cancel()
         self._t_run = time.monotonic()
         self.get_logger().info(
             f'{self.values["clock_mode"]} run, {self.values["sample_rate"]:g} Hz, '
@@ -150,8 +148,6 @@ class PlantSimNode(Node):
         if self.lockstep:
             self._wait_since = time.monotonic()
             self._advance_ready()
-        else:
-            self._thread.start()
 
     # -- publishing -----------------------------------------------------------------------
     def _publish_sample(self) -> None:
@@ -214,27 +210,26 @@ class PlantSimNode(Node):
             value = decode_float64(raw)
         except RecordError:
             value = math.nan
-        with self._lock:
-            n = self.commands_received  # the n-th command answers sample n
-            self.commands_received += 1
-            sent = self._publish_wall.pop(n, None)
-            if sent is not None:
-                self.loop_latency.add(now - sent)
-            if n % 1000 == 0:  # forget samples whose command never came
-                for old in [i for i in self._publish_wall if i < n]:
-                    del self._publish_wall[old]
-            if not math.isfinite(value):
-                self.non_finite_commands += 1
-                value = self._applied  # never hand NaN to the valve
-            if self.lockstep:
-                self._commands[n] = value
-            else:
-                if n < self.published - 1:
-                    self.late_commands += 1
-                self._applied = value
-        if self.lockstep and self._started:
-            self._wait_since = time.monotonic()
-            self._advance_ready()
+        n = self.commands_received  # the n-th command answers sample n
+        self.commands_received += 1
+        sent = self._publish_wall.pop(n, None)
+        if sent is not None:
+            self.loop_latency.add(now - sent)
+        if n % 1000 == 0:  # forget samples whose command never came
+            for old in [i for i in self._publish_wall if i < n]:
+                del self._publish_wall[old]
+        if not math.isfinite(value):
+            self.non_finite_commands += 1
+            value = self._applied  # never hand NaN to the valve
+        if self.lockstep:
+            self._commands[n] = value
+            if self._started:
+                self._wait_since = time.monotonic()
+                self._advance_ready()
+        else:
+            if n < self.published - 1:
+                self.late_commands += 1
+            self._applied = value
 
     def _needed(self, j: int) -> int:
         """Index of the command that acts over the interval ending at sample j."""
@@ -273,23 +268,39 @@ class PlantSimNode(Node):
         self._advance_ready()
 
     # -- realtime -------------------------------------------------------------------------
-    def _realtime_loop(self) -> None:
+    def spin_with(self, executor: object) -> None:
+        """Drive the process's executor (realtime mode): one thread, ticks at 1 kHz.
+
+        Between ticks the executor handles incoming commands (``spin_once`` with a timeout up
+        to the next tick), so a command is taken the moment it arrives and no lock or second
+        Python thread competes with the tick for the GIL. In lockstep mode the plant is
+        driven by its callbacks and the ordinary spin loop is used.
+        """
+        while not self._started and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        if not self.lockstep:
+            self._realtime_loop(executor)
+        while rclpy.ok() and not self.done:
+            executor.spin_once(timeout_sec=0.1)
+
+    def _realtime_loop(self, executor: object) -> None:
         period = self.period_ns
         self._t0_ns = time.time_ns()
         start = time.monotonic_ns()
         k = 0
-        while not self.done:
+        while not self.done and rclpy.ok():
             deadline = start + k * period
-            delay = deadline - time.monotonic_ns()
-            if delay > 0:
-                time.sleep(delay / 1e9)
+            while True:
+                remaining = deadline - time.monotonic_ns()
+                if remaining <= 0:
+                    break
+                executor.spin_once(timeout_sec=remaining / 1e9)
             self.tick_lateness.add(time.monotonic_ns() - deadline)
-            with self._lock:
-                if k > 0:
-                    if self.commands_received < k:
-                        self.missing_commands += 1  # command for sample k-1 not here
-                    self.plant.advance(self._applied)
-                self._publish_sample()
+            if k > 0:
+                if self.commands_received < k:
+                    self.missing_commands += 1  # command for sample k-1 not here
+                self.plant.advance(self._applied)
+            self._publish_sample()
             k += 1
 
     def close(self) -> None:

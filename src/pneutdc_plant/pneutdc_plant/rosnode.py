@@ -340,8 +340,11 @@ def run(
         # full passes otherwise stall a 1 kHz loop by ~50 ms.
         gc.collect()
         gc.freeze()
+        drivers = [n for n in nodes if hasattr(n, 'spin_with')]
         try:
-            spin(ex, nodes)
+            if drivers:
+                drivers[0].spin_with(ex)  # a node with a clock of its own drives the executor
+            spin(ex, nodes)  # (after a driver: only the drain of the other nodes)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
     finally:
