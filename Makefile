@@ -30,7 +30,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 demo: $(STAMP)
-	$(BIN)/pneutdc-sim reproduce --out runs/$$(date +%Y%m%d-%H%M%S)
+	$(BIN)/pneutdc-demo
 
 reproduce: $(STAMP)
 	$(BIN)/pneutdc-sim reproduce --out runs/reproduce

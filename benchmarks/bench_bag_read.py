@@ -23,6 +23,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from pneutdc_analysis.bags import BagWriter, QosSpec, TopicSpec, read_series
+from pneutdc_analysis.transmissibility import analyse_bags
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 RATE = 1000
@@ -138,6 +139,19 @@ def main() -> None:
                 f'[{storage}] read_series: {n_read} messages, median {med:.3f} s of '
                 f'{args.runs} runs = {n_read / med:,.0f} messages per second '
                 f'(values and stamps identical: {same}, slow-path messages: {slow})'
+            )
+            # The whole bag analysis (pneutdc-transmissibility without plots): read base and
+            # payload, align them by stamp, H1, coherence, band figures, 1/3 octaves.
+            times = []
+            for _ in range(args.runs):
+                t0 = time.perf_counter()
+                analyse_bags(None, path, Path(tmp) / 'analysis', plots=False)
+                times.append(time.perf_counter() - t0)
+            med = statistics.median(times)
+            n_acc = 2 * len(signals['/base/accel'])
+            print(
+                f'[{storage}] analyse_bags (2 accelerometer topics, {n_acc} messages): median '
+                f'{med:.3f} s = {n_acc / med:,.0f} messages per second (target >= 300,000)'
             )
 
 

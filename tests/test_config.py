@@ -10,6 +10,7 @@ from pneutdc_analysis.graphconfig import (
     NODE_PARAMETERS,
     graph_values,
     render_parameter_file,
+    render_parameter_tables,
 )
 from pneutdc_plant.config import SHARED_PARAMETERS
 from pneutdc_plant.errors import ConfigurationError, ParameterError
@@ -22,6 +23,11 @@ CONFIG = ROOT / 'config' / 'pneutdc.yaml'
 def test_shipped_yaml_is_exactly_the_declarations():
     # The YAML in config/ mirrors the ParamSpec declarations (regenerate if this fails).
     assert CONFIG.read_text() == render_parameter_file()
+
+
+def test_readme_parameter_tables_are_the_declarations():
+    # README lists every parameter of every node (generated from the same declarations).
+    assert render_parameter_tables() in (ROOT / 'README.md').read_text()
 
 
 def test_yaml_keys_and_values_match_declarations():
