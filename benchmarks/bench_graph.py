@@ -23,22 +23,12 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
-import time
+
+from _graphbench import GRAPH, GraphRun, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, pick_domain_id
-
-GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator']
-CLK = os.sysconf('SC_CLK_TCK')
-
-
-def _cpu_seconds(pid: int) -> float | None:
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / CLK
+from pneutdc_analysis.launcher import LaunchSpec, pick_domain_id
 
 
 def run_graph(tmp: Path, name: str, plant: dict, record: bool, rt_priority: int = 0) -> dict:
@@ -58,29 +48,7 @@ def run_graph(tmp: Path, name: str, plant: dict, record: bool, rt_priority: int 
         log_dir=tmp / f'{name}_logs',
         rt_priority=rt_priority,
     )
-    graph = GraphProcess(spec)
-    graph.start()
-    cpu: dict[str, float] = {}
-    started = {n: time.monotonic() for n in graph.procs}
-    try:
-        while graph.procs['plant_sim'].poll() is None:
-            for n, p in graph.procs.items():
-                value = _cpu_seconds(p.pid)
-                if value is not None:
-                    cpu[n] = value
-            if graph.failed():
-                raise RuntimeError(f'{name}: {graph.failed()}')
-            time.sleep(0.5)
-        time.sleep(1.5)  # the recorder drains
-    finally:
-        for n, p in graph.procs.items():
-            value = _cpu_seconds(p.pid)
-            if value is not None:
-                cpu[n] = value
-        graph.stop()
-    result = json.loads(stats.read_text())
-    wall = {n: time.monotonic() - t for n, t in started.items()}
-    result['cpu_percent'] = {n: 100.0 * cpu.get(n, 0.0) / wall[n] for n in nodes}
+    (result,) = run_graphs([GraphRun(name, spec, stats)])
     if record:
         result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
     return result

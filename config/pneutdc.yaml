@@ -109,6 +109,10 @@
     integrator_method: bilinear
     # apply the same low-pass to the chamber pressure so the delayed (acceleration, pressure) pair stays consistent
     filter_pressure: true
+    # a channel missing for more than this many samples is stale: the estimate is no longer published (downstream goes safe) and diagnostics say which topic [samples] (range 1 .. 1000)
+    stale_samples: 5
+    # no input at all for this long (wall clock, once running): diagnostics ERROR [s] (range 0.001 .. 60)
+    input_timeout: 0.5
     # largest accepted |payload acceleration|; beyond it a sample is rejected (PCB 393B05: +/-0.5 g) [m/s^2] (range 1e-06 .. 10000)
     accel_range: 4.9
     # largest accepted |dynamic chamber pressure|; beyond it a sample is rejected (PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa) [Pa] (range 0.001 .. 1e+07)
@@ -130,6 +134,16 @@
     output_limit: 5000.0
     # bumpless enable/disable ramp [s] (range 0 .. 60)
     ramp_time: 0.1
+    # |payload acceleration| that counts as diverging [m/s^2] (range 1e-06 .. 100)
+    divergence_accel: 0.1
+    # averaging time of the divergence detector (acceleration over divergence_accel, demand windup_margin from the measured pressure, or at output_limit); 0 disables it [s] (range 0 .. 10)
+    divergence_time: 0.05
+    # delayed_input commanded: the stored command stays within this of the measured pressure (anti-windup) [Pa] (range 0.001 .. 1e+06)
+    windup_margin: 500.0
+    # a gap of more than this many samples in the state estimate trips TDC off [samples] (range 1 .. 1000)
+    stale_samples: 5
+    # no state estimate for this long (wall clock, once running) trips TDC off [s] (range 0.001 .. 60)
+    input_timeout: 0.5
     # controller's value of m (for the bound on b) [kg] (range 0.001 .. 100000)
     payload_mass: 87.0
     # controller's value of Ap (for the bound on b) [m^2] (range 1e-06 .. 10)
@@ -163,6 +177,12 @@
     feedforward: true
     # use the PD feedback
     feedback: true
+    # valve clamped in more than half of the samples over this time: trip to bias; 0 = off [s] (range 0 .. 10)
+    saturation_time: 0.1
+    # a desired pressure older than this many samples (by stamp, against the measured pressure) trips the valve to bias [samples] (range 1 .. 1000)
+    stale_samples: 5
+    # no chamber pressure for this long (wall clock, once running): trip, valve to bias [s] (range 0.001 .. 60)
+    input_timeout: 0.5
     # largest accepted |dynamic chamber pressure| or |desired pressure| at the node boundary; beyond it a sample is rejected [Pa] (range 0.001 .. 1e+07)
     pressure_range: 116000.0
 
@@ -179,7 +199,7 @@
     # refuse to start with less free disk space than this [B] (range 0 .. 1e+15)
     min_free_bytes: 50000000.0
     # subscription queue of the recorder (reliable): room to absorb a slow disk [messages] (range 1 .. 1e+06)
-    queue_depth: 2000
+    queue_depth: 10000
 
 '/**/sensor_bridge':
   ros__parameters:

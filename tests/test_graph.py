@@ -75,7 +75,10 @@ def test_lockstep_graph_reproduces_the_offline_simulator(graph_run, offline):
     ref = offline['payload_accel']
     assert np.max(np.abs(payload - ref)) <= 1e-9 * np.max(np.abs(ref))
     assert np.array_equal(s['/base/accel'].values, offline['base_accel'])
-    assert np.allclose(s['/valve/command'].values, offline['valve_voltage'], rtol=1e-9, atol=0)
+    commands = s['/valve/command'].values
+    assert np.allclose(commands[:n], offline['valve_voltage'], rtol=1e-9, atol=0)
+    # after the plant's last sample the compensator sees the pressure stop: bias, safe
+    assert np.all(commands[n:] == 2.5) and commands.size <= n + 1
     stamps = s['/payload/accel'].stamp_ns
     assert np.all(np.diff(stamps) == 1_000_000) and stamps[0] == 0
 
@@ -92,7 +95,9 @@ def test_bag_holds_every_loop_topic_with_qos_and_type_hashes(graph_run):
         '/tdc/pressure_demand',
         '/valve/command',
     ):
-        assert topics[name].count == n, name
+        # + the compensator's bias command once the plant's samples stop
+        expected = (n, n + 1) if name == '/valve/command' else (n,)
+        assert topics[name].count in expected, name
         assert topics[name].type_hash.startswith('RIHS01_'), name
         assert topics[name].qos[0].reliability == 'reliable'
     assert topics['/tdc/active'].count >= 1

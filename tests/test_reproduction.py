@@ -139,16 +139,27 @@ def test_compensated_actuator_delay_and_low_frequency_phase_fig10_fig12(values):
     assert abs(big.delay - both.delay) < 0.0005  # linear: same at 80 Pa
 
 
-def test_unstable_configuration_ends_in_a_saturated_limit_cycle(values, passive):
+def test_unstable_configuration_is_caught_by_the_divergence_detector(values, passive):
     # Eq. (9) with the controller's own past command (delayed_input = commanded) and the 13 ms
-    # actuator at b = 35 000: the poles say unstable; in time the oscillation grows until the
-    # output limit and the 0-5 V valve clamp hold it in a limit cycle far above passive motion.
-    user = {'tdc_controller': {'delayed_input': 'commanded'}}
-    run = simulate(values, 'all', 20.0, 0.0, user=user)
+    # actuator at b = 35 000: the poles say unstable. Without the divergence detector the
+    # oscillation grows until the valve's 0-5 V range and the anti-windup hold it in a limit
+    # cycle far above the passive motion; with it (default), TDC trips off within a fraction
+    # of a second and the table ends up passive, not unstable (issue "Reliability", item 4).
+    free = {'tdc_controller': {'delayed_input': 'commanded', 'divergence_time': 0.0}}
+    run = simulate(values, 'all', 20.0, 0.0, user=free)
     late = run['payload_accel'][10000:]
-    assert np.std(late) > 30 * np.std(passive['payload_accel'])
-    assert run.meta['tdc_limited'] > 1000  # the +/-5000 Pa output limit holds it
+    assert np.std(late) > 20 * np.std(passive['payload_accel'])  # a sustained oscillation
+    assert np.ptp(run['valve_voltage']) == 5.0  # the valve swings rail to rail
+    guarded = simulate(
+        values, 'all', 20.0, 0.0, user={'tdc_controller': {'delayed_input': 'commanded'}}
+    )
+    assert guarded.meta['tdc_fault'] is not None and 'divergence' in guarded.meta['tdc_fault']
+    blend = guarded['tdc_blend']
+    trip = int(np.flatnonzero(blend == 0.0)[0])
+    assert trip < 500  # caught within 0.5 s of the start
+    tail = guarded['payload_accel'][trip + 5000 :]  # 5 s after the trip: passive motion
+    assert np.std(tail) < 2.0 * np.std(passive['payload_accel'])
     with pytest.raises(InstabilityError, match='delayed_input = commanded'):
-        loop = build_loop(apply_scenario(values, SCENARIOS['all'], user), SCENARIOS['all'])
-        loop.divergence_limit = 0.02
+        loop = build_loop(apply_scenario(values, SCENARIOS['all'], free), SCENARIOS['all'])
+        loop.divergence_limit = 0.01  # 20x the passive peak
         loop.run(20.0)

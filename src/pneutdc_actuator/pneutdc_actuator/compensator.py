@@ -85,6 +85,10 @@ class CompensatorConfig:
         Valve range [V].
     feedforward, feedback : bool
         Switch each path (Fig. 12 compares feedforward alone with both).
+    saturation_time : float
+        Averaging time of the saturation watchdog [s]: when the valve has been clamped in
+        more than half of the samples over this time, the compensator trips to the bias
+        voltage (a pegged valve means the loop no longer controls the pressure); 0 disables.
     """
 
     sample_rate: float = 1000.0
@@ -100,6 +104,7 @@ class CompensatorConfig:
     max_voltage: float = 5.0
     feedforward: bool = True
     feedback: bool = True
+    saturation_time: float = 0.1
 
     def __post_init__(self) -> None:
         fs = as_positive('sample_rate', self.sample_rate, 'Hz')
@@ -123,6 +128,7 @@ class CompensatorConfig:
             raise ParameterError(f'min_voltage ({lo} V) must be below max_voltage ({hi} V)')
         if not lo <= bias <= hi:
             raise ParameterError(f'bias_voltage must be in [{lo}, {hi}] V, got {bias} V')
+        as_nonnegative('saturation_time', self.saturation_time, 's')
 
     @property
     def error_scale(self) -> float:
@@ -155,6 +161,8 @@ class PressureCompensator:
         self.feedback_voltage = 0.0
         self.output = c.bias_voltage
         self.engaged = False
+        self.fault: str | None = None
+        self._sat_level = 0.0
 
     def _apply_config(self, c: CompensatorConfig) -> None:
         self._inv_gain = 1.0 / c.model_gain
@@ -164,6 +172,8 @@ class PressureCompensator:
         self._kd = c.derivative_gain if c.feedback else 0.0
         self._ff = c.feedforward
         self._bias, self._lo, self._hi = c.bias_voltage, c.min_voltage, c.max_voltage
+        n = int(round(c.saturation_time * c.sample_rate))
+        self._sat_weight = 1.0 / n if n > 0 else 0.0
 
     def reconfigure(self, config: CompensatorConfig) -> None:
         """Apply new gains or limits; the derivative filters keep running if unchanged."""
@@ -195,21 +205,46 @@ class PressureCompensator:
         self.saturated = False
         return self._bias
 
+    def trip(self, reason: str) -> float:
+        """Go to the safe state (bias voltage) because of a fault, and stay there.
+
+        The fault clears only when the TDC is seen off (``active`` False): re-arming needs
+        the TDC to be switched off and on again, explicitly. Returns the bias voltage.
+        """
+        if self.fault is None:
+            self.fault = reason
+        self.engaged = False
+        return self.hold()
+
     def command(self, desired: float, measured: float, active: bool) -> float:
         """Valve voltage for one sample, following the TDC's on/off state.
 
         While the TDC is off (``active`` False) the valve holds its bias voltage: the passive
         table. When it comes on, the derivatives restart from rest (bumpless) and the
-        compensator runs. The offline simulator and the compensator node both call this, so
-        they switch at the same sample.
+        compensator runs. After a fault (:meth:`trip`, or the saturation watchdog) the valve
+        stays at bias until the TDC has been seen off. The offline simulator and the
+        compensator node both call this, so they switch at the same sample.
         """
         if not active:
             self.engaged = False
+            self.fault = None  # re-armed: the TDC is off
+            self._sat_level = 0.0
+            return self.hold()
+        if self.fault is not None:
             return self.hold()
         if not self.engaged:
             self.reset()
             self.engaged = True
-        return self.step(desired, measured)
+        volts = self.step(desired, measured)
+        w = self._sat_weight
+        if w:
+            self._sat_level = (1.0 - w) * self._sat_level + (w if self.saturated else 0.0)
+            if self._sat_level > 0.5:
+                return self.trip(
+                    f'valve clamped at {self._lo:g}-{self._hi:g} V in more than half of the '
+                    f'last {self.config.saturation_time:g} s'
+                )
+        return volts
 
     def step(self, desired: float, measured: float) -> float:
         """Valve voltage for one sample.

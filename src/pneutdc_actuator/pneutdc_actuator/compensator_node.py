@@ -9,6 +9,8 @@ bias can be set live.
 
 from __future__ import annotations
 
+import math
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -22,6 +24,7 @@ from pneutdc_plant.config import SHARED_PARAMETERS
 from pneutdc_plant.errors import RecordError
 from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, LiveParameters, declare, run
 from pneutdc_plant.samples import StampPairer
+from pneutdc_plant.timing import Watchdog
 
 __all__ = ['CompensatorNode', 'main']
 
@@ -40,9 +43,20 @@ class CompensatorNode(Node):
         self.p0 = self.values['static_pressure']
         period_ns = int(round(1e9 / self.values['sample_rate']))
         limit = self.values['pressure_range']
+        self.period_ns = period_ns
+        self.stale_ns = int(self.values['stale_samples']) * period_ns
         self.pairer = StampPairer(
-            ('demand', 'pressure'), period_ns, limits={'demand': limit, 'pressure': limit}
+            ('demand', 'pressure'),
+            period_ns,
+            limits={'demand': limit, 'pressure': limit},
+            max_fill=0,  # a lost sample gets no command (the plant holds the last one)
+            max_pending=int(self.values['stale_samples']) + 1,
         )
+        self._last_demand: int | None = None  # stamp of the newest demand received
+        self._first_pressure: int | None = None
+        self._last_rx: float | None = None
+        self.trips = 0
+        self.safe_commands = 0
         self.pub = self.create_publisher(Float64, 'valve/command', CONTROL_QOS)
         self.create_subscription(
             JointState, 'tdc/pressure_demand', self._on_demand, CONTROL_QOS, raw=True
@@ -52,6 +66,8 @@ class CompensatorNode(Node):
         )
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._watchdog = Watchdog(0.01)
+        self.create_timer(self._watchdog.period, self._watch_silence)
         self.bad_messages = 0
 
     def _build(self, values: dict[str, Any]) -> CompensatorConfig:
@@ -65,20 +81,73 @@ class CompensatorNode(Node):
         if decoded is None:
             self.bad_messages += 1
             return
-        self._emit(self.pairer.push('demand', *decoded))
+        stamp, (desired, blend) = decoded
+        if not (math.isfinite(desired) and math.isfinite(blend)):
+            self.pairer.counters.non_finite['demand'] = (
+                self.pairer.counters.non_finite.get('demand', 0) + 1
+            )
+            return
+        if self._last_demand is None or stamp > self._last_demand:
+            self._last_demand = stamp
+        if self.core.fault is not None:
+            if blend == 0.0:  # the TDC is off: re-armed, the next enable engages the valve
+                self.core.command(0.0, 0.0, False)
+                self.pairer.reset()
+                self.get_logger().info('re-armed: TDC seen off after the fault')
+            return
+        self._emit(self.pairer.push('demand', stamp, (desired, blend)))
 
     def _on_pressure(self, raw: bytes) -> None:
+        self._last_rx = time.monotonic()
         try:
             stamp, absolute = decode_fluid_pressure(raw)
         except RecordError:
             self.bad_messages += 1
             return
+        if self._first_pressure is None:
+            self._first_pressure = stamp
+        if self.core.fault is None:
+            reference = self._last_demand
+            if reference is not None and stamp - reference > self.stale_ns:
+                age = (stamp - reference) // self.period_ns
+                self._trip(
+                    f'tdc/pressure_demand stale: the newest is {age} samples older than '
+                    f'chamber/pressure (limit {self.stale_ns // self.period_ns})'
+                )
+            elif reference is None and stamp - self._first_pressure > self.stale_ns:
+                # never armed: no TDC yet; stay passive, clocked by the pressure samples
+                self.pub.publish(FloatCodec.encode(self.core.hold()))
+                self.safe_commands += 1
+                return
+        if self.core.fault is not None:
+            self.pub.publish(FloatCodec.encode(self.core.hold()))  # safe: bias, every sample
+            self.safe_commands += 1
+            return
         self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
+
+    def _trip(self, reason: str) -> None:
+        self.core.trip(reason)
+        self.trips += 1
+        self.pairer.reset()
+        self.get_logger().error(f'safe state, valve at bias: {reason}')
+        self._publish_diagnostics()
+
+    def _watch_silence(self) -> None:
+        if not self._watchdog.awake() or self._last_rx is None or self.core.fault is not None:
+            return
+        silent = time.monotonic() - self._last_rx
+        if silent > self.values['input_timeout']:
+            self._trip(f'chamber/pressure: no sample for {silent:.3f} s')
+            self.pub.publish(FloatCodec.encode(self.core.hold()))
 
     def _emit(self, samples: list) -> None:
         for s in samples:
             desired, blend = s.values['demand']
+            before = self.core.fault
             volts = self.core.command(desired, s.values['pressure'][0], blend > 0.0)
+            if before is None and self.core.fault is not None:  # the saturation watchdog
+                self.trips += 1
+                self.get_logger().error(f'safe state, valve at bias: {self.core.fault}')
             self.pub.publish(FloatCodec.encode(volts))
 
     def _publish_diagnostics(self) -> None:
@@ -95,6 +164,9 @@ class CompensatorNode(Node):
         warn = c.rejected() or c.filled or self.core.saturations or self.bad_messages
         level = Diagnostics.WARN if warn else Diagnostics.OK
         message = 'driving the valve' if self.core.engaged else 'valve at bias (passive)'
+        if self.core.fault is not None:
+            level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {self.core.fault}'
+        values.update(trips=self.trips, safe_commands=self.safe_commands, fault=self.core.fault)
         self.diagnostics.publish([(level, 'compensator', message, values)])
 
 

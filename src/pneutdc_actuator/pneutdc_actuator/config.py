@@ -75,6 +75,33 @@ COMPENSATOR_PARAMETERS: tuple[ParamSpec, ...] = (
     S('feedforward', _C.feedforward, 'use the inverse-model feedforward'),
     S('feedback', _C.feedback, 'use the PD feedback'),
     S(
+        'saturation_time',
+        _C.saturation_time,
+        'valve clamped in more than half of the samples over this time: trip to bias; 0 = off',
+        's',
+        0.0,
+        10.0,
+    ),
+    S(
+        'stale_samples',
+        5,
+        'a desired pressure older than this many samples (by stamp, against the measured '
+        'pressure) trips the valve to bias',
+        'samples',
+        1.0,
+        1000.0,
+        read_only=True,
+    ),
+    S(
+        'input_timeout',
+        0.5,
+        'no chamber pressure for this long (wall clock, once running): trip, valve to bias',
+        's',
+        0.001,
+        60.0,
+        read_only=True,
+    ),
+    S(
         'pressure_range',
         1.16e5,
         'largest accepted |dynamic chamber pressure| or |desired pressure| at the node '
@@ -103,4 +130,5 @@ def compensator_config(values: Mapping[str, Any]) -> CompensatorConfig:
         max_voltage=values['max_voltage'],
         feedforward=values['feedforward'],
         feedback=values['feedback'],
+        saturation_time=values['saturation_time'],
     )

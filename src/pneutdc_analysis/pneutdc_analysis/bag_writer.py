@@ -268,7 +268,11 @@ class BagWriter:
         self._error: BaseException | None = None
         self._low_disk_warned = False
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-        self._writer = _RosbagsWriter(self._path, version=9, storage_plugin=plugin)
+        try:
+            self._writer = _RosbagsWriter(self._path, version=9, storage_plugin=plugin)
+        except OSError as err:  # e.g. a name too long for the filesystem
+            msg = f'bag {self._path}: cannot create it: {err.strerror or err}'
+            raise ConfigurationError(msg) from err
         self._conns: dict[str, Any] = {}
         self._counts: dict[str, int] = {}
         try:
@@ -319,10 +323,20 @@ class BagWriter:
         if not (isinstance(min_free_bytes, int | float) and min_free_bytes >= 0):
             msg = f'bag {path}: min_free_bytes must be >= 0, got {min_free_bytes!r}'
             raise ConfigurationError(msg)
+        parent = path.absolute().parent
+        # os.path.lexists and Path.exists hide errors such as ENAMETOOLONG or ELOOP: stat
+        # by hand so that every unusable path is a ConfigurationError, never an OSError
+        for where, what in ((path, 'the bag path'), (parent, 'its parent')):
+            try:
+                os.lstat(where)
+            except (FileNotFoundError, NotADirectoryError):
+                pass
+            except OSError as err:
+                msg = f'bag {path}: cannot use {what} {where}: {err.strerror or err}'
+                raise ConfigurationError(msg) from err
         if os.path.lexists(path):
             msg = f'bag {path}: already exists; a bag is never overwritten, choose a new path'
             raise ConfigurationError(msg)
-        parent = path.absolute().parent
         if not parent.exists():
             msg = f'bag {path}: parent directory {parent} does not exist'
             raise ConfigurationError(msg)
@@ -332,7 +346,11 @@ class BagWriter:
         if not os.access(parent, os.W_OK | os.X_OK):
             msg = f'bag {path}: parent directory {parent} is not writable'
             raise ConfigurationError(msg)
-        free = shutil.disk_usage(parent).free
+        try:
+            free = shutil.disk_usage(parent).free
+        except OSError as err:
+            msg = f'bag {path}: cannot tell the free space of {parent}: {err.strerror or err}'
+            raise ConfigurationError(msg) from err
         if free < min_free_bytes:
             msg = (
                 f'bag {path}: only {free / 1e6:.1f} MB free on the filesystem of {parent}, '

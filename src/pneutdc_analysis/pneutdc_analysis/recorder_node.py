@@ -5,6 +5,11 @@ untouched, as ``ros2 bag record`` does), stores the QoS the publishers offer and
 hash of every connection, and flushes every ``flush_period`` so a crash loses at most that
 much. SIGINT and SIGTERM close the bag properly. Bag timestamps are receive times; the
 analysis aligns samples by their header stamps.
+
+The bag is created when the node starts, after every check (path, free space, message types)
+has passed: a start-up error prints one line and exits with status 2 without creating
+anything. A recorder stopped before any message arrived leaves a complete bag with its topics
+and no messages.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+import rclpy.logging
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
@@ -29,12 +35,16 @@ __all__ = ['RecorderNode', 'main']
 _OPTIONAL = ('diagnostics', 'active')
 
 
-def _message_class(msgtype: str) -> Any:
+def _message_class(topic: str, msgtype: str) -> Any:
     pkg, _, name = msgtype.split('/')
     try:
         return getattr(importlib.import_module(f'{pkg}.msg'), name)
     except (ImportError, AttributeError):
-        raise ConfigurationError(f'recorder: message type {msgtype} is not installed') from None
+        msg = (
+            f'recorder: topic {topic}: message type {msgtype} is not installed (no Python '
+            f'package {pkg} with message {name}); nothing was recorded'
+        )
+        raise ConfigurationError(msg) from None
 
 
 class RecorderNode(Node):
@@ -66,7 +76,9 @@ class RecorderNode(Node):
             offered = LATCHED_QOS if latched else CONTROL_QOS
             full = self.resolve_topic_name(name)
             specs.append(TopicSpec(full, msgtype, QosSpec.from_profile(offered)))
-        # BagWriter checks the path, disk space and types before it creates anything.
+        # Every check before the bag exists: the message classes of rclpy first (a type rosbags
+        # knows may not be installed), then BagWriter checks the path, disk space and types.
+        classes = {name: _message_class(name, msgtype) for name, msgtype in topics.items()}
         self.writer = BagWriter(
             path,
             specs,
@@ -74,10 +86,10 @@ class RecorderNode(Node):
             flush_period=v['flush_period'],
             min_free_bytes=v['min_free_bytes'],
         )
-        for (name, msgtype), spec in zip(topics.items(), specs, strict=True):
+        for name, spec in zip(topics, specs, strict=True):
             self.counts[spec.name] = 0
             self.create_subscription(
-                _message_class(msgtype),
+                classes[name],
                 name,
                 self._make_callback(spec.name),
                 qos_of[name],
@@ -123,7 +135,11 @@ class RecorderNode(Node):
         writer = getattr(self, 'writer', None)
         if writer is not None and not writer.closed:
             writer.close()
-            self.get_logger().info(f'closed {self.path}: {sum(self.counts.values())} messages')
+            text = f'closed {self.path}: {sum(self.counts.values())} messages'
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after SIGINT/SIGTERM /rosout is gone: a child logger goes to the console only
+                rclpy.logging.get_logger(f'{self.get_logger().name}.bag').info(text)
 
 
 def main(args: list[str] | None = None) -> int:

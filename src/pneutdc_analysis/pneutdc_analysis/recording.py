@@ -59,7 +59,7 @@ RECORDER_PARAMETERS: tuple[ParamSpec, ...] = (
     ),
     S(
         'queue_depth',
-        2000,
+        10000,
         'subscription queue of the recorder (reliable): room to absorb a slow disk',
         'messages',
         1.0,

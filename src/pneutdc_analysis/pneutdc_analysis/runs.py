@@ -122,6 +122,8 @@ def simulate(
         tdc_warnings=list(loop.tdc.config.warnings),
         valve_saturations=loop.plant.actuator.saturations,
         tdc_limited=loop.tdc.limited,
+        tdc_fault=loop.tdc.fault,
+        compensator_fault=getattr(loop.compensator, 'fault', None),
         parameters=applied,
     )
     return result

@@ -6,9 +6,16 @@ writes the same ``summary.json`` and plots as the offline simulator (:mod:`repor
 passive and an active bag give the improvement ratios of the paper's Section 3.3.
 
 Errors name the file and the problem: a missing topic lists the topics present, a wrong type
-names both types, a record too short for the resolution says how long it must be, gaps and
-duplicates are counted and reported (``data_quality``); the command line prints them in one
-line and exits with status 2, never with a traceback.
+names both types, a corrupt chunk in a closed bag is named with its byte offset, a record too
+short for the resolution says how long it must be, gaps and duplicates are counted and
+reported (``data_quality``); the command line prints them in one line and exits with status 2,
+never with a traceback.
+
+A bag whose writer died (no MCAP footer, no ``metadata.yaml``, an sqlite3 hot journal) is read
+up to its last intact record. The analysis then goes on, the command line says so in one
+``warning:`` line on stderr (which bag, how many messages were read, what tail was dropped),
+and ``summary.json`` carries ``data_quality.<side>.recovered: true`` and the reader's note in
+``data_quality.<side>.recovery``. Only if the intact part is too short does it fail.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from datetime import datetime
 from pathlib import Path
 import sys
 from typing import Any
+import warnings
 
 import numpy as np
 
@@ -97,14 +105,26 @@ def load_record(
     """
     path = Path(path)
     base_name, payload_name = _full(base_topic), _full(payload_topic)
-    series = bags.read_series(path, {base_name: 'imu.z', payload_name: 'imu.z'})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        series = bags.read_series(path, {base_name: 'imu.z', payload_name: 'imu.z'})
+    notes = []
+    for w in caught:  # the recovery is reported in the quality (and by the CLI), once
+        if issubclass(w.category, bags.BagRecoveredWarning):
+            text = ' '.join(str(w.message).split())
+            notes.append(text.removeprefix(f'bag {path} was recovered: '))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
     base, payload = series[base_name], series[payload_name]
     dt = np.diff(base.times_ns())
     dt = dt[dt > 0]
     if dt.size == 0:
         raise RecordError(f'bag {path}: {base_name} has no increasing sample times')
     period = float(np.median(dt)) / 1e9  # whole nanoseconds: 1 ms exactly at 1 kHz
-    aligned = bags.align(base, payload, period)
+    try:
+        aligned = bags.align(base, payload, period)
+    except RecordError as exc:
+        raise RecordError(f'bag {path}: {exc}') from None
     keep = aligned.time >= aligned.time[0] + skip
     if keep.sum() < 2:
         raise RecordError(f'bag {path}: nothing left after skipping the first {skip} s')
@@ -117,6 +137,8 @@ def load_record(
         'duration': float(keep.sum() / fs),
         'skipped_s': skip,
         'recovered': bool(base.recovered or payload.recovered),
+        'recovery': '; '.join(notes),
+        'messages': {base_name: len(base), payload_name: len(payload)},
         'base': _quality(aligned.base_quality),
         'payload': _quality(aligned.payload_quality),
     }
@@ -156,11 +178,16 @@ def analyse_bags(
     for name, path in (('passive', passive), ('active', active)):
         if path is not None:
             records[name] = load_record(path, base_topic, payload_topic, skip)
-    analysis = analyse_transmissibility(
-        records['passive'].record if 'passive' in records else None,
-        records['active'].record if 'active' in records else None,
-        resolution=resolution,
-    )
+            _check_length(name, records[name], resolution)
+    try:
+        analysis = analyse_transmissibility(
+            records['passive'].record if 'passive' in records else None,
+            records['active'].record if 'active' in records else None,
+            resolution=resolution,
+        )
+    except RecordError as exc:
+        which = ', '.join(f'{name} bag {r.path}' for name, r in records.items())
+        raise RecordError(f'{which}: {exc}') from None
     summary = {
         'source': 'rosbag2',
         'bags': {name: str(r.path) for name, r in records.items()},
@@ -174,6 +201,55 @@ def analyse_bags(
     if plots:
         write_transmissibility_plots(analysis, out, title='from rosbag2 bags')
     return summary
+
+
+def _check_length(side: str, rec: BagRecord, resolution: float) -> None:
+    """Raise RecordError naming the bag if its record is shorter than one segment."""
+    fs = rec.record.sample_rate
+    if not (np.isfinite(resolution) and resolution > 0):
+        return  # the spectral estimate names the bad resolution
+    nperseg = max(1, round(fs / resolution))
+    n = int(np.size(rec.record.base_accel))
+    if n >= nperseg:
+        return
+    skipped = rec.quality['skipped_s']
+    after = f' after skipping the first {skipped:g} s' if skipped else ''
+    msg = (
+        f'{side} bag {rec.path}: record of {n} aligned samples ({n / fs:.4g} s at {fs:g} Hz)'
+        f'{after} is too short for {resolution:g} Hz resolution: one segment needs {nperseg} '
+        f'samples ({nperseg / fs:.4g} s)'
+    )
+    if rec.quality['recovered']:
+        msg += (
+            '; the bag was recovered (its writer did not close it) and only its intact part '
+            f'is left: {rec.quality["recovery"]}'
+        )
+    raise RecordError(msg)
+
+
+def recovery_lines(summary: dict[str, Any]) -> list[str]:
+    """One line per recovered bag of a summary: which bag, messages read, what was dropped.
+
+    Parameters
+    ----------
+    summary : dict
+        The result of :func:`analyse_bags`.
+
+    Returns
+    -------
+    list of str
+        Empty when no bag needed recovery.
+    """
+    lines = []
+    for side, q in summary.get('data_quality', {}).items():
+        if not q.get('recovered'):
+            continue
+        counts = ' and '.join(f'{n} {topic}' for topic, n in q.get('messages', {}).items())
+        lines.append(
+            f'{side} bag {q["bag"]} was recovered (its writer did not close it): read {counts} '
+            f'messages, analysed {q["duration"]:.3g} s; {q.get("recovery", "")}'
+        )
+    return lines
 
 
 def band_lines(summary: dict[str, Any]) -> list[str]:
@@ -214,9 +290,37 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line_warnings(prog: str) -> None:
+    """Show warnings as one ``prog: warning: ...`` line each on stderr (no source line)."""
+
+    def show(message: Any, category: Any, *args: Any, **kwargs: Any) -> None:
+        print(f'{prog}: warning: {" ".join(str(message).split())}', file=sys.stderr, flush=True)
+
+    warnings.showwarning = show
+
+
 def cli(argv: Sequence[str] | None = None) -> int:
-    """``pneutdc-transmissibility``: analyse bags from the command line."""
+    """``pneutdc-transmissibility``: analyse bags from the command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (``sys.argv[1:]`` by default).
+
+    Returns
+    -------
+    int
+        0 on success; 2 for any error, printed as one line on stderr naming the bag and
+        the problem. A recovered bag is analysed and reported by one ``warning:`` line.
+    """
+    prog = 'pneutdc-transmissibility'
     args = _parser().parse_args(argv)
+    with warnings.catch_warnings():
+        _one_line_warnings(prog)
+        return _cli(args, prog)
+
+
+def _cli(args: argparse.Namespace, prog: str) -> int:
     try:
         if args.list:
             for t in bags.list_topics(args.list):
@@ -233,11 +337,13 @@ def cli(argv: Sequence[str] | None = None) -> int:
             skip=args.skip,
             plots=not args.no_plots,
         )
+        for line in recovery_lines(summary):
+            print(f'{prog}: warning: {line}', file=sys.stderr, flush=True)
         print('\n'.join(band_lines(summary)))
         print(f'wrote {out}')
         return 0
-    except (PneutdcError, ValueError) as exc:
-        print(f'pneutdc-transmissibility: error: {exc}', file=sys.stderr)
+    except (PneutdcError, ValueError, OSError) as exc:
+        print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
 
 
@@ -265,6 +371,8 @@ def main(args: list[str] | None = None) -> int:
                 resolution=v['resolution'],
                 skip=v['skip'],
             )
+            for line in recovery_lines(summary):
+                self.get_logger().warning(line)
             for line in band_lines(summary):
                 self.get_logger().info(line)
             values = {

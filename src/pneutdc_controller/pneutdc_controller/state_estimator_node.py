@@ -9,6 +9,8 @@ rejected and counted, lost ones held over) and publishes ``payload/state_estimat
 
 from __future__ import annotations
 
+import time
+
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
@@ -19,6 +21,7 @@ from pneutdc_plant.config import SHARED_PARAMETERS
 from pneutdc_plant.errors import RecordError
 from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, declare, run
 from pneutdc_plant.samples import StampPairer
+from pneutdc_plant.timing import Watchdog
 
 __all__ = ['STATE_NAMES', 'StateEstimatorNode', 'main']
 
@@ -41,11 +44,21 @@ class StateEstimatorNode(Node):
         self.core = StateEstimator(estimator_config(v))
         self.p0 = v['static_pressure']
         period_ns = int(round(1e9 / v['sample_rate']))
+        self.stale_limit = int(v['stale_samples'])
         self.pairer = StampPairer(
             ('accel', 'pressure'),
             period_ns,
             limits={'accel': v['accel_range'], 'pressure': v['pressure_range']},
+            max_fill=self.stale_limit,
+            max_pending=self.stale_limit + 1,  # a channel that stops is held within N samples
         )
+        self._held_run = {'accel': 0, 'pressure': 0}
+        self.stale: str | None = None  # topic that went stale, until it is back
+        self.stale_events = 0
+        self.suppressed = 0
+        self._last_rx = None  # monotonic time of the last input message
+        self._jumps = 0
+        self._topics = {'accel': 'payload/accel', 'pressure': 'chamber/pressure'}
         self.pub = self.create_publisher(JointState, 'payload/state_estimate', CONTROL_QOS)
         self.create_subscription(Imu, 'payload/accel', self._on_accel, CONTROL_QOS, raw=True)
         self.create_subscription(
@@ -53,10 +66,14 @@ class StateEstimatorNode(Node):
         )
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._watchdog = Watchdog(0.1)
+        self.create_timer(self._watchdog.period, self._watch_silence)
+        self._silent_reported = False
         self._codec = NamedVectorCodec('payload', STATE_NAMES)
         self.bad_messages = 0
 
     def _on_accel(self, raw: bytes) -> None:
+        self._last_rx = time.monotonic()
         try:
             stamp, accel = decode_imu_z(raw)
         except RecordError:
@@ -65,6 +82,7 @@ class StateEstimatorNode(Node):
         self._emit(self.pairer.push('accel', stamp, (accel,)))
 
     def _on_pressure(self, raw: bytes) -> None:
+        self._last_rx = time.monotonic()
         try:
             stamp, absolute = decode_fluid_pressure(raw)
         except RecordError:
@@ -73,16 +91,61 @@ class StateEstimatorNode(Node):
         self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
 
     def _emit(self, samples: list) -> None:
+        if self.pairer.counters.jumps != self._jumps:  # time base broken: restart the filters
+            self._jumps = self.pairer.counters.jumps
+            self.core.reset()
         for s in samples:
+            stale = None
+            for ch in self._held_run:
+                self._held_run[ch] = self._held_run[ch] + 1 if ch in s.held else 0
+                if self._held_run[ch] > self.stale_limit:
+                    stale = self._topics[ch]
+            if stale and not self.stale:
+                self.stale_events += 1
+                self.get_logger().error(
+                    f'{stale} stale: no sample for more than {self.stale_limit} samples; '
+                    'the state estimate is withheld'
+                )
+                self._publish_diagnostics()
+            elif self.stale and not stale:
+                self.get_logger().info(f'{self.stale} back: publishing the state estimate again')
+            self.stale = stale
             est = self.core.step(s.values['accel'][0], s.values['pressure'][0])
+            if stale:
+                self.suppressed += 1
+                continue
             self.pub.publish(self._codec.encode(s.stamp, est))
+
+    def _watch_silence(self) -> None:
+        if not self._watchdog.awake() or self._last_rx is None:
+            return
+        silent = time.monotonic() - self._last_rx > self.values['input_timeout']
+        if silent and not self._silent_reported:
+            self._publish_diagnostics()  # say it now, not at the next 1 Hz report
+        self._silent_reported = silent
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters
         bad = c.rejected() or c.filled or c.jumps or self.bad_messages
         level = Diagnostics.WARN if bad else Diagnostics.OK
         message = 'rejected or lost input samples' if bad else 'running'
-        values = {'bad_messages': self.bad_messages, **c.as_dict()}
+        silent = self._last_rx is not None and (
+            time.monotonic() - self._last_rx > self.values['input_timeout']
+        )
+        if self.stale:
+            level, message = Diagnostics.ERROR, f'{self.stale} stale: estimate withheld'
+        elif silent:
+            level = Diagnostics.ERROR
+            message = (
+                f'payload/accel and chamber/pressure: no sample for '
+                f'{time.monotonic() - self._last_rx:.2f} s'
+            )
+        values = {
+            'bad_messages': self.bad_messages,
+            'stale_events': self.stale_events,
+            'estimates_withheld': self.suppressed,
+            **c.as_dict(),
+        }
         self.diagnostics.publish([(level, 'estimator', message, values)])
 
 

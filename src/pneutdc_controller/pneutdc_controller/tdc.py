@@ -58,6 +58,20 @@ class TdcConfig:
         |u| is clamped to this [Pa].
     ramp_time : float
         Bumpless enable/disable ramp [s]; 0 switches at once.
+    divergence_accel : float
+        |payload acceleration| that counts as diverging [m/s^2] (50x the payload's motion on
+        a VC-A floor).
+    divergence_time : float
+        Averaging time of the divergence detector [s]; 0 disables it. The largest of
+        |accel|/``divergence_accel``, |output - measured pressure|/``windup_margin`` (the
+        actuator no longer follows) and |output|/``output_limit`` is averaged in mean square
+        over this time; above 1, the controller trips off at once.
+    windup_margin : float
+        Largest normal distance of the demand from the measured pressure [Pa] (a few Pa on a
+        VC-A floor; 500 Pa leaves two orders of magnitude). With
+        ``delayed_input='commanded'`` the stored past command is also kept within it, so a
+        saturated valve cannot wind the recursion up (with ``'measured'`` the history *is*
+        the measured pressure: no windup by design).
     sample_rate : float
         [Hz].
     payload_mass, piston_area : float
@@ -72,6 +86,9 @@ class TdcConfig:
     command_gain: float = math.nan
     output_limit: float = 5000.0
     ramp_time: float = 0.1
+    divergence_accel: float = 0.1
+    divergence_time: float = 0.05
+    windup_margin: float = 500.0
     sample_rate: float = 1000.0
     payload_mass: float = 87.0
     piston_area: float = 2.518e-3
@@ -108,6 +125,9 @@ class TdcConfig:
             as_finite('command_gain', self.command_gain, '1/s^2')
         as_positive('output_limit', self.output_limit, 'Pa')
         as_nonnegative('ramp_time', self.ramp_time, 's')
+        as_positive('divergence_accel', self.divergence_accel, 'm/s^2')
+        as_nonnegative('divergence_time', self.divergence_time, 's')
+        as_positive('windup_margin', self.windup_margin, 'Pa')
 
     @property
     def mass_per_area(self) -> float:
@@ -142,6 +162,8 @@ class TimeDelayController:
         self._target = 0.0
         self.limited = 0
         self.output = 0.0
+        self.fault: str | None = None
+        self._div_ms = 0.0
 
     def _apply_config(self, config: TdcConfig) -> None:
         wm = config.reference_omega
@@ -153,6 +175,10 @@ class TimeDelayController:
         self._measured = config.delayed_input == 'measured'
         n_ramp = config.ramp_time * config.sample_rate
         self._ramp_step = 1.0 if n_ramp < 1.0 else 1.0 / n_ramp
+        self._div_accel = config.divergence_accel
+        self._div_samples = int(round(config.divergence_time * config.sample_rate))
+        self._div_weight = 1.0 / max(1, self._div_samples)
+        self._margin = config.windup_margin
 
     def reconfigure(self, config: TdcConfig) -> None:
         """Apply a new configuration without losing the running state.
@@ -184,10 +210,21 @@ class TimeDelayController:
         return self._alpha
 
     def enable(self, immediately: bool = False) -> None:
-        """Switch on; the output ramps in over ``ramp_time`` (at once if asked)."""
+        """Switch on (clearing a fault); the output ramps in over ``ramp_time`` or at once."""
+        self.fault = None
+        self._div_ms = 0.0
         self._target = 1.0
         if immediately:
             self._alpha = 1.0
+
+    def trip(self, reason: str, immediately: bool = False) -> None:
+        """Switch off because of a fault; it stays off until :meth:`enable`.
+
+        The output ramps to zero (at once when ``immediately``, as for divergence).
+        """
+        if self.fault is None:
+            self.fault = reason
+        self.disable(immediately)
 
     def disable(self, immediately: bool = False) -> None:
         """Switch off; the output ramps to zero over ``ramp_time`` (at once if asked)."""
@@ -256,8 +293,31 @@ class TimeDelayController:
         elif out < -self._limit:
             out = -self._limit
             self.limited += 1
+        # Divergence: the payload shaking, the demand at its limit, or the demand running away
+        # from the measured pressure (the actuator no longer follows). Their largest ratio to
+        # its limit is averaged in mean square over divergence_time, so an oscillation that
+        # crosses zero is caught as surely as a steady drift; above 1 the controller trips.
+        gap = out - pressure
+        runaway = abs(gap) >= self._margin
+        if self._div_samples and alpha > 0.0:
+            r = max(abs(accel) / self._div_accel, abs(gap) / self._margin, abs(out) / self._limit)
+            w = self._div_weight
+            self._div_ms = (1.0 - w) * self._div_ms + w * r * r
+            if self._div_ms > 1.0:
+                self.trip(
+                    f'divergence: over the last {self.config.divergence_time:g} s the rms of '
+                    f'|payload acceleration|/{self._div_accel:g} m/s^2, |demand - measured '
+                    f'pressure|/{self._margin:g} Pa and |demand|/{self._limit:g} Pa exceeded 1 '
+                    f'(now {abs(accel):.3g} m/s^2, {gap:.4g} Pa, {out:.4g} Pa)',
+                    immediately=True,
+                )
         self._accel_hist[slot] = accel
-        self._input_hist[slot] = pressure if self._measured else out
+        if self._measured:
+            self._input_hist[slot] = pressure
+        elif runaway:  # back-calculation: the stored command stays near the measured pressure
+            self._input_hist[slot] = pressure + (self._margin if out > pressure else -self._margin)
+        else:
+            self._input_hist[slot] = out
         self._slot = slot + 1 if slot + 1 < len(self._accel_hist) else 0
         self.output = out
         return out

@@ -11,6 +11,7 @@ value answers with the reason (e.g. b outside (0, 2 m/Ap)).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -33,6 +34,7 @@ from pneutdc_plant.rosnode import (
     run,
 )
 from pneutdc_plant.samples import StampPairer
+from pneutdc_plant.timing import Watchdog
 
 __all__ = ['DEMAND_NAMES', 'TdcControllerNode', 'main']
 
@@ -55,7 +57,11 @@ class TdcControllerNode(Node):
             self.core.enable(immediately=True)
         self.live = LiveParameters(self, specs, self.values, self._build, self._apply)
         period_ns = int(round(1e9 / self.values['sample_rate']))
-        self.pairer = StampPairer(('state',), period_ns)
+        self.stale_limit = int(self.values['stale_samples'])
+        self.pairer = StampPairer(('state',), period_ns, max_fill=self.stale_limit)
+        self._jumps = 0
+        self._last_rx: float | None = None
+        self.trips = 0
         self.pub = self.create_publisher(JointState, 'tdc/pressure_demand', CONTROL_QOS)
         self.pub_active = self.create_publisher(Bool, 'tdc/active', LATCHED_QOS)
         self.create_subscription(
@@ -65,6 +71,8 @@ class TdcControllerNode(Node):
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._watchdog = Watchdog(0.02)
+        self.create_timer(self._watchdog.period, self._watch_silence)
         self.bad_messages = 0
         self._active = None
         self._publish_active()
@@ -81,8 +89,26 @@ class TdcControllerNode(Node):
         elif not self.values['enabled'] and self.core.enabled:
             self.core.disable()
 
+    def _trip(self, reason: str, immediately: bool = False) -> None:
+        if self.core.fault is None:
+            self.trips += 1
+            self.get_logger().error(f'TDC tripped off: {reason}; re-arm with ~/enable')
+        self.core.trip(reason, immediately)
+        self.values['enabled'] = False
+        self._publish_active()
+        self._publish_diagnostics()
+
+    def _watch_silence(self) -> None:
+        if not self._watchdog.awake() or self._last_rx is None or not self.core.enabled:
+            return
+        silent = time.monotonic() - self._last_rx
+        if silent > self.values['input_timeout']:
+            self._trip(f'payload/state_estimate: no sample for {silent:.3f} s')
+
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if request.data:
+            if self.core.fault is not None:
+                self.get_logger().info(f're-armed after: {self.core.fault}')
             self.core.enable()
         else:
             self.core.disable()
@@ -99,6 +125,7 @@ class TdcControllerNode(Node):
             self.pub_active.publish(Bool(data=active))
 
     def _on_state(self, raw: bytes) -> None:
+        self._last_rx = time.monotonic()
         try:
             decoded = decode_named(raw, STATE_NAMES)
         except RecordError:
@@ -106,10 +133,23 @@ class TdcControllerNode(Node):
         if decoded is None:
             self.bad_messages += 1
             return
-        for s in self.pairer.push('state', *decoded):
+        samples = self.pairer.push('state', *decoded)
+        if self.pairer.counters.jumps != self._jumps:
+            self._jumps = self.pairer.counters.jumps
+            if self.core.enabled:
+                self._trip(
+                    f'payload/state_estimate stale: a gap of more than {self.stale_limit} samples'
+                )
+        fault = self.core.fault
+        for s in samples:
             x, v, a, p = s.values['state']
             u = self.core.step(x, v, a, p)
             self.pub.publish(self._codec.encode(s.stamp, (u, self.core.blend)))
+        if fault is None and self.core.fault is not None:  # the divergence detector
+            self.trips += 1
+            self.values['enabled'] = False
+            self.get_logger().error(f'TDC tripped off: {self.core.fault}; re-arm with ~/enable')
+            self._publish_diagnostics()
         self._publish_active()
 
     def _publish_diagnostics(self) -> None:
@@ -127,6 +167,9 @@ class TdcControllerNode(Node):
         warn = c.rejected() or c.filled or self.bad_messages or self.core.config.warnings
         level = Diagnostics.WARN if warn else Diagnostics.OK
         message = 'TDC on' if self.core.enabled else 'TDC off (passive)'
+        if self.core.fault is not None:
+            level, message = Diagnostics.ERROR, f'TRIPPED OFF: {self.core.fault}'
+        values.update(trips=self.trips, fault=self.core.fault)
         self.diagnostics.publish([(level, 'tdc', message, values)])
 
 

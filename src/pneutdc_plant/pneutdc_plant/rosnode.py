@@ -61,12 +61,12 @@ __all__ = [
 ]
 
 #: QoS of the 1 kHz control-loop topics: reliable (a lock-step run must not lose a sample),
-#: keep last 1000 (one second: a subscriber such as the recorder may lag that much without
-#: loss), volatile.
+#: keep last 5000 (five seconds: a subscriber such as the recorder may fall that far behind,
+#: e.g. through a pause of the machine, without loss), volatile.
 CONTROL_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=5000,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: QoS of state topics (e.g. tdc/active): the last value reaches late subscribers.

@@ -38,15 +38,15 @@ class PairedSample:
         Sample time [ns].
     values : dict
         Channel name -> tuple of floats.
-    held : int
-        Number of channels whose values were held from the previous sample.
+    held : tuple of str
+        Channels whose values were held from the previous sample.
     fill : bool
         True for a sample period that no message covered (a lost sample, held over).
     """
 
     stamp: int
     values: dict[str, tuple[float, ...]]
-    held: int = 0
+    held: tuple[str, ...] = ()
     fill: bool = False
 
 
@@ -183,18 +183,18 @@ class StampPairer:
             if not (complete or later_complete or overflow):
                 break
             del self._pending[oldest]
-            held = 0
+            held: tuple[str, ...] = ()
             if not complete:
-                missing = [ch for ch in self.channels if ch not in slot]
+                missing = tuple(ch for ch in self.channels if ch not in slot)
                 if any(ch not in self._last_values for ch in missing):
                     continue  # nothing to hold yet: drop the incomplete first sample
-                held = len(missing)
+                held = missing
                 slot = {**{ch: self._last_values[ch] for ch in missing}, **slot}
             out.extend(self._deliver(oldest, slot, held))
         return out
 
     def _deliver(
-        self, stamp: int, slot: dict[str, tuple[float, ...]], held: int
+        self, stamp: int, slot: dict[str, tuple[float, ...]], held: tuple[str, ...]
     ) -> list[PairedSample]:
         c = self.counters
         out: list[PairedSample] = []
@@ -210,7 +210,7 @@ class StampPairer:
                         PairedSample(
                             self._last_stamp + i * self.period,
                             dict(self._last_values),
-                            len(self.channels),
+                            self.channels,
                             True,
                         )
                     )
@@ -220,7 +220,7 @@ class StampPairer:
         ordered = {ch: slot[ch] for ch in self.channels}
         out.append(PairedSample(stamp, ordered, held, False))
         c.delivered += len(out)
-        c.held_channels += held
+        c.held_channels += len(held)
         self._last_stamp = stamp
         self._last_values = ordered
         return out

@@ -1,0 +1,321 @@
+"""Isolator capacity: how many namespaced copies of the realtime graph one machine holds at 1 kHz.
+
+1. **Machine baseline**: a busy loop pinned to every CPU at once (``--baseline-seconds``,
+   default 5 s) counts the pauses > 1 ms that the machine itself imposes (the hypervisor
+   taking the vCPU away, interrupts, other processes): pauses per second, the longest, and
+   those seen on every CPU at once (the host).
+2. **Copies**: 1, 2, 3 (``--copies``) copies of the realtime graph, each under its own
+   namespace (``iso1``, ``iso2``, ...) with its own plant at 1 kHz, all in ONE DDS domain as
+   on a real multi-isolator machine, 30 s each (``--seconds``); no recorder unless
+   ``--record`` (one per copy). Per copy: loop latency (plant publishes sample k -> it
+   receives the valve command for k) p50/p99/max, cycles whose command missed the 1 ms
+   deadline, commands lost, and the CPU of every process (``/proc/<pid>/stat``, over the
+   plant's run) -- and whether the targets are met.
+3. ``--stress``: the same with :mod:`pneutdc_analysis.stress` spinning on every core during
+   the run (``--stress-duty``), for comparison.
+
+Targets (issue "Reliability", item 7): loop latency p99 < 1 ms, < 0.1 % of cycles missing
+their deadline, no messages lost. Prints its figures and a final line
+``isolators within targets on this machine: N (limit: ...)``; asserts nothing.
+Usage: ``.venv/bin/python benchmarks/bench_capacity.py [--seconds 30] [--copies 1 2 3]
+[--record] [--stress] [--stress-duty 1.0]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+import re
+import tempfile
+
+from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_analysis.launcher import LaunchSpec, parse_overrides, pick_domain_id
+from pneutdc_analysis.stress import start_load
+
+P99_TARGET_MS = 1.0
+MISSED_TARGET_PERCENT = 0.1
+SHORT = {
+    'plant_sim': 'plant',
+    'state_estimator': 'estimator',
+    'tdc_controller': 'tdc',
+    'actuator_compensator': 'compensator',
+    'recorder': 'recorder',
+}
+
+
+_LOG_LINE = re.compile(r'^\[(\w+)\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$')
+
+
+def errors_during_run(graph) -> dict[str, tuple[int, str]]:
+    """``{node: (count, first message)}`` of the ERROR lines logged before the plant finished."""
+    t_end = math.inf
+    for line in graph.log('plant_sim').splitlines():
+        m = _LOG_LINE.match(line)
+        if m and m.group(3).startswith('finished:'):
+            t_end = float(m.group(2))
+    out = {}
+    for node in graph.procs:
+        lines = [_LOG_LINE.match(x) for x in graph.log(node).splitlines()]
+        errors = [
+            m.group(3)
+            for m in lines
+            if m and m.group(1) in ('ERROR', 'FATAL') and float(m.group(2)) <= t_end
+        ]
+        if errors:
+            out[node] = (len(errors), errors[0])
+    return out
+
+
+def copies_run(
+    tmp: Path,
+    copies: int,
+    seconds: float,
+    record: bool,
+    stress_duty: float | None,
+    extra: dict | None = None,
+) -> list[dict]:
+    """Run ``copies`` namespaced graphs in one domain; return each plant's figures."""
+    domain = pick_domain_id()
+    nodes = GRAPH + (['recorder'] if record else [])
+    tag = f'{copies}{"_stress" if stress_duty is not None else ""}{"_rec" if record else ""}'
+    runs = []
+    for i in range(1, copies + 1):
+        ns = f'iso{i}'
+        where = tmp / f'{tag}_{ns}'
+        overrides = {
+            'plant_sim': {
+                'clock_mode': 'realtime',
+                'duration': seconds,
+                'stats_file': str(where / 'stats.json'),
+                'wait_for_recorder': record,
+            },
+            'tdc_controller': {'enabled': True},
+        }
+        for node, values in (extra or {}).items():
+            overrides.setdefault(node, {}).update(values)
+        if record:
+            overrides['recorder'] = {'path': str(where / 'bag')}
+        spec = LaunchSpec(
+            nodes=nodes,
+            params_file=default_config_path(),
+            overrides=overrides,
+            domain_id=domain,
+            namespace=ns,
+            log_dir=where / 'logs',
+        )
+        runs.append(GraphRun(ns, spec, where / 'stats.json'))
+
+    def load():  # the plants have started: load every core for the run
+        return start_load(seconds + 2.0, duty=stress_duty)
+
+    results = run_graphs(runs, on_running=load if stress_duty is not None else None)
+    for run, result in zip(runs, results, strict=True):
+        result['namespace'] = run.name
+        result['errors'] = errors_during_run(run.graph)
+        if record:
+            bag = run.spec.overrides['recorder']['path']
+            result['recorded'] = {t.name: t.count for t in bags.list_topics(bag)}
+    return results
+
+
+def figures(result: dict) -> dict:
+    """The target figures of one copy."""
+    n = result['samples_published']
+    lat = result['latency_ms']
+    # Commands the plant never received: those still in flight when it stopped listening
+    # (after its last sample), those the compensator never published, and those lost. At
+    # most max-latency worth can have been in flight, so beyond that they were lost.
+    not_received = n - result['commands_received']
+    lost = max(0, not_received - 1 - math.ceil(lat.get('max_ms', 0.0)))
+    missed = 100.0 * result['missing_commands'] / n if n else math.nan
+    fails = []
+    if not lat.get('p99_ms', math.inf) < P99_TARGET_MS:
+        fails.append('p99')
+    if not missed < MISSED_TARGET_PERCENT:
+        fails.append('missed')
+    if lost:
+        fails.append('lost')
+    rec = result.get('recorded')
+    recorder_lost = skipped = None
+    if rec is not None:  # the plant published n of each sample topic; the recorder drains
+        ns = result['namespace']
+        topics = ('payload/accel', 'chamber/pressure', 'base/accel')
+        recorder_lost = sum(max(0, n - rec.get(f'/{ns}/{t}', 0)) for t in topics)
+        skipped = max(0, n - rec.get(f'/{ns}/valve/command', 0))
+        if recorder_lost:
+            fails.append('recorder lost samples')
+    return {
+        'n': n,
+        'lat': lat,
+        'not_received': not_received,
+        'lost': lost,
+        'recorder_lost': recorder_lost,
+        'skipped': skipped,
+        'missed': missed,
+        'late': result['late_commands'],
+        'tick': result.get('tick_lateness_ms', {}),
+        'cpu': result['cpu_percent_run'],
+        'errors': result.get('errors', {}),
+        'fails': fails,
+    }
+
+
+def print_run(label: str, results: list[dict]) -> list[dict]:
+    """Print one run's figures per copy; return them."""
+    others = max(r['others_cpu_percent'] for r in results)
+    stress = max(r['extra_cpu_percent'] for r in results)
+    head = f'{label}  (other processes on the machine: {others:.0f} % CPU'
+    head += f'; stress load: {stress:.0f} % CPU)' if stress else ')'
+    print(head)
+    out = []
+    for r in results:
+        f = figures(r)
+        lat, tick = f['lat'], f['tick']
+        cpu = ', '.join(f'{SHORT.get(k, k)} {v:.0f}' for k, v in f['cpu'].items())
+        verdict = 'targets met' if not f['fails'] else 'NOT met: ' + ', '.join(f['fails'])
+        rec = ''
+        if f['recorder_lost'] is not None:
+            rec = (
+                f'; recorder lost {f["recorder_lost"]} samples; compensator published no '
+                f'command for {f["skipped"]}'
+            )
+        print(
+            f'  {r["namespace"]}: latency p50 {lat.get("p50_ms", math.nan):.3f} / '
+            f'p99 {lat.get("p99_ms", math.nan):.3f} / max {lat.get("max_ms", math.nan):.1f} ms; '
+            f'missed deadline {f["missed"]:.2f} % ({r["missing_commands"]} of {f["n"]}), '
+            f'late {f["late"]}; tick lateness p99 {tick.get("p99_ms", math.nan):.2f} ms'
+        )
+        print(
+            f'        commands not received {f["not_received"]}, lost {f["lost"]} (beyond what '
+            f'was in flight at the end){rec}'
+        )
+        print(
+            f'        CPU % (100 = one core): {cpu}; copy total '
+            f'{sum(f["cpu"].values()):.0f} %  -> {verdict}'
+        )
+        for node, (count, first) in f['errors'].items():
+            print(f'        {SHORT.get(node, node)} logged {count} ERROR(s), first: {first[:110]}')
+        out.append(f)
+    return out
+
+
+def print_baseline(base: dict) -> None:
+    print(
+        f'machine baseline: busy loop pinned to each CPU at once, {base["seconds"]:g} s, '
+        f'pauses > {base["threshold_ms"]:g} ms:'
+    )
+    for cpu, b in base['per_cpu'].items():
+        print(
+            f'  cpu{cpu}: {b["pauses_per_s"]:.1f} pauses per s, longest {b["longest_ms"]:.1f} ms, '
+            f'{b["lost_percent"]:.1f} % of the time paused'
+        )
+    a = base['all_cpus']
+    print(
+        f'  every CPU paused at once (the host): {a["pauses_per_s"]:.1f} per s, '
+        f'longest {a["longest_ms"]:.1f} ms, {a["lost_percent"]:.1f} % of the time'
+    )
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--seconds', type=float, default=30.0, help='realtime run per step [s]')
+    p.add_argument('--copies', type=int, nargs='+', default=[1, 2, 3])
+    p.add_argument('--record', action='store_true', help='one recorder per copy')
+    p.add_argument('--stress', action='store_true', help='repeat every step under CPU load')
+    p.add_argument('--stress-duty', type=float, default=1.0)
+    p.add_argument('--baseline-seconds', type=float, default=5.0)
+    p.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='parameter override for every copy (repeatable)',
+    )
+    args = p.parse_args()
+    extra = parse_overrides(args.set)
+    base = machine_baseline(args.baseline_seconds)
+    print_baseline(base)
+    rec = ' + recorder' if args.record else ''
+    summary: dict[int, list[dict]] = {}
+    stressed: dict[int, list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        for k in args.copies:
+            results = copies_run(tmp, k, args.seconds, args.record, None, extra)
+            label = f'{k} isolator(s), realtime {args.seconds:g} s at 1 kHz, one domain{rec}:'
+            summary[k] = print_run(label, results)
+        if args.stress:
+            for k in args.copies:
+                results = copies_run(tmp, k, args.seconds, args.record, args.stress_duty, extra)
+                label = (
+                    f'{k} isolator(s) under stress (every core, duty {args.stress_duty:g}), '
+                    f'realtime {args.seconds:g} s{rec}:'
+                )
+                stressed[k] = print_run(label, results)
+    # -- the figure ----------------------------------------------------------------------
+    within = [k for k, fs in summary.items() if all(not f['fails'] for f in fs)]
+    n_ok = max((k for k in within if all(j in within for j in summary if j <= k)), default=0)
+    one = summary.get(min(summary))
+    copy_cpu = sum(one[0]['cpu'].values()) if one else math.nan
+    cores = os.cpu_count() or 1
+    cpu_bound = math.floor(100.0 * cores / copy_cpu) if copy_cpu > 0 else 0
+    host = base['all_cpus']
+    # Copies that keep pace: median latency under 1 ms, nothing lost, and no more missed
+    # deadlines than twice what one copy alone shows (the machine's own floor) + 0.1 %.
+    floor = max(f['missed'] for f in one) if one else 0.0
+    pace = [
+        k
+        for k, fs in summary.items()
+        if all(
+            f['lat'].get('p50_ms', math.inf) < 1.0
+            and not f['lost']
+            and f['missed'] <= 2.0 * floor + MISSED_TARGET_PERCENT
+            for f in fs
+        )
+    ]
+    n_pace = max((k for k in pace if all(j in pace for j in summary if j <= k)), default=0)
+    if n_ok == 0 and host['lost_percent'] > MISSED_TARGET_PERCENT:
+        why = (
+            f'the host pauses every vCPU at once {host["pauses_per_s"]:.1f} times per second '
+            f'for up to {host["longest_ms"]:.0f} ms, {host["lost_percent"]:.1f} % of the time; '
+            f'every 1 ms deadline inside a pause is missed, so p99 < 1 ms and < 0.1 % missed '
+            f'cannot be met by any software on this machine'
+        )
+    elif n_ok == 0:
+        why = 'one copy already fails on ' + ', '.join(
+            sorted({x for f in one for x in f['fails']})
+        )
+    elif n_ok == max(summary):
+        why = f'not reached: every run up to {n_ok} copies met the targets'
+    else:
+        failed = summary[min(k for k in summary if k > n_ok)]
+        why = f'{n_ok + 1} copies fail on ' + ', '.join(
+            sorted({x for f in failed for x in f['fails']})
+        )
+    if any(f['errors'] for fs in (*summary.values(), *stressed.values()) for f in fs):
+        print(
+            'note: copies that logged ERRORs (e.g. the compensator tripping to its safe state) '
+            'may have skipped samples; the plant matches commands to samples by count (the '
+            'command carries no stamp), so after a skip every command counts as late and '
+            'missing and its latency includes the shift: their latency and missed figures are '
+            'upper bounds'
+        )
+    print(
+        f'CPU: one copy uses {copy_cpu:.0f} % of {100 * cores} % ({cores} cores), so CPU alone '
+        f'would hold about {cpu_bound}; copies that keep pace (p50 < 1 ms, none lost, missed '
+        f'<= 2x one copy + 0.1 %): {n_pace}'
+    )
+    if stressed:
+        worst = max(f['missed'] for fs in stressed.values() for f in fs)
+        lost = sum(f['lost'] for fs in stressed.values() for f in fs)
+        print(f'under stress: worst missed deadline {worst:.2f} %, commands lost {lost}')
+    print(f'isolators within targets on this machine: {n_ok} (limit: {why})')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,245 @@
+"""Message loss and load (issue "Reliability", item 7).
+
+The real graph runs in realtime mode with the recorder for 15 s; from 4 s to 10 s of the run
+a CPU load (:mod:`pneutdc_analysis.stress`) spins on every core. The loop must keep running
+through it: the plant publishes every sample on its 1 kHz grid, the estimator never
+integrates a sample twice and accounts for any it did not get (held over or a jump, in its
+diagnostics), the plant counts late and missing commands, every valve command stays finite
+and in range, and the loop recovers once the load stops.
+
+Lateness itself is not asserted to be zero: this machine's vCPUs are paused by the host for
+5-70 ms several times a second (``benchmarks/bench_capacity.py`` measures it), so commands
+are late on it with or without load. What is asserted is that lateness is *detected*,
+*counted* and *survived*.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+from pathlib import Path
+import time
+
+import numpy as np
+import pytest
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, pick_domain_id
+from pneutdc_analysis.stress import start_load
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+DURATION = 15.0
+LOAD_FROM, LOAD_TO = 4.0, 10.0  # seconds into the plant's run
+PERIOD_NS = 1_000_000
+N = int(DURATION * 1000)
+GRAPH = ('plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder')
+
+
+def _diagnostics(bag: Path) -> dict[str, list[dict[str, object]]]:
+    """``{status name: [values of each message, in order]}`` from /diagnostics in the bag."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out: dict[str, list[dict[str, object]]] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                values = {}
+                for kv in st.values:
+                    try:
+                        values[kv.key] = ast.literal_eval(kv.value)
+                    except (ValueError, SyntaxError):
+                        values[kv.key] = kv.value
+                out.setdefault(st.name, []).append(values)
+    return out
+
+
+@pytest.fixture(scope='module')
+def loaded_run(tmp_path_factory):
+    """One realtime run with the load; the stats, the bag, the load's CPU and the timing."""
+    tmp = tmp_path_factory.mktemp('load')
+    stats = tmp / 'stats.json'
+    spec = LaunchSpec(
+        nodes=GRAPH,
+        params_file=default_config_path(),
+        overrides={
+            'plant_sim': {
+                'clock_mode': 'realtime',
+                'duration': DURATION,
+                'wait_for_recorder': True,
+                'stats_file': str(stats),
+            },
+            'tdc_controller': {'enabled': True},
+            'recorder': {'path': str(tmp / 'bag')},
+        },
+        domain_id=pick_domain_id(),
+        log_dir=tmp / 'logs',
+    )
+    graph = GraphProcess(spec)
+    load = None
+    try:
+        graph.start()
+        t_end = time.monotonic() + 60.0
+        while ' run, ' not in graph.log('plant_sim'):  # the plant has started its run
+            assert not graph.failed(), graph.failed()
+            assert time.monotonic() < t_end, graph.log('plant_sim')[-2000:]
+            time.sleep(0.02)
+        time.sleep(LOAD_FROM)
+        load = start_load(LOAD_TO - LOAD_FROM)  # every core, full duty
+        assert graph.wait_for('plant_sim', timeout=DURATION + 30.0) == 0, graph.failed()
+        assert load.join(timeout=10.0)
+        time.sleep(2.0)  # the recorder drains; every node publishes its last diagnostics
+    finally:
+        if load is not None:
+            load.stop()
+        graph.stop()
+    logs = {n: graph.log(n)[-3000:] for n in GRAPH}
+    assert not graph.failed(), logs
+    return {
+        'stats': json.loads(stats.read_text()),
+        'bag': tmp / 'bag',
+        'load_busy': load.busy_seconds(),
+        'load_began': [t - load.deadline + load.seconds for t in load.start_times()],
+        'load_cpu': load.cpu_seconds(),
+        'logs': logs,
+    }
+
+
+def test_the_load_really_loaded_every_core(loaded_run):
+    # One worker per core, started within a second (a spawned Python process), spun until the
+    # end of the 6 s window; it got less than that in CPU time since it competes with the
+    # graph and with whatever else runs on the machine.
+    began, busy, cpu = loaded_run['load_began'], loaded_run['load_busy'], loaded_run['load_cpu']
+    assert len(busy) == os.cpu_count()
+    assert all(0.0 < b < 1.5 for b in began), began  # seconds after start_load
+    span = LOAD_TO - LOAD_FROM
+    assert all(b > 0.8 * (span - t) for b, t in zip(busy, began, strict=True)), (busy, began)
+    assert all(c > 0.0 for c in cpu), cpu
+
+
+def test_plant_published_every_sample_on_its_grid(loaded_run):
+    s = loaded_run['stats']
+    assert s['clock_mode'] == 'realtime'
+    assert s['samples_published'] == N
+    series = bags.read_series(loaded_run['bag'], {'/payload/accel': 'imu.z'})
+    stamps = series['/payload/accel'].stamp_ns
+    assert stamps.size == N  # every sample reached the bag
+    assert np.all(np.diff(stamps) == PERIOD_NS)  # the plant never skipped or repeated one
+
+
+def test_estimator_never_integrates_a_sample_twice_and_accounts_for_the_missing(loaded_run):
+    bag = loaded_run['bag']
+    series = bags.read_series(
+        bag, {'/payload/accel': 'imu.z', '/payload/state_estimate': 'joint:payload_velocity'}
+    )
+    accel = series['/payload/accel'].stamp_ns
+    est = series['/payload/state_estimate'].stamp_ns
+    assert np.all(np.isfinite(series['/payload/state_estimate'].values))
+    assert np.all(np.diff(est) > 0)  # never repeats, never goes back: integrated once each
+    diag = _diagnostics(bag)['/state_estimator: estimator']
+    last = max(diag, key=lambda v: v['delivered'])
+    for key in ('delivered', 'filled_samples', 'held_channels', 'jumps', 'rejected'):
+        assert isinstance(last[key], int) and last[key] >= 0, (key, last)
+    withheld = int(last.get('estimates_withheld', 0))  # stale input: estimate not published
+    stale_events = int(last.get('stale_events', 0))
+    # Every estimate the estimator published is in the bag, once (the recorder lost none) ...
+    assert est.size == last['delivered'] - withheld, last
+    # ... on the plant's sample grid (a filled sample carries the stamp of the lost one) ...
+    assert np.setdiff1d(est, accel).size == 0
+    # ... and every sample with no estimate is accounted for: withheld (stale input) or
+    # skipped by a jump (a gap too long to fill, where the filters restart).
+    missing = np.setdiff1d(accel, est).size
+    runs = np.count_nonzero(np.diff(est) > PERIOD_NS) + int(est[0] > accel[0])
+    runs += int(est[-1] < accel[-1])
+    assert runs <= last['jumps'] + stale_events, (runs, last)
+    if last['jumps'] == 0:
+        assert missing == withheld, (missing, last)
+    else:
+        assert missing >= withheld, (missing, last)
+    # The TDC downstream never sees a sample twice either.
+    demand = bags.read_series(bag, {'/tdc/pressure_demand': 'joint:blend'})
+    assert np.all(np.diff(demand['/tdc/pressure_demand'].stamp_ns) > 0)
+
+
+def _plant_timeline(loaded_run):
+    """(samples published, commands received, late commands) at each 1 Hz report, and the end."""
+    s = loaded_run['stats']
+    plant = _diagnostics(loaded_run['bag'])['/plant_sim: plant']
+    points = {
+        (int(v['samples_published']), int(v['commands_received']), int(v['late_commands']))
+        for v in plant
+    }
+    points.add((s['samples_published'], s['commands_received'], s['late_commands']))
+    return np.array(sorted(points)).T
+
+
+def test_plant_counts_late_and_missing_commands_and_none_is_lost(loaded_run):
+    s = loaded_run['stats']
+    for key in ('missing_commands', 'late_commands', 'non_finite_commands'):
+        assert isinstance(s[key], int) and s[key] >= 0, (key, s[key])
+    assert s['non_finite_commands'] == 0
+    assert s['missing_commands'] <= s['samples_published']
+    assert s['late_commands'] <= s['commands_received']
+    lat = s['latency_ms']
+    assert lat['count'] == s['commands_received'] and lat['max_ms'] >= lat['p50_ms'] > 0
+    # No command is lost. The loop QoS is reliable, keep last 1000: a command is dropped only
+    # if 1000 newer ones were published before it was received, and none waited that long.
+    # The plant stops listening after its last sample, so the commands still in flight then
+    # are not received: fewer than 1000 is all that can be said of them.
+    assert lat['max_ms'] < 1000.0, lat
+    published = {t.name: t.count for t in bags.list_topics(loaded_run['bag'])}['/valve/command']
+    assert 0 <= published - s['commands_received'] < 1000, (published, s)
+    n, received, late = _plant_timeline(loaded_run)
+    assert np.all(np.diff(received) >= 0) and np.all(np.diff(late) >= 0)
+    assert np.all(n - received < 1000), n - received
+
+
+def test_every_valve_command_is_finite_and_in_range(loaded_run):
+    v = bags.read_series(loaded_run['bag'], {'/valve/command': 'float64'})['/valve/command']
+    assert v.values.size >= N - 50
+    assert np.all(np.isfinite(v.values))
+    assert np.all((v.values >= 0.0) & (v.values <= 5.0))
+
+
+def test_the_loop_recovers_after_the_load(loaded_run):
+    # From the plant's 1 Hz diagnostics (cumulative counters).
+    n, received, late = _plant_timeline(loaded_run)
+
+    def window(t0, t1):
+        i0 = int(np.searchsorted(n, t0 * 1000, side='left'))
+        i1 = int(np.searchsorted(n, t1 * 1000, side='right')) - 1
+        return i0, i1
+
+    # Commands keep coming at the sample rate, and the backlog (published - received) does not
+    # build up: the loop is not left behind by what the load queued. (The bounds are loose
+    # because the host pauses this VM for up to ~70 ms at a time, load or not.)
+    b0, b1 = window(1.0, LOAD_FROM)
+    a0, a1 = window(DURATION - 3.0, DURATION)
+    assert a1 - a0 >= 2, (n, received)
+    assert received[a1] - received[a0] >= 0.8 * (n[a1] - n[a0]), (n, received)
+    backlog = n - received
+    assert np.median(backlog[a0 : a1 + 1]) < 250, backlog
+
+    def late_fraction(i0, i1):
+        return (late[i1] - late[i0]) / max(1, n[i1] - n[i0])
+
+    before, after = late_fraction(b0, b1), late_fraction(a0, a1)
+    during = late_fraction(*window(LOAD_FROM, LOAD_TO))
+    print(f'late commands: before {before:.2%}, during {during:.2%}, last 3 s {after:.2%}')
+    # The plant attributes commands to samples by their count (std_msgs/Float64 has no stamp):
+    # once the compensator has skipped a sample (it does on a trip, or for a lost input),
+    # every later command counts as late, and the late fraction says nothing about recovery.
+    published = {t.name: t.count for t in bags.list_topics(loaded_run['bag'])}
+    skipped = published['/payload/accel'] - published['/valve/command']
+    if skipped > 0:
+        pytest.xfail(
+            f'the compensator published no command for {skipped} samples: the plant, which '
+            f'matches commands to samples by count, counts every later command late'
+        )
+    # Late commands in the last 3 s: back to what the machine gives without the load (the
+    # host's pauses, other processes), or at least no worse than under the load.
+    assert after <= max(2.0 * before, 0.2) or after <= during, (before, during, after)
