@@ -178,6 +178,11 @@ def run_graphs(
                 r.graph.stop()
     results = []
     for r in runs:
+        if not r.stats_file.exists():
+            tail = r.graph.log('plant_sim').strip().splitlines()[-5:] if r.graph else []
+            code = r.graph.procs['plant_sim'].returncode if r.graph else None
+            msg = f'{r.name}: the plant (exit status {code}) wrote no stats file; its log ends:'
+            raise RuntimeError('\n    '.join([msg, *tail]))
         result = json.loads(r.stats_file.read_text())
         nodes = list(r.spec.nodes)
         wall = {n: time.monotonic() - t for n, t in r.started.items()}
@@ -200,15 +205,16 @@ def run_graphs(
 def _pause_worker(cpu: int, seconds: float, threshold_ns: int, queue: Any) -> None:
     os.sched_setaffinity(0, {cpu})
     clock = time.monotonic_ns
-    t_end = clock() + int(seconds * 1e9)
-    last = clock()
+    start = last = clock()
+    cpu0 = time.process_time()
+    t_end = start + int(seconds * 1e9)
     gaps = []
     while last < t_end:
         now = clock()
         if now - last > threshold_ns:
             gaps.append((last, now))
         last = now
-    queue.put((cpu, gaps))
+    queue.put((cpu, gaps, (last - start) / 1e9, time.process_time() - cpu0))
 
 
 def machine_baseline(seconds: float = 5.0, threshold_ms: float = 1.0) -> dict[str, Any]:
@@ -216,15 +222,19 @@ def machine_baseline(seconds: float = 5.0, threshold_ms: float = 1.0) -> dict[st
 
     A gap of more than ``threshold_ms`` between two consecutive clock reads of a busy loop
     is a pause: the vCPU was taken away (by the hypervisor, an interrupt, or another
-    process). A pause that overlaps a pause on every other CPU is counted as a pause of the
-    whole machine (the host), which no scheduling inside the VM can avoid.
+    process). The loop's own CPU time tells the two apart: time given to another process in
+    the VM is not the loop's, while a vCPU paused by the host is (this VM reports no steal
+    time), so ``others_percent`` = wall - own CPU time, and the rest of the paused time is
+    the host's (``host_percent``). Pauses that overlap on every CPU are counted too: the
+    host pauses all vCPUs at once.
 
     Returns
     -------
     dict
-        ``per_cpu``: {cpu: {'pauses_per_s', 'longest_ms', 'lost_percent'}};
-        ``all_cpus``: the same for the pauses seen on every CPU at once (their overlap);
-        ``seconds``, ``threshold_ms``.
+        ``per_cpu``: {cpu: {'pauses_per_s', 'longest_ms', 'lost_percent', 'others_percent',
+        'host_percent'}}; ``all_cpus``: 'pauses_per_s', 'longest_ms', 'lost_percent' of
+        the pauses seen on every CPU at once (their overlap); ``host_percent``: the smallest
+        host share over the CPUs; ``seconds``, ``threshold_ms``.
     """
     cpus = sorted(os.sched_getaffinity(0))
     ctx = mp.get_context('spawn')
@@ -235,16 +245,21 @@ def machine_baseline(seconds: float = 5.0, threshold_ms: float = 1.0) -> dict[st
     ]
     for p in procs:
         p.start()
-    gaps = dict(queue.get(timeout=seconds + 60) for _ in procs)
+    got = [queue.get(timeout=seconds + 60) for _ in procs]
     for p in procs:
         p.join()
+    gaps = {c: g for c, g, _, _ in got}
     per_cpu = {}
-    for c, g in sorted(gaps.items()):
+    for c, g, wall, own in sorted(got):
         lengths = [(b - a) / 1e6 for a, b in g]
+        lost = 100.0 * sum(lengths) / 1e3 / wall
+        others = min(lost, max(0.0, 100.0 * (wall - own) / wall))
         per_cpu[c] = {
-            'pauses_per_s': len(g) / seconds,
+            'pauses_per_s': len(g) / wall,
             'longest_ms': max(lengths, default=0.0),
-            'lost_percent': 100.0 * sum(lengths) / 1e3 / seconds,
+            'lost_percent': lost,
+            'others_percent': others,
+            'host_percent': lost - others,
         }
     # Intervals where every CPU was paused at once.
     common = gaps[cpus[0]]
@@ -257,6 +272,7 @@ def machine_baseline(seconds: float = 5.0, threshold_ms: float = 1.0) -> dict[st
         'seconds': seconds,
         'threshold_ms': threshold_ms,
         'per_cpu': per_cpu,
+        'host_percent': min(v['host_percent'] for v in per_cpu.values()),
         'all_cpus': {
             'pauses_per_s': sum(1 for o in overlaps if o > threshold_ms) / seconds,
             'longest_ms': max(overlaps, default=0.0),

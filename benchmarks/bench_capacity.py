@@ -18,12 +18,14 @@ Targets (issue "Reliability", item 7): loop latency p99 < 1 ms, < 0.1 % of cycle
 their deadline, no messages lost. Prints its figures and a final line
 ``isolators within targets on this machine: N (limit: ...)``; asserts nothing.
 Usage: ``.venv/bin/python benchmarks/bench_capacity.py [--seconds 30] [--copies 1 2 3]
-[--record] [--stress] [--stress-duty 1.0]``
+[--record] [--stress] [--stress-duty 1.0] [--rt-priority 0] [--set NODE.PARAM=VALUE]
+[--keep DIR]``
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import math
 import os
 from pathlib import Path
@@ -34,7 +36,7 @@ from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import LaunchSpec, parse_overrides, pick_domain_id
+from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, parse_overrides, pick_domain_id
 from pneutdc_analysis.stress import start_load
 
 P99_TARGET_MS = 1.0
@@ -71,6 +73,60 @@ def errors_during_run(graph) -> dict[str, tuple[int, str]]:
     return out
 
 
+def diagnostics_recorder(where: Path, domain: int) -> tuple[GraphProcess, Path]:
+    """Start one recorder of /diagnostics only (1 Hz per node: no load) in ``domain``."""
+    spec = LaunchSpec(
+        nodes=['recorder'],
+        params_file=default_config_path(),
+        overrides={'recorder': {'path': str(where / 'bag'), 'topics': '/diagnostics'}},
+        domain_id=domain,
+        namespace='bench',
+        log_dir=where / 'logs',
+    )
+    graph = GraphProcess(spec)
+    graph.start()
+    return graph, where / 'bag'
+
+
+def estimator_reports(bag: Path) -> dict[str, dict]:
+    """``{namespace: values}``: the last report of every state estimator in a /diagnostics bag."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out: dict[str, dict] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                node = st.name.split(':')[0].strip('/').split('/')
+                if node[-1] != 'state_estimator':
+                    continue
+                values = {}
+                for kv in st.values:
+                    try:
+                        values[kv.key] = ast.literal_eval(kv.value)
+                    except (ValueError, SyntaxError):
+                        values[kv.key] = kv.value
+                ns = '/'.join(node[:-1])
+                if values.get('delivered', -1) >= out.get(ns, {}).get('delivered', -1):
+                    out[ns] = values
+    return out
+
+
+def samples_lost(report: dict | None, n: int) -> int | None:
+    """Sample messages (n per topic) that the estimator never received, from its last report.
+
+    Every sample it delivered without filling had both messages except for the channels it
+    held; rejected and undecodable messages were received too.
+    """
+    if not report or 'delivered' not in report:
+        return None
+    real = int(report['delivered']) - int(report.get('filled_samples', 0))
+    received = 2 * real - int(report.get('held_channels', 0))
+    received += int(report.get('rejected', 0)) + int(report.get('bad_messages', 0))
+    return max(0, 2 * n - received)
+
+
 def copies_run(
     tmp: Path,
     copies: int,
@@ -78,6 +134,7 @@ def copies_run(
     record: bool,
     stress_duty: float | None,
     extra: dict | None = None,
+    rt_priority: int = 0,
 ) -> list[dict]:
     """Run ``copies`` namespaced graphs in one domain; return each plant's figures."""
     domain = pick_domain_id()
@@ -107,16 +164,28 @@ def copies_run(
             domain_id=domain,
             namespace=ns,
             log_dir=where / 'logs',
+            rt_priority=rt_priority,
         )
         runs.append(GraphRun(ns, spec, where / 'stats.json'))
 
     def load():  # the plants have started: load every core for the run
         return start_load(seconds + 2.0, duty=stress_duty)
 
-    results = run_graphs(runs, on_running=load if stress_duty is not None else None)
+    diag, diag_bag = diagnostics_recorder(tmp / f'{tag}_diagnostics', domain)
+    try:
+        # drain: the estimators process what is queued and send their last 1 Hz report
+        results = run_graphs(runs, drain=2.5, on_running=load if stress_duty is not None else None)
+    finally:
+        diag.stop()
+    try:
+        reports = estimator_reports(diag_bag)
+    except Exception as exc:  # a figure is missing, the run is not lost
+        print(f'  (no estimator diagnostics: {exc})')
+        reports = {}
     for run, result in zip(runs, results, strict=True):
         result['namespace'] = run.name
         result['errors'] = errors_during_run(run.graph)
+        result['samples_lost'] = samples_lost(reports.get(run.name), result['samples_published'])
         if record:
             bag = run.spec.overrides['recorder']['path']
             result['recorded'] = {t.name: t.count for t in bags.list_topics(bag)}
@@ -127,11 +196,10 @@ def figures(result: dict) -> dict:
     """The target figures of one copy."""
     n = result['samples_published']
     lat = result['latency_ms']
-    # Commands the plant never received: those still in flight when it stopped listening
-    # (after its last sample), those the compensator never published, and those lost. At
-    # most max-latency worth can have been in flight, so beyond that they were lost.
-    not_received = n - result['commands_received']
-    lost = max(0, not_received - 1 - math.ceil(lat.get('max_ms', 0.0)))
+    # Messages lost are counted where the number sent is known exactly: the plant publishes
+    # n samples per topic, and the estimator counts what it receives. (The valve commands
+    # cannot be counted so: the compensator may send none for a sample, or extra ones.)
+    lost = result.get('samples_lost')
     missed = 100.0 * result['missing_commands'] / n if n else math.nan
     fails = []
     if not lat.get('p99_ms', math.inf) < P99_TARGET_MS:
@@ -140,6 +208,8 @@ def figures(result: dict) -> dict:
         fails.append('missed')
     if lost:
         fails.append('lost')
+    elif lost is None:
+        fails.append('loss unknown')
     rec = result.get('recorded')
     recorder_lost = skipped = None
     if rec is not None:  # the plant published n of each sample topic; the recorder drains
@@ -152,7 +222,6 @@ def figures(result: dict) -> dict:
     return {
         'n': n,
         'lat': lat,
-        'not_received': not_received,
         'lost': lost,
         'recorder_lost': recorder_lost,
         'skipped': skipped,
@@ -169,7 +238,7 @@ def print_run(label: str, results: list[dict]) -> list[dict]:
     """Print one run's figures per copy; return them."""
     others = max(r['others_cpu_percent'] for r in results)
     stress = max(r['extra_cpu_percent'] for r in results)
-    head = f'{label}  (other processes on the machine: {others:.0f} % CPU'
+    head = f'{label}  (rest of the machine: {others:.0f} % CPU'
     head += f'; stress load: {stress:.0f} % CPU)' if stress else ')'
     print(head)
     out = []
@@ -190,9 +259,10 @@ def print_run(label: str, results: list[dict]) -> list[dict]:
             f'missed deadline {f["missed"]:.2f} % ({r["missing_commands"]} of {f["n"]}), '
             f'late {f["late"]}; tick lateness p99 {tick.get("p99_ms", math.nan):.2f} ms'
         )
+        lost = '?' if f['lost'] is None else f['lost']
         print(
-            f'        commands not received {f["not_received"]}, lost {f["lost"]} (beyond what '
-            f'was in flight at the end){rec}'
+            f'        samples lost (plant -> estimator) {lost}; valve commands received by the '
+            f'plant {r["commands_received"]} for {f["n"]} samples{rec}'
         )
         print(
             f'        CPU % (100 = one core): {cpu}; copy total '
@@ -212,11 +282,12 @@ def print_baseline(base: dict) -> None:
     for cpu, b in base['per_cpu'].items():
         print(
             f'  cpu{cpu}: {b["pauses_per_s"]:.1f} pauses per s, longest {b["longest_ms"]:.1f} ms, '
-            f'{b["lost_percent"]:.1f} % of the time paused'
+            f'{b["lost_percent"]:.1f} % of the time paused: {b["host_percent"]:.1f} % by the '
+            f'host, {b["others_percent"]:.1f} % given to other processes'
         )
     a = base['all_cpus']
     print(
-        f'  every CPU paused at once (the host): {a["pauses_per_s"]:.1f} per s, '
+        f'  every CPU paused at once: {a["pauses_per_s"]:.1f} per s, '
         f'longest {a["longest_ms"]:.1f} ms, {a["lost_percent"]:.1f} % of the time'
     )
 
@@ -229,6 +300,13 @@ def main() -> None:
     p.add_argument('--stress', action='store_true', help='repeat every step under CPU load')
     p.add_argument('--stress-duty', type=float, default=1.0)
     p.add_argument('--baseline-seconds', type=float, default=5.0)
+    p.add_argument(
+        '--rt-priority',
+        type=int,
+        default=0,
+        help='SCHED_FIFO priority of the control-loop processes (0: normal scheduling)',
+    )
+    p.add_argument('--keep', type=Path, help='keep the logs and stats of every run here')
     p.add_argument(
         '--set',
         action='append',
@@ -244,19 +322,25 @@ def main() -> None:
     summary: dict[int, list[dict]] = {}
     stressed: dict[int, list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmpdir:
-        tmp = Path(tmpdir)
-        for k in args.copies:
-            results = copies_run(tmp, k, args.seconds, args.record, None, extra)
-            label = f'{k} isolator(s), realtime {args.seconds:g} s at 1 kHz, one domain{rec}:'
-            summary[k] = print_run(label, results)
+        tmp = args.keep or Path(tmpdir)
+        steps = [(k, None) for k in args.copies]
         if args.stress:
-            for k in args.copies:
-                results = copies_run(tmp, k, args.seconds, args.record, args.stress_duty, extra)
-                label = (
-                    f'{k} isolator(s) under stress (every core, duty {args.stress_duty:g}), '
-                    f'realtime {args.seconds:g} s{rec}:'
+            steps += [(k, args.stress_duty) for k in args.copies]
+        for k, duty in steps:
+            label = f'{k} isolator(s), realtime {args.seconds:g} s at 1 kHz, one domain{rec}'
+            if duty is not None:
+                label += f', under stress (every core, duty {duty:g})'
+            try:
+                results = copies_run(
+                    tmp, k, args.seconds, args.record, duty, extra, args.rt_priority
                 )
-                stressed[k] = print_run(label, results)
+            except RuntimeError as exc:
+                print(f'{label}: run failed: {exc}')
+                continue
+            (summary if duty is None else stressed)[k] = print_run(label + ':', results)
+    if not summary:
+        print('isolators within targets on this machine: 0 (limit: no run completed)')
+        return
     # -- the figure ----------------------------------------------------------------------
     within = [k for k, fs in summary.items() if all(not f['fails'] for f in fs)]
     n_ok = max((k for k in within if all(j in within for j in summary if j <= k)), default=0)
@@ -279,12 +363,12 @@ def main() -> None:
         )
     ]
     n_pace = max((k for k in pace if all(j in pace for j in summary if j <= k)), default=0)
-    if n_ok == 0 and host['lost_percent'] > MISSED_TARGET_PERCENT:
+    if n_ok == 0 and base['host_percent'] > MISSED_TARGET_PERCENT:
         why = (
-            f'the host pauses every vCPU at once {host["pauses_per_s"]:.1f} times per second '
-            f'for up to {host["longest_ms"]:.0f} ms, {host["lost_percent"]:.1f} % of the time; '
-            f'every 1 ms deadline inside a pause is missed, so p99 < 1 ms and < 0.1 % missed '
-            f'cannot be met by any software on this machine'
+            f'the host pauses the vCPUs {base["host_percent"]:.1f} % of the time (every CPU at '
+            f'once {host["pauses_per_s"]:.1f} times per second, up to {host["longest_ms"]:.0f} '
+            f'ms); every 1 ms deadline inside a pause is missed, so p99 < 1 ms and < 0.1 % '
+            f'missed cannot be met by any software on this machine'
         )
     elif n_ok == 0:
         why = 'one copy already fails on ' + ', '.join(
@@ -299,11 +383,9 @@ def main() -> None:
         )
     if any(f['errors'] for fs in (*summary.values(), *stressed.values()) for f in fs):
         print(
-            'note: copies that logged ERRORs (e.g. the compensator tripping to its safe state) '
-            'may have skipped samples; the plant matches commands to samples by count (the '
-            'command carries no stamp), so after a skip every command counts as late and '
-            'missing and its latency includes the shift: their latency and missed figures are '
-            'upper bounds'
+            "note: the ERRORs are the nodes' safety checks reacting to late or stale inputs; "
+            'a compensator in its safe state holds the valve at bias, so that copy no longer '
+            'isolated actively from then on'
         )
     print(
         f'CPU: one copy uses {copy_cpu:.0f} % of {100 * cores} % ({cores} cores), so CPU alone '
@@ -312,8 +394,8 @@ def main() -> None:
     )
     if stressed:
         worst = max(f['missed'] for fs in stressed.values() for f in fs)
-        lost = sum(f['lost'] for fs in stressed.values() for f in fs)
-        print(f'under stress: worst missed deadline {worst:.2f} %, commands lost {lost}')
+        lost = sum(f['lost'] or 0 for fs in stressed.values() for f in fs)
+        print(f'under stress: worst missed deadline {worst:.2f} %, samples lost {lost}')
     print(f'isolators within targets on this machine: {n_ok} (limit: {why})')
 
 

@@ -251,6 +251,8 @@
     valve_max_voltage: 5.0
     # valve voltage that holds P0; sent for a NaN/inf command [V] (range -10 .. 10)
     valve_bias_voltage: 2.5
+    # no valve command for this many DAQ scans (the controller stopped): the output goes to valve_bias_voltage, on every scan, until commands return [samples] (range 1 .. 100000)
+    command_timeout_scans: 10
     # answer a rejected scan with the held valve output on the DAQ output topic, so a DAQ driver that waits for one output per scan never stalls
     hold_on_reject: true
     # stop after this much DAQ time, counted in DAQ samples (0: run until shut down) [s] (range 0 .. 1e+07)

@@ -29,6 +29,9 @@ from pneutdc_plant.timing import Watchdog
 __all__ = ['CompensatorNode', 'main']
 
 DEMAND_NAMES = ('desired_pressure', 'blend')  # as published by tdc_controller
+#: Demands that must have arrived (since start or re-arm) before a stale demand latches a
+#: fault; before that, a missing demand only holds the valve at bias (start-up of the graph).
+WARM_UP = 200
 
 
 class CompensatorNode(Node):
@@ -44,7 +47,8 @@ class CompensatorNode(Node):
         period_ns = int(round(1e9 / self.values['sample_rate']))
         limit = self.values['pressure_range']
         self.period_ns = period_ns
-        self.stale_ns = int(self.values['stale_samples']) * period_ns
+        self.stale_samples = int(self.values['stale_samples'])
+        self.stale_ns = self.stale_samples * period_ns
         self.pairer = StampPairer(
             ('demand', 'pressure'),
             period_ns,
@@ -53,9 +57,13 @@ class CompensatorNode(Node):
             max_pending=int(self.values['stale_samples']) + 1,
         )
         self._last_demand: int | None = None  # stamp of the newest demand received
-        self._first_pressure: int | None = None
+        self._last_demand_wall = 0.0  # monotonic time it arrived
+        self._first_pressure = 0
+        self._demands_seen = 0  # since start or re-arm
         self._last_rx: float | None = None
         self.trips = 0
+        self.trip_stamp: int | None = None  # sample stamp at which the last trip happened
+        self.trip_wall_ns: int | None = None  # wall clock (system time) of the last trip
         self.safe_commands = 0
         self.pub = self.create_publisher(Float64, 'valve/command', CONTROL_QOS)
         self.create_subscription(
@@ -87,15 +95,23 @@ class CompensatorNode(Node):
                 self.pairer.counters.non_finite.get('demand', 0) + 1
             )
             return
-        if self._last_demand is None or stamp > self._last_demand:
-            self._last_demand = stamp
         if self.core.fault is not None:
+            if self._last_demand is None or stamp > self._last_demand:
+                self._last_demand = stamp
+                self._last_demand_wall = time.monotonic()
             if blend == 0.0:  # the TDC is off: re-armed, the next enable engages the valve
                 self.core.command(0.0, 0.0, False)
                 self.pairer.reset()
+                self._demands_seen = 0
                 self.get_logger().info('re-armed: TDC seen off after the fault')
             return
-        self._emit(self.pairer.push('demand', stamp, (desired, blend)))
+        accepted = self.pairer.counters.accepted.get('demand', 0)
+        samples = self.pairer.push('demand', stamp, (desired, blend))
+        if self.pairer.counters.accepted.get('demand', 0) > accepted:  # not a forged stamp
+            self._last_demand = stamp
+            self._last_demand_wall = time.monotonic()
+            self._demands_seen += 1
+        self._emit(samples)
 
     def _on_pressure(self, raw: bytes) -> None:
         self._last_rx = time.monotonic()
@@ -104,30 +120,47 @@ class CompensatorNode(Node):
         except RecordError:
             self.bad_messages += 1
             return
-        if self._first_pressure is None:
+        if not self._first_pressure:
             self._first_pressure = stamp
-        if self.core.fault is None:
-            reference = self._last_demand
-            if reference is not None and stamp - reference > self.stale_ns:
-                age = (stamp - reference) // self.period_ns
-                self._trip(
-                    f'tdc/pressure_demand stale: the newest is {age} samples older than '
-                    f'chamber/pressure (limit {self.stale_ns // self.period_ns})'
-                )
-            elif reference is None and stamp - self._first_pressure > self.stale_ns:
-                # never armed: no TDC yet; stay passive, clocked by the pressure samples
+        if self.core.fault is None and self._demand_stale(stamp):
+            if self._demands_seen < WARM_UP:
+                # not established yet (start-up, or no TDC at all): stay passive, clocked by
+                # the pressure samples, without latching a fault
                 self.pub.publish(FloatCodec.encode(self.core.hold()))
                 self.safe_commands += 1
                 return
+            lag = (stamp - self._last_demand) // self.period_ns
+            self._trip(
+                f'tdc/pressure_demand stale: the newest is {lag} samples older than '
+                f'chamber/pressure (limit {self.stale_samples})',
+                stamp,
+            )
         if self.core.fault is not None:
             self.pub.publish(FloatCodec.encode(self.core.hold()))  # safe: bias, every sample
             self.safe_commands += 1
             return
         self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
 
-    def _trip(self, reason: str) -> None:
+    def _demand_stale(self, stamp: int) -> bool:
+        """True when the desired pressure is more than ``stale_samples`` samples old.
+
+        Measured in sample time (stamps), so the reaction is the same however the machine
+        schedules the nodes: a demand that stops is found stale at the 6th pressure sample
+        with the default 5. A burst of samples (the plant catching up after a pause, the
+        controller close behind) is not staleness: demands that keep arriving, even a few
+        samples behind, are fresh.
+        """
+        if self._last_demand is None:
+            return stamp - self._first_pressure > self.stale_ns
+        if stamp - self._last_demand <= self.stale_ns:
+            return False
+        return time.monotonic() - self._last_demand_wall > self.stale_ns / 2e9
+
+    def _trip(self, reason: str, stamp: int | None = None) -> None:
         self.core.trip(reason)
         self.trips += 1
+        self.trip_stamp = stamp
+        self.trip_wall_ns = time.time_ns()
         self.pairer.reset()
         self.get_logger().error(f'safe state, valve at bias: {reason}')
         self._publish_diagnostics()
@@ -166,7 +199,14 @@ class CompensatorNode(Node):
         message = 'driving the valve' if self.core.engaged else 'valve at bias (passive)'
         if self.core.fault is not None:
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {self.core.fault}'
-        values.update(trips=self.trips, safe_commands=self.safe_commands, fault=self.core.fault)
+        values.update(
+            trips=self.trips,
+            safe_commands=self.safe_commands,
+            fault=self.core.fault,
+            trip_stamp_ns=self.trip_stamp,
+            trip_wall_ns=self.trip_wall_ns,
+            last_demand_stamp_ns=self._last_demand,
+        )
         self.diagnostics.publish([(level, 'compensator', message, values)])
 
 

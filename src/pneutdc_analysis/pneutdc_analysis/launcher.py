@@ -94,10 +94,16 @@ class LaunchSpec:
     log_dir : Path, optional
         One ``<node>.log`` per node; None sends the output to this terminal.
     rt_priority : int
-        SCHED_FIFO priority for the control-loop processes (0: normal scheduling); the
-        recorder always runs at normal priority so logging never delays the loop.
+        SCHED_FIFO priority of the plant (or sensor bridge); the estimator, TDC and
+        compensator run one level above it, so each sample passes through the whole chain
+        before the plant takes the next one (0: normal scheduling). The recorder always
+        runs at normal priority (nice 10) so logging never delays the loop.
     executor : str
         'events' or 'single'.
+    cpus : str, optional
+        CPU list (``taskset -c``) for the control-loop processes, e.g. ``'1'``: on a virtual
+        machine whose vCPUs the host pauses one at a time, a loop kept on one vCPU pauses as
+        a whole instead of seeing one node stall while the others run on.
     """
 
     nodes: Sequence[str]
@@ -108,6 +114,7 @@ class LaunchSpec:
     log_dir: Path | None = None
     rt_priority: int = 0
     executor: str = 'events'
+    cpus: str | None = None
 
 
 def _ros_value(value: Any) -> str:
@@ -145,9 +152,12 @@ def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None
     """Command line that starts ``node`` as its own process."""
     cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, overrides_file)]
     if node == 'recorder':
-        cmd = ['nice', '-n', str(RECORDER_NICE), *cmd]  # logging must not delay the loop
-    elif spec.rt_priority:
-        cmd = ['chrt', '-f', str(spec.rt_priority), *cmd]
+        return ['nice', '-n', str(RECORDER_NICE), *cmd]  # logging must not delay the loop
+    if spec.rt_priority:
+        chain = node not in ('plant_sim', 'sensor_bridge')
+        cmd = ['chrt', '-f', str(spec.rt_priority + (1 if chain else 0)), *cmd]
+    if spec.cpus:
+        cmd = ['taskset', '-c', spec.cpus, *cmd]
     return cmd
 
 
@@ -385,6 +395,7 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         log_dir=args.log_dir,
         rt_priority=args.rt_priority,
         executor=args.executor,
+        cpus=args.cpus,
     )
 
 
@@ -426,8 +437,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         '--rt-priority',
         type=int,
         default=0,
-        help='SCHED_FIFO priority of the control-loop processes (needs permission)',
+        help='SCHED_FIFO priority of the plant; the controller nodes run one above '
+        '(needs permission)',
     )
+    p.add_argument('--cpus', help="CPU list for the control-loop processes (taskset), e.g. '1'")
     p.add_argument('--executor', choices=('events', 'single'), default='events')
     p.add_argument(
         '--rig',

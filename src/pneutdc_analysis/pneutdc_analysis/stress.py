@@ -59,6 +59,7 @@ def _worker(
             pass  # a CPU taken away since: run unpinned
     spin = duty * PERIOD_S
     spent = 0.0
+    cpu0 = time.process_time()
     cycle = began[index] = time.monotonic()
     while True:
         now = time.monotonic()
@@ -75,7 +76,7 @@ def _worker(
         elif rest < -PERIOD_S:
             cycle = time.monotonic()  # preempted for a whole period: do not try to catch up
     busy[index] = spent
-    used[index] = time.process_time()
+    used[index] = time.process_time() - cpu0
 
 
 class LoadHandle:
@@ -140,7 +141,7 @@ class LoadHandle:
         return list(self._began)
 
     def cpu_seconds(self) -> list[float]:
-        """CPU seconds each worker got (set when it stops; 0 before).
+        """CPU seconds each worker got while it ran (set when it stops; 0 before).
 
         Less than :meth:`busy_seconds` when other processes competed for the CPU.
         """
@@ -216,6 +217,13 @@ def start_load(
     ------
     ValueError
         For ``seconds`` not > 0 and finite, ``workers`` < 1, or ``duty`` outside [0, 1].
+
+    Notes
+    -----
+    The workers are started with multiprocessing's ``spawn`` method (a fork of a process
+    that runs DDS threads could deadlock), which imports the caller's main module in each
+    worker: call this from a module, a test, or a script whose work is under
+    ``if __name__ == '__main__':``, as multiprocessing requires.
     """
     seconds = float(seconds)
     duty = float(duty)

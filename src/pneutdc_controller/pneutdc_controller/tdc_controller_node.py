@@ -86,6 +86,8 @@ class TdcControllerNode(Node):
             self.get_logger().warning(warning)
         if self.values['enabled'] and not self.core.enabled:
             self.core.enable()
+            if self._last_rx is not None:
+                self._last_rx = time.monotonic()
         elif not self.values['enabled'] and self.core.enabled:
             self.core.disable()
 
@@ -110,6 +112,8 @@ class TdcControllerNode(Node):
             if self.core.fault is not None:
                 self.get_logger().info(f're-armed after: {self.core.fault}')
             self.core.enable()
+            if self._last_rx is not None:
+                self._last_rx = time.monotonic()  # the input gets a fresh timeout
         else:
             self.core.disable()
         self.values['enabled'] = bool(request.data)

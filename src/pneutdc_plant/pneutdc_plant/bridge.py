@@ -204,6 +204,16 @@ BRIDGE_PARAMETERS: tuple[ParamSpec, ...] = (
         10.0,
     ),
     S(
+        'command_timeout_scans',
+        10,
+        'no valve command for this many DAQ scans (the controller stopped): the output goes '
+        'to valve_bias_voltage, on every scan, until commands return',
+        'samples',
+        1.0,
+        100000.0,
+        read_only=True,
+    ),
+    S(
         'hold_on_reject',
         True,
         'answer a rejected scan with the held valve output on the DAQ output topic, so a '

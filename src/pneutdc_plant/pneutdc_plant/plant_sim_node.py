@@ -97,7 +97,10 @@ class PlantSimNode(Node):
         self.late_commands = 0
         self.non_finite_commands = 0
         self._applied = self.idle
-        self._publish_wall: dict[int, int] = {}
+        self.applied_min = self.applied_max = self.idle
+        self._publish_wall: dict[int, int] = {}  # lockstep: sample -> publish time
+        self._last_publish_ns: int | None = None  # realtime: newest sample's publish time
+        self._arrived = 0  # realtime: commands since the last tick
         self._t0_ns = 0
         self.loop_latency = LatencyHistogram()
         self.tick_lateness = LatencyHistogram()
@@ -161,7 +164,11 @@ class PlantSimNode(Node):
         self.pub_payload.publish(payload.encode(t_ns, meas.payload_accel))
         self.pub_pressure.publish(pressure.encode(t_ns, self.p0 + meas.chamber_pressure))
         self.pub_base.publish(base.encode(t_ns, meas.base_accel))
-        self._publish_wall[k] = time.perf_counter_ns()
+        now = time.perf_counter_ns()
+        if self.lockstep:
+            self._publish_wall[k] = now
+        else:
+            self._last_publish_ns = now
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
@@ -182,6 +189,9 @@ class PlantSimNode(Node):
             'sim_time_s': self.plant.time,
             'real_time_factor': self.plant.time / wall if wall > 0 else None,
             'latency_ms': self.latency_stats(),
+            'applied_command_min': self.applied_min,
+            'applied_command_max': self.applied_max,
+            'valve_saturations': self.plant.actuator.saturations,
         }
         if self.tick_lateness.count:
             out['tick_lateness_ms'] = self.tick_lateness.summary_ms()
@@ -210,30 +220,39 @@ class PlantSimNode(Node):
             value = decode_float64(raw)
         except RecordError:
             value = math.nan
-        n = self.commands_received  # the n-th command answers sample n
+        n = self.commands_received
         self.commands_received += 1
-        sent = self._publish_wall.pop(n, None)
-        if sent is not None:
-            self.loop_latency.add(now - sent)
-        if n % 1000 == 0:  # forget samples whose command never came
-            for old in [i for i in self._publish_wall if i < n]:
-                del self._publish_wall[old]
         if not math.isfinite(value):
             self.non_finite_commands += 1
             value = self._applied  # never hand NaN to the valve
         if self.lockstep:
+            # Lockstep delivers every command, in order: the n-th answers sample n.
+            sent = self._publish_wall.pop(n, None)
+            if sent is not None:
+                self.loop_latency.add(now - sent)
             self._commands[n] = value
             if self._started:
                 self._wait_since = time.monotonic()
                 self._advance_ready()
         else:
-            if n < self.published - 1:
-                self.late_commands += 1
+            # Realtime: a command answers the newest sample published before it arrived
+            # (exact while the loop latency is below one period; a lower bound beyond).
+            if self._last_publish_ns is not None:
+                self.loop_latency.add(now - self._last_publish_ns)
+            self._arrived += 1
             self._applied = value
 
     def _needed(self, j: int) -> int:
         """Index of the command that acts over the interval ending at sample j."""
         return j - 1 - self.command_latency
+
+    def _advance(self) -> None:
+        applied = self._applied
+        if applied < self.applied_min:
+            self.applied_min = applied
+        elif applied > self.applied_max:
+            self.applied_max = applied
+        self.plant.advance(applied)
 
     def _advance_ready(self) -> None:
         while not self.done:
@@ -246,7 +265,7 @@ class PlantSimNode(Node):
                     self._applied = self._commands.pop(need)
                 else:
                     self._applied = self.idle
-                self.plant.advance(self._applied)
+                self._advance()
             self._publish_sample()
 
     def _lockstep_watchdog(self) -> None:
@@ -290,6 +309,7 @@ class PlantSimNode(Node):
         k = 0
         while not self.done and rclpy.ok():
             deadline = start + k * period
+            executor.spin_once(timeout_sec=0.0)  # a command that is already here, even when late
             while True:
                 remaining = deadline - time.monotonic_ns()
                 if remaining <= 0:
@@ -297,9 +317,13 @@ class PlantSimNode(Node):
                 executor.spin_once(timeout_sec=remaining / 1e9)
             self.tick_lateness.add(time.monotonic_ns() - deadline)
             if k > 0:
-                if self.commands_received < k:
-                    self.missing_commands += 1  # command for sample k-1 not here
-                self.plant.advance(self._applied)
+                # The command for sample k-1 should have come during the last period.
+                if self._arrived == 0:
+                    self.missing_commands += 1  # missed its deadline: the valve holds
+                elif self._arrived > 1:
+                    self.late_commands += self._arrived - 1  # came after their deadline
+                self._arrived = 0
+                self._advance()
             self._publish_sample()
             k += 1
 

@@ -41,7 +41,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
-from pneutdc_plant.errors import ParameterError, PneutdcError
+from pneutdc_plant.errors import ConfigurationError, ParameterError, PneutdcError
 from pneutdc_plant.paramspec import ParamSpec
 
 __all__ = [
@@ -133,7 +133,39 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
             values[spec.name] = spec.validate(param.value)
         except ParameterError as exc:
             raise ParameterError(f'{node.get_name()}: {exc}') from None
+    _check_unknown(node, specs)
     return values
+
+
+#: Parameters a node may be given without declaring them: rclpy's own, and the shared
+#: ``/**`` section of config/pneutdc.yaml that every node of the graph receives.
+_ALWAYS_ALLOWED = (
+    'use_sim_time',
+    'start_type_description_service',
+    'sample_rate',
+    'static_pressure',
+)
+
+
+def _check_unknown(node: Node, specs: Sequence[ParamSpec]) -> None:
+    """Refuse parameters given to the node (file or ``-p``) that it does not declare.
+
+    ROS 2 silently ignores them, so a misspelt ``gian: 20000`` would leave the default gain
+    in place; pneutdc names the key, the node and the closest declared names instead.
+    """
+    import difflib
+
+    declared = {s.name for s in specs}
+    given = getattr(node, '_parameter_overrides', {}) or {}
+    for key in given:
+        if key in declared or key in _ALWAYS_ALLOWED or key.startswith('qos_overrides.'):
+            continue
+        close = difflib.get_close_matches(key, sorted(declared), n=3)
+        hint = f'; did you mean {", ".join(close)}?' if close else ''
+        raise ConfigurationError(
+            f'{node.get_name()}: unknown parameter {key!r}{hint} '
+            f'(declared: {", ".join(sorted(declared))})'
+        )
 
 
 class LiveParameters:

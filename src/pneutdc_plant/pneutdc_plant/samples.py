@@ -11,6 +11,10 @@ sample period. It enforces what a 1 kHz control loop needs of its inputs:
 * a stamp that skips sample periods (lost samples) is **held over**: the missing periods are
   delivered with the last good values, flagged, so filters and integrators keep their time
   base; more than ``max_fill`` missing periods at once is a *jump*, delivered without fill;
+* a stamp more than ``max_ahead`` periods beyond the last sample is rejected (one bad or
+  forged stamp must not drag the time base into the future and lock out the real stream),
+  unless ``resync`` messages in a row are that far ahead: then the stream really restarted
+  and the pairer starts afresh;
 * when one channel of a sample never arrives but a later sample is complete, the incomplete
   one is delivered with that channel held (``held`` > 0).
 
@@ -58,6 +62,8 @@ class PairerCounters:
     non_finite: dict[str, int] = field(default_factory=dict)
     out_of_range: dict[str, int] = field(default_factory=dict)
     stale_stamp: dict[str, int] = field(default_factory=dict)
+    far_ahead: dict[str, int] = field(default_factory=dict)
+    resyncs: int = 0
     misaligned: int = 0
     delivered: int = 0
     held_channels: int = 0
@@ -80,6 +86,8 @@ class PairerCounters:
             'non_finite': dict(self.non_finite),
             'out_of_range': dict(self.out_of_range),
             'stale_stamp': dict(self.stale_stamp),
+            'far_ahead': dict(self.far_ahead),
+            'resyncs': self.resyncs,
             'misaligned_stamps': self.misaligned,
             'held_channels': self.held_channels,
             'filled_samples': self.filled,
@@ -102,6 +110,11 @@ class StampPairer:
         Largest number of lost sample periods filled with held values at once.
     max_pending : int
         Incomplete samples kept waiting for their other channels.
+    max_ahead : int
+        Stamps more than this many periods beyond the last sample are rejected, unless
+        ``resync`` messages in a row are that far ahead (the stream restarted).
+    resync : int
+        See ``max_ahead``.
 
     Examples
     --------
@@ -121,6 +134,8 @@ class StampPairer:
         limits: Mapping[str, float] | None = None,
         max_fill: int = 20,
         max_pending: int = 50,
+        max_ahead: int = 1000,
+        resync: int = 20,
     ) -> None:
         if not channels:
             raise ParameterError('a StampPairer needs at least one channel')
@@ -131,6 +146,9 @@ class StampPairer:
         self.limits = dict(limits or {})
         self.max_fill = int(max_fill)
         self.max_pending = int(max_pending)
+        self.max_ahead = int(max_ahead)
+        self.resync = int(resync)
+        self._ahead_run = 0
         self.counters = PairerCounters()
         self._pending: dict[int, dict[str, tuple[float, ...]]] = {}
         self._last_stamp: int | None = None
@@ -164,6 +182,16 @@ class StampPairer:
                 return self._reject(c.out_of_range, channel)
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return self._reject(c.stale_stamp, channel)
+        if (
+            self._last_stamp is not None
+            and stamp - self._last_stamp > self.max_ahead * self.period
+        ):
+            self._ahead_run += 1
+            if self._ahead_run < self.resync:
+                return self._reject(c.far_ahead, channel)
+            c.resyncs += 1
+            self.reset()
+        self._ahead_run = 0
         slot = self._pending.setdefault(stamp, {})
         if channel in slot:
             return self._reject(c.stale_stamp, channel)

@@ -87,6 +87,9 @@ class SensorBridgeNode(Node):
         self.last_index: int | None = None
         self._last_scan: float | None = None
         self._reported: dict[str, int] = {}
+        self._scans_since_command = 0
+        self._command_timed_out = False
+        self.bias_on_timeout = 0
 
     # -- DAQ -> graph ---------------------------------------------------------------------
     def _on_scan(self, msg: Float64MultiArray) -> None:
@@ -94,6 +97,17 @@ class SensorBridgeNode(Node):
             return
         now_ns = time.time_ns()
         self._last_scan = time.monotonic()
+        self._scans_since_command += 1
+        if self._scans_since_command > self.values['command_timeout_scans']:
+            # the controller stopped commanding the valve: passive, every scan
+            if not self._command_timed_out:
+                self.get_logger().error(
+                    f'valve/command: none for {self.values["command_timeout_scans"]} scans: '
+                    'valve output at bias until commands return'
+                )
+            self._command_timed_out = True
+            self.bias_on_timeout += 1
+            self.pub_out.publish(Float64(data=self.values['valve_bias_voltage']))
         result = self.bridge.convert(msg.data)
         if isinstance(result, Rejection):
             self.get_logger().warning(result.describe(), throttle_duration_sec=5.0)
@@ -128,6 +142,8 @@ class SensorBridgeNode(Node):
     def _on_command(self, msg: Float64) -> None:
         if not self.context.ok():
             return
+        self._scans_since_command = 0
+        self._command_timed_out = False
         self.pub_out.publish(Float64(data=self.bridge.valve_output(msg.data)))
 
     # -- diagnostics ----------------------------------------------------------------------
@@ -138,6 +154,7 @@ class SensorBridgeNode(Node):
             'last_sample_index': self.last_index if self.last_index is not None else -1,
             'last_command_v': self.bridge.last_command,
             'last_output_v': self.bridge.last_output,
+            'bias_outputs_on_command_timeout': self.bias_on_timeout,
             'rejected_parameter_sets': self.live.rejected,
         }
         faults = {
@@ -154,6 +171,8 @@ class SensorBridgeNode(Node):
         elif time.monotonic() - self._last_scan > SCAN_TIMEOUT:
             age = time.monotonic() - self._last_scan
             level, message = Diagnostics.ERROR, f'no DAQ scan for {age:.1f} s'
+        elif self._command_timed_out:
+            level, message = Diagnostics.ERROR, 'no valve/command: valve output held at bias'
         elif new:
             level, message = Diagnostics.WARN, ', '.join(new) + ' in the last second'
         self.diagnostics.publish([(level, 'bridge', message, values)])

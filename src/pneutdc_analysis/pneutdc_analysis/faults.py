@@ -1,0 +1,193 @@
+"""Fault injection into a running graph: bad samples on any loop topic.
+
+``python -m pneutdc_analysis.faults TOPIC KIND [--count N] [--rate HZ]`` joins the graph (same
+domain and namespace rules as the nodes), follows the stamps on TOPIC, and publishes ``N``
+bad messages on it:
+
+=============  ==============================================================================
+``nan``        the value is NaN (stamp of the newest real sample + 1 period)
+``inf``        the value is +inf
+``range``      the value is 10x the sensor range (100 m/s^2, 1.2 MPa, 50 V)
+``backwards``  a valid value with a stamp 100 ms in the past
+``jump``       a valid value with a stamp 10 s in the future
+``garbage``    bytes that are not a CDR message of the topic's type
+=============  ==============================================================================
+
+The nodes must reject every one of them at their boundary (NaN, inf, out of range, stale or
+jumping stamps) and count it on /diagnostics; none may reach the valve. Used by
+``tests/test_faults.py`` and ``benchmarks/bench_faults.py``; labs can point it at their own
+rig to check the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import math
+import sys
+import time
+from typing import Any
+
+from pneutdc_controller.state_estimator_node import STATE_NAMES
+from pneutdc_controller.tdc_controller_node import DEMAND_NAMES
+from pneutdc_plant import cdr
+from pneutdc_plant.errors import ConfigurationError
+
+__all__ = ['FAULT_KINDS', 'TOPIC_CODECS', 'FaultInjector', 'main']
+
+#: Kinds of fault (see the module docstring).
+FAULT_KINDS = ('nan', 'inf', 'range', 'backwards', 'jump', 'garbage')
+
+_STATIC = 3.51e5
+#: Loop topic -> (message type name, decoder returning (stamp, value), encoder(stamp, value),
+#: an out-of-range value).
+TOPIC_CODECS: dict[str, tuple[str, Any, Any, float]] = {
+    'payload/accel': ('Imu', cdr.decode_imu_z, cdr.ImuCodec('payload', 0.0).encode, 100.0),
+    'base/accel': ('Imu', cdr.decode_imu_z, cdr.ImuCodec('base', 0.0).encode, 100.0),
+    'chamber/pressure': (
+        'FluidPressure',
+        cdr.decode_fluid_pressure,
+        cdr.PressureCodec('chamber', 0.0).encode,
+        _STATIC + 1.2e6,
+    ),
+    'payload/state_estimate': (
+        'JointState',
+        lambda raw: _first(cdr.decode_named(raw, STATE_NAMES)),
+        lambda stamp, v: cdr.NamedVectorCodec('payload', STATE_NAMES).encode(
+            stamp, (v, 0.0, 0.0, 0.0)
+        ),
+        1e9,
+    ),
+    'tdc/pressure_demand': (
+        'JointState',
+        lambda raw: _first(cdr.decode_named(raw, DEMAND_NAMES)),
+        lambda stamp, v: cdr.NamedVectorCodec('chamber', DEMAND_NAMES).encode(stamp, (v, 1.0)),
+        1.2e6,
+    ),
+    'valve/command': ('Float64', None, lambda stamp, v: cdr.FloatCodec.encode(v), 50.0),
+}
+
+
+def _first(decoded: Any) -> tuple[int, float]:
+    stamp, values = decoded
+    return stamp, values[0]
+
+
+class FaultInjector:
+    """Publishes bad messages on one loop topic of a running graph.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        A node of the caller's (the injector adds a publisher and a subscription to it).
+    topic : str
+        One of :data:`TOPIC_CODECS` (relative; the node's namespace applies).
+    period_ns : int
+        Sample period of the graph [ns].
+    """
+
+    def __init__(self, node: Any, topic: str, period_ns: int = 1_000_000) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import FluidPressure, Imu, JointState
+        from std_msgs.msg import Float64
+
+        if topic not in TOPIC_CODECS:
+            raise ConfigurationError(
+                f'cannot inject into {topic!r}; topics: {", ".join(TOPIC_CODECS)}'
+            )
+        types = {
+            'Imu': Imu,
+            'FluidPressure': FluidPressure,
+            'JointState': JointState,
+            'Float64': Float64,
+        }
+        name, self._decode, self._encode, self._out_of_range = TOPIC_CODECS[topic]
+        qos = QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100
+        )
+        self.topic = topic
+        self.period = int(period_ns)
+        self.last_stamp: int | None = None
+        self.last_value = 0.0
+        self.sent: list[tuple[float, str, int]] = []  # (wall time, kind, stamp)
+        self._pub = node.create_publisher(types[name], topic, qos)
+        if self._decode is not None:
+            node.create_subscription(types[name], topic, self._follow, qos, raw=True)
+
+    def _follow(self, raw: bytes) -> None:
+        try:
+            stamp, value = self._decode(raw)
+        except Exception:  # our own garbage comes back too
+            return
+        if math.isfinite(value) and (self.last_stamp is None or stamp > self.last_stamp):
+            self.last_stamp, self.last_value = stamp, value
+
+    @property
+    def ready(self) -> bool:
+        """True once a real sample was seen (or the topic has no stamps)."""
+        return self._decode is None or self.last_stamp is not None
+
+    def inject(self, kind: str) -> int:
+        """Publish one bad message of ``kind``; return the stamp it carried [ns]."""
+        if kind not in FAULT_KINDS:
+            raise ConfigurationError(f'unknown fault {kind!r}; kinds: {", ".join(FAULT_KINDS)}')
+        base = (self.last_stamp or 0) + self.period
+        stamp, value = base, self.last_value
+        if kind == 'nan':
+            value = math.nan
+        elif kind == 'inf':
+            value = math.inf
+        elif kind == 'range':
+            value = self._out_of_range
+        elif kind == 'backwards':
+            stamp = max(0, base - 100 * self.period)
+        elif kind == 'jump':
+            stamp = base + 10_000 * self.period
+        if kind == 'garbage':
+            self._pub.publish(b'\x00\x01\x00\x00\x07')
+        else:
+            self._pub.publish(self._encode(stamp, value))
+        self.sent.append((time.monotonic(), kind, stamp))
+        return stamp
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pneutdc_analysis.faults``: inject faults into a running graph."""
+    p = argparse.ArgumentParser(prog='python -m pneutdc_analysis.faults', description=__doc__)
+    p.add_argument('topic', choices=tuple(TOPIC_CODECS))
+    p.add_argument('kind', choices=FAULT_KINDS)
+    p.add_argument('--count', type=int, default=10)
+    p.add_argument('--rate', type=float, default=20.0, help='faults per second')
+    p.add_argument('--wait', type=float, default=20.0, help='seconds to wait for real samples')
+    args, ros = p.parse_known_args(argv)
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init(args=['faults', *ros])
+    node = rclpy.create_node('fault_injector')
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        injector = FaultInjector(node, args.topic)
+        t_end = time.monotonic() + args.wait
+        while not injector.ready:
+            ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() > t_end:
+                print(f'faults: no sample on {args.topic} within {args.wait} s', file=sys.stderr)
+                return 2
+        for _ in range(args.count):
+            stamp = injector.inject(args.kind)
+            print(f'injected {args.kind} on {args.topic} (stamp {stamp})', flush=True)
+            t_next = time.monotonic() + 1.0 / args.rate
+            while time.monotonic() < t_next:
+                ex.spin_once(timeout_sec=max(0.0, t_next - time.monotonic()))
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

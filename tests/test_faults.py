@@ -1,0 +1,402 @@
+"""Fault injection over the real node processes (issue "Reliability", items 1-4).
+
+Each test starts the graph (``pneutdc_analysis.launcher``) in a DDS domain of its own, injects
+a fault (a killed node, bad samples, bad parameters, an unstable gain) and asserts the safe
+outcome from the recorded bag and the nodes' own reports, not only that nothing crashed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphconfig import default_config_path
+from pneutdc_analysis.launcher import (
+    GraphProcess,
+    LaunchSpec,
+    graph_environment,
+    node_command,
+    pick_domain_id,
+)
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+BIAS = 2.5
+GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder']
+
+
+#: Realtime runs are set up as a lab's real-time loop would be: SCHED_FIFO, the controller
+#: nodes one level above the plant (each sample runs through the chain before the next is
+#: taken), all on one CPU. On this 2-vCPU VM the host pauses one vCPU at a time for 5-70 ms;
+#: with the nodes spread over both, one node stalls while the others run on, which the
+#: 5-sample staleness limit rightly reports as a fault several times a second.
+RT_PRIORITY = 50
+CPUS = '1'
+STALE = 5
+
+
+def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
+    realtime = plant.get('clock_mode') == 'realtime'
+    return LaunchSpec(
+        nodes=nodes,
+        params_file=default_config_path(),
+        overrides={
+            'plant_sim': {
+                'wait_for_recorder': 'recorder' in nodes,
+                'stats_file': str(tmp / f'{name}_stats.json'),
+                **plant,
+            },
+            'tdc_controller': {'enabled': True},
+            'actuator_compensator': {'stale_samples': STALE} if realtime else {},
+            'recorder': {'path': str(tmp / f'{name}_bag'), 'flush_period': 0.2},
+        },
+        domain_id=pick_domain_id(),
+        log_dir=tmp / f'{name}_logs',
+        rt_priority=RT_PRIORITY if realtime else 0,
+        cpus=CPUS if realtime else None,
+    )
+
+
+def _diagnostics(bag: Path) -> list[tuple[int, str, int, str, dict]]:
+    """(receive ns, status name, level, message, values) of every recorded status."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = []
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, t, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
+                values = {kv.key: kv.value for kv in st.values}
+                out.append((t, st.name, level, st.message, values))
+    return out
+
+
+class Client:
+    """rclpy in the test process, on its own context and domain."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(f'test_client_{os.getpid()}', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def wait(self, client, timeout: float = 30.0) -> None:
+        t_end = time.monotonic() + timeout
+        while not client.service_is_ready():
+            self.ex.spin_once(timeout_sec=0.1)
+            assert time.monotonic() < t_end, f'{client.srv_name} never appeared'
+
+    def call(self, client, request, timeout: float = 10.0):
+        self.wait(client)
+        future = client.call_async(request)
+        t_end = time.monotonic() + timeout
+        while not future.done():
+            self.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end, f'{client.srv_name} did not answer'
+        return future.result()
+
+    def enable(self, on: bool):
+        from std_srvs.srv import SetBool
+
+        cli = self.node.create_client(SetBool, '/tdc_controller/enable')
+        return self.call(cli, SetBool.Request(data=on))
+
+    def set_parameter(self, node: str, name: str, value):
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        pv = ParameterValue()
+        if isinstance(value, bool):
+            pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+        elif isinstance(value, int):
+            pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
+        else:
+            pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+        cli = self.node.create_client(SetParameters, f'/{node}/set_parameters')
+        return self.call(cli, SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)
+
+
+def test_killed_estimator_sends_the_valve_to_bias_and_needs_an_explicit_re_arm(tmp_path):
+    # Item 1: kill -9 the state estimator mid-run (realtime). The compensator sees the
+    # desired pressure go stale (5 samples) and holds the valve at bias; the plant runs on,
+    # passive; the bag stays readable; ERROR on /diagnostics names the stale topic. A new
+    # estimator does not re-arm the loop: only an explicit enable does.
+    spec = _spec(tmp_path, 'kill', clock_mode='realtime', duration=20.0)
+    graph = GraphProcess(spec)
+    graph.start()
+    client = Client(spec.domain_id)
+    try:
+        assert graph.wait_for('plant_sim', timeout=8.0) is None  # running
+        time.sleep(3.0)
+        graph.procs['state_estimator'].send_signal(signal.SIGKILL)
+        killed_at = time.time_ns()
+        time.sleep(3.0)
+        restarted = subprocess.Popen(  # as the launcher starts it (priority, CPU)
+            node_command(spec, 'state_estimator', spec.log_dir / 'overrides.yaml'),
+            env=graph_environment(spec.domain_id),
+            stdout=open(spec.log_dir / 'state_estimator_restarted.log', 'w'),
+            stderr=subprocess.STDOUT,
+        )
+        from sensor_msgs.msg import JointState
+
+        got = []
+        client.node.create_subscription(
+            JointState, '/payload/state_estimate', lambda raw: got.append(1), 100, raw=True
+        )
+        t_end = time.monotonic() + 20
+        while len(got) < 500:  # the new estimator is running
+            client.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end, 'the restarted estimator never published'
+        time.sleep(1.0)  # estimates flow again; the loop must stay safe
+        rearmed_at = time.time_ns()
+        assert client.enable(True).success
+        assert graph.procs['plant_sim'].wait(timeout=60) == 0  # (the killed node is expected)
+        time.sleep(1.5)
+    finally:
+        client.close()
+        graph.stop()
+        if 'restarted' in locals():
+            restarted.send_signal(signal.SIGINT)
+            restarted.wait(timeout=10)
+    bag = tmp_path / 'kill_bag'
+    s = bags.read_series(
+        bag,
+        {
+            '/tdc/pressure_demand': 'joint:blend',
+            '/valve/command': 'float64',
+            '/payload/accel': 'imu.z',
+        },
+    )
+    demand, cmd = s['/tdc/pressure_demand'], s['/valve/command']
+    # last good sample: the newest demand before the kill
+    before = demand.receive_ns < killed_at
+    last_good = int(demand.stamp_ns[before][-1])
+    diag = _diagnostics(bag)
+    comp = [d for d in diag if d[1].endswith('actuator_compensator: compensator') and d[2] == 2]
+    assert comp, 'the compensator never reported ERROR'
+    assert 'tdc/pressure_demand stale' in comp[0][3]
+    trip_stamp = int(comp[0][4]['trip_stamp_ns'])
+    assert 0 < trip_stamp - last_good <= 10_000_000  # safe within 10 ms of the last good sample
+    # every command after the trip until the re-arm is the bias voltage
+    after = (cmd.receive_ns > killed_at + 50_000_000) & (cmd.receive_ns < rearmed_at)
+    assert after.sum() > 3000 and np.all(cmd.values[after] == BIAS)
+    # wall clock: realtime stamps are system time, as is the compensator's trip time
+    reaction_ms = (int(comp[0][4]['trip_wall_ns']) - last_good) / 1e6
+    print(f'last good sample -> valve at bias, wall clock: {reaction_ms:.1f} ms')
+    assert reaction_ms < 100.0  # 6-8 ms typically, plus any pause of the VM
+    # the plant kept running: every sample published, stamps without gaps
+    stats = json.loads((tmp_path / 'kill_stats.json').read_text())
+    assert stats['samples_published'] == 20000
+    assert np.all(np.diff(s['/payload/accel'].stamp_ns) == 1_000_000)
+    # the TDC reported the estimate missing and switched off
+    tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
+    assert tdc and 'payload/state_estimate' in tdc[0][3]
+    # only the explicit enable brought the valve back to work
+    late = cmd.receive_ns > rearmed_at + 500_000_000
+    assert np.any(cmd.values[late] != BIAS)
+
+
+def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
+    # Item 2: NaN, inf, out-of-range values, stamps going backwards or jumping, and garbage
+    # bytes, injected on every input topic: rejected at the node boundary and counted; no
+    # non-finite command ever reaches the valve, and the loop keeps running.
+    from pneutdc_analysis.faults import FAULT_KINDS, FaultInjector
+
+    spec = _spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
+    graph = GraphProcess(spec)
+    graph.start()
+    client = Client(spec.domain_id)
+    topics = [
+        'payload/accel',
+        'chamber/pressure',
+        'payload/state_estimate',
+        'tdc/pressure_demand',
+        'valve/command',
+    ]
+    per_kind = 3
+    try:
+        injectors = {t: FaultInjector(client.node, t) for t in topics}
+        t_end = time.monotonic() + 20
+        while not all(i.ready for i in injectors.values()):
+            client.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end and graph.failed() == {}
+        for topic, inj in injectors.items():
+            kinds = ['nan', 'inf'] if topic == 'valve/command' else FAULT_KINDS
+            for kind in kinds:
+                for _ in range(per_kind):
+                    inj.inject(kind)
+                    t_next = time.monotonic() + 0.02
+                    while time.monotonic() < t_next:
+                        client.ex.spin_once(timeout_sec=0.005)
+        assert graph.wait_for('plant_sim', timeout=60) == 0
+        time.sleep(1.5)
+    finally:
+        client.close()
+        graph.stop()
+    stats = json.loads((tmp_path / 'bad_stats.json').read_text())
+    # the valve (the plant) got only finite commands inside 0-5 V
+    assert stats['non_finite_commands'] == 2 * per_kind  # the injected NaN and inf commands
+    assert 0.0 <= stats['applied_command_min'] and stats['applied_command_max'] <= 5.0
+    last = {}
+    for _, name, _level, _message, values in _diagnostics(tmp_path / 'bad_bag'):
+        last[name.split(': ')[-1]] = values
+    est, tdc, comp = last['estimator'], last['tdc'], last['compensator']
+
+    def count(values, key, channel):
+        return json.loads(values[key].replace("'", '"')).get(channel, 0)
+
+    for ch in ('accel', 'pressure'):
+        assert count(est, 'non_finite', ch) >= 2 * per_kind  # nan and inf
+        assert count(est, 'out_of_range', ch) >= per_kind
+        assert count(est, 'stale_stamp', ch) >= per_kind  # backwards
+        assert count(est, 'far_ahead', ch) >= per_kind  # jumps
+    assert int(est['bad_messages']) >= 2 * per_kind  # garbage on both inputs
+    assert count(tdc, 'non_finite', 'state') >= 2 * per_kind
+    assert count(tdc, 'far_ahead', 'state') >= per_kind
+    assert int(tdc['bad_messages']) >= per_kind
+    assert count(comp, 'non_finite', 'demand') >= 2 * per_kind
+    assert count(comp, 'out_of_range', 'demand') >= per_kind
+    assert int(comp['bad_messages']) >= 2 * per_kind
+    # rejected, so nothing tripped: TDC still on at the end
+    assert tdc['enabled'] == 'True' and tdc['fault'] == 'None'
+
+
+def test_bad_parameters_are_refused_at_start_and_live_with_a_reason(tmp_path):
+    # Item 3: through a real parameter client, and at start-up with one clear line, exit 2.
+    env = dict(
+        os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(pick_domain_id())
+    )
+    cfg = str(default_config_path())
+
+    def start(module, *params):
+        args = [sys.executable, '-m', module, '--ros-args', '--params-file', cfg]
+        for p in params:
+            args += ['-p', p]
+        return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+
+    bad_start = [
+        (
+            'pneutdc_controller.tdc_controller_node',
+            'tdc_controller:delay_samples:=0',
+            'delay_samples',
+        ),
+        ('pneutdc_controller.tdc_controller_node', 'tdc_controller:gain:=80000.0', '(0, 69102)'),
+        (
+            'pneutdc_controller.tdc_controller_node',
+            'tdc_controller:gian:=20000.0',
+            'did you mean gain',
+        ),
+        (
+            'pneutdc_controller.state_estimator_node',
+            'state_estimator:lowpass_cutoff:=600.0',
+            'Nyquist',
+        ),
+        (
+            'pneutdc_actuator.compensator_node',
+            'actuator_compensator:proportional_gain:=-1.0',
+            'proportional_gain',
+        ),
+    ]
+    for module, param, words in bad_start:
+        proc = start(module, param)
+        out = proc.stdout + proc.stderr
+        assert proc.returncode == 2, (param, out[-500:])
+        assert words in out and 'Traceback' not in out, (param, out[-500:])
+    # live: start the nodes and set parameters through the ROS parameter service
+    domain = int(env['ROS_DOMAIN_ID'])
+    procs = [
+        subprocess.Popen(
+            [sys.executable, '-m', m, '--ros-args', '--params-file', cfg],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for m in ('pneutdc_controller.tdc_controller_node', 'pneutdc_actuator.compensator_node')
+    ]
+    client = Client(domain)
+    try:
+        cases = [
+            ('tdc_controller', 'gain', 80000.0, False, '(0, 69102)'),
+            ('tdc_controller', 'gain', -5.0, False, ''),
+            ('tdc_controller', 'reference_frequency', 0.0, False, ''),
+            ('tdc_controller', 'reference_damping', -0.1, False, ''),
+            ('tdc_controller', 'delay_samples', 2, False, 'read-only'),
+            ('tdc_controller', 'gain', 39714.0, True, ''),  # above m/Ap: accepted, warned
+            ('tdc_controller', 'gain', 30000.0, True, ''),
+            ('actuator_compensator', 'proportional_gain', -1.0, False, ''),
+            ('actuator_compensator', 'derivative_gain', -0.1, False, ''),
+            ('actuator_compensator', 'proportional_gain', 10.0, True, ''),
+        ]
+        for node, name, value, ok, words in cases:
+            res = client.set_parameter(node, name, value).results[0]
+            assert res.successful is ok, (node, name, value, res.reason)
+            if not ok:
+                assert res.reason, (node, name)
+                assert words.lower() in res.reason.lower(), (name, res.reason)
+    finally:
+        client.close()
+        logs = []
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+            logs.append(p.communicate(timeout=10)[1])
+    assert any('exceeds m/Ap = 34551' in text for text in logs)  # the warning for 39714
+
+
+def test_unstable_gain_trips_tdc_and_the_table_ends_passive(tmp_path):
+    # Item 4: b = 66 000 is inside (0, 2 m/Ap) but unstable with the 13 ms actuator. The
+    # divergence detector switches TDC off; the valve holds its bias; the table ends passive.
+    spec = _spec(tmp_path, 'div', clock_mode='lockstep', duration=10.0)
+    spec.overrides['tdc_controller']['gain'] = 66000.0
+    graph = GraphProcess(spec)
+    graph.start()
+    try:
+        assert graph.wait_for('plant_sim', timeout=120) == 0
+        time.sleep(1.5)
+    finally:
+        graph.stop()
+    bag = tmp_path / 'div_bag'
+    s = bags.read_series(
+        bag,
+        {
+            '/tdc/pressure_demand': 'joint:blend',
+            '/valve/command': 'float64',
+            '/payload/accel': 'imu.z',
+        },
+    )
+    blend = s['/tdc/pressure_demand'].values
+    off = np.flatnonzero(blend == 0.0)
+    assert off.size and off[0] < 2000  # tripped within 2 s
+    assert np.all(blend[off[0] :] == 0.0)  # and stayed off
+    cmd = s['/valve/command'].values
+    assert np.all(cmd[off[0] + 2 :] == BIAS)
+    from pneutdc_analysis.graphconfig import graph_values
+    from pneutdc_analysis.runs import simulate
+
+    passive = simulate(graph_values(), 'passive', 10.0, 0.0)['payload_accel'][5000:]
+    tail = s['/payload/accel'].values[5000:]
+    assert np.std(tail) < 2.0 * np.std(passive)
+    errors = [d for d in _diagnostics(bag) if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
+    assert errors and 'divergence' in errors[0][3]
+    assert not math.isnan(float(np.std(tail)))
