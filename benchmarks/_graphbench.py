@@ -40,6 +40,22 @@ def system_cpu_seconds() -> float:
     return (user + nice + system + irq + softirq + steal) / CLK
 
 
+def machine_busy_percent(seconds: float = 2.0) -> float:
+    """CPU percent the whole machine used over the next ``seconds`` (100 = one core)."""
+    t0, c0 = time.monotonic(), system_cpu_seconds()
+    time.sleep(seconds)
+    return 100.0 * (system_cpu_seconds() - c0) / (time.monotonic() - t0)
+
+
+def wait_until_idle(timeout: float, below: float = 10.0, window: float = 2.0) -> float:
+    """Wait up to ``timeout`` s for the machine to use < ``below`` % CPU; return its last use."""
+    t_end = time.monotonic() + timeout
+    busy = machine_busy_percent(window)
+    while busy >= below and time.monotonic() < t_end:
+        busy = machine_busy_percent(window)
+    return busy
+
+
 class CpuSampler:
     """Samples of the CPU time of named processes, for CPU percent over any window."""
 

@@ -1,25 +1,29 @@
 """Isolator capacity: how many namespaced copies of the realtime graph one machine holds at 1 kHz.
 
 1. **Machine baseline**: a busy loop pinned to every CPU at once (``--baseline-seconds``,
-   default 5 s) counts the pauses > 1 ms that the machine itself imposes (the hypervisor
-   taking the vCPU away, interrupts, other processes): pauses per second, the longest, and
-   those seen on every CPU at once (the host).
+   default 5 s) counts the pauses > 1 ms that the machine itself imposes: pauses per second,
+   the longest, the share of the time, split into what the host took (the vCPU paused) and
+   what other processes took, and the pauses seen on every CPU at once.
 2. **Copies**: 1, 2, 3 (``--copies``) copies of the realtime graph, each under its own
    namespace (``iso1``, ``iso2``, ...) with its own plant at 1 kHz, all in ONE DDS domain as
    on a real multi-isolator machine, 30 s each (``--seconds``); no recorder unless
-   ``--record`` (one per copy). Per copy: loop latency (plant publishes sample k -> it
-   receives the valve command for k) p50/p99/max, cycles whose command missed the 1 ms
-   deadline, commands lost, and the CPU of every process (``/proc/<pid>/stat``, over the
-   plant's run) -- and whether the targets are met.
+   ``--record`` (one per copy). Per copy: loop latency (plant publishes a sample -> it
+   receives the valve command) p50/p99/max, cycles whose command missed the 1 ms deadline,
+   samples lost (the plant publishes a known number; each estimator's own count, read from
+   a recorder of /diagnostics only), the CPU of every process (``/proc/<pid>/stat``, over
+   the plant's run), the ERRORs the nodes logged (safety trips), and whether the targets
+   are met.
 3. ``--stress``: the same with :mod:`pneutdc_analysis.stress` spinning on every core during
    the run (``--stress-duty``), for comparison.
 
 Targets (issue "Reliability", item 7): loop latency p99 < 1 ms, < 0.1 % of cycles missing
 their deadline, no messages lost. Prints its figures and a final line
-``isolators within targets on this machine: N (limit: ...)``; asserts nothing.
+``isolators within targets on this machine: N (limit: ...)``; asserts nothing. The machine
+should be otherwise idle (``--wait-idle S`` waits for that before each step; "rest of the
+machine" in each heading is the CPU everything else used during the run).
 Usage: ``.venv/bin/python benchmarks/bench_capacity.py [--seconds 30] [--copies 1 2 3]
 [--record] [--stress] [--stress-duty 1.0] [--rt-priority 0] [--set NODE.PARAM=VALUE]
-[--keep DIR]``
+[--wait-idle S] [--keep DIR]``
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from pathlib import Path
 import re
 import tempfile
 
-from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs
+from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs, wait_until_idle
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
@@ -290,6 +294,12 @@ def print_baseline(base: dict) -> None:
         f'  every CPU paused at once: {a["pauses_per_s"]:.1f} per s, '
         f'longest {a["longest_ms"]:.1f} ms, {a["lost_percent"]:.1f} % of the time'
     )
+    others = max(b['others_percent'] for b in base['per_cpu'].values())
+    if others > 2.0:
+        print(
+            f'  (other processes took up to {others:.0f} % of a CPU: the machine was not idle, '
+            f'and a host pause during their turn is not seen, so the host share is a low bound)'
+        )
 
 
 def main() -> None:
@@ -306,6 +316,13 @@ def main() -> None:
         default=0,
         help='SCHED_FIFO priority of the control-loop processes (0: normal scheduling)',
     )
+    p.add_argument(
+        '--wait-idle',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='before each step wait up to S s for the machine to be idle (< 10 %% CPU)',
+    )
     p.add_argument('--keep', type=Path, help='keep the logs and stats of every run here')
     p.add_argument(
         '--set',
@@ -316,6 +333,14 @@ def main() -> None:
     )
     args = p.parse_args()
     extra = parse_overrides(args.set)
+
+    def idle() -> None:
+        if args.wait_idle > 0:
+            busy = wait_until_idle(args.wait_idle)
+            if busy >= 10.0:
+                print(f'(the machine is not idle: {busy:.0f} % CPU in use before this step)')
+
+    idle()
     base = machine_baseline(args.baseline_seconds)
     print_baseline(base)
     rec = ' + recorder' if args.record else ''
@@ -330,6 +355,7 @@ def main() -> None:
             label = f'{k} isolator(s), realtime {args.seconds:g} s at 1 kHz, one domain{rec}'
             if duty is not None:
                 label += f', under stress (every core, duty {duty:g})'
+            idle()
             try:
                 results = copies_run(
                     tmp, k, args.seconds, args.record, duty, extra, args.rt_priority

@@ -24,8 +24,6 @@ from pneutdc_analysis.graphconfig import default_config_path
 from pneutdc_analysis.launcher import (
     GraphProcess,
     LaunchSpec,
-    graph_environment,
-    node_command,
     pick_domain_id,
 )
 
@@ -65,6 +63,15 @@ def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
         rt_priority=RT_PRIORITY if realtime else 0,
         cpus=CPUS if realtime else None,
     )
+
+
+def _started(graph: GraphProcess, timeout: float = 40.0) -> None:
+    """Wait until the plant has started its run (discovery done, recorder ready)."""
+    log = graph.spec.log_dir / 'plant_sim.log'
+    t_end = time.monotonic() + timeout
+    while ' run, ' not in (log.read_text() if log.exists() else ''):
+        assert graph.failed() == {} and time.monotonic() < t_end, 'the plant never started'
+        time.sleep(0.05)
 
 
 def _diagnostics(bag: Path) -> list[tuple[int, str, int, str, dict]]:
@@ -137,48 +144,22 @@ class Client:
         self._rclpy.try_shutdown(context=self.ctx)
 
 
-def test_killed_estimator_sends_the_valve_to_bias_and_needs_an_explicit_re_arm(tmp_path):
+def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     # Item 1: kill -9 the state estimator mid-run (realtime). The compensator sees the
     # desired pressure go stale (5 samples) and holds the valve at bias; the plant runs on,
-    # passive; the bag stays readable; ERROR on /diagnostics names the stale topic. A new
-    # estimator does not re-arm the loop: only an explicit enable does.
-    spec = _spec(tmp_path, 'kill', clock_mode='realtime', duration=20.0)
+    # passive; the bag stays readable; ERROR on /diagnostics names the stale topic.
+    spec = _spec(tmp_path, 'kill', clock_mode='realtime', duration=9.0)
     graph = GraphProcess(spec)
     graph.start()
-    client = Client(spec.domain_id)
     try:
-        assert graph.wait_for('plant_sim', timeout=8.0) is None  # running
+        _started(graph)
         time.sleep(3.0)
         graph.procs['state_estimator'].send_signal(signal.SIGKILL)
         killed_at = time.time_ns()
-        time.sleep(3.0)
-        restarted = subprocess.Popen(  # as the launcher starts it (priority, CPU)
-            node_command(spec, 'state_estimator', spec.log_dir / 'overrides.yaml'),
-            env=graph_environment(spec.domain_id),
-            stdout=open(spec.log_dir / 'state_estimator_restarted.log', 'w'),
-            stderr=subprocess.STDOUT,
-        )
-        from sensor_msgs.msg import JointState
-
-        got = []
-        client.node.create_subscription(
-            JointState, '/payload/state_estimate', lambda raw: got.append(1), 100, raw=True
-        )
-        t_end = time.monotonic() + 20
-        while len(got) < 500:  # the new estimator is running
-            client.ex.spin_once(timeout_sec=0.05)
-            assert time.monotonic() < t_end, 'the restarted estimator never published'
-        time.sleep(1.0)  # estimates flow again; the loop must stay safe
-        rearmed_at = time.time_ns()
-        assert client.enable(True).success
         assert graph.procs['plant_sim'].wait(timeout=60) == 0  # (the killed node is expected)
         time.sleep(1.5)
     finally:
-        client.close()
         graph.stop()
-        if 'restarted' in locals():
-            restarted.send_signal(signal.SIGINT)
-            restarted.wait(timeout=10)
     bag = tmp_path / 'kill_bag'
     s = bags.read_series(
         bag,
@@ -189,32 +170,72 @@ def test_killed_estimator_sends_the_valve_to_bias_and_needs_an_explicit_re_arm(t
         },
     )
     demand, cmd = s['/tdc/pressure_demand'], s['/valve/command']
-    # last good sample: the newest demand before the kill
-    before = demand.receive_ns < killed_at
-    last_good = int(demand.stamp_ns[before][-1])
     diag = _diagnostics(bag)
     comp = [d for d in diag if d[1].endswith('actuator_compensator: compensator') and d[2] == 2]
     assert comp, 'the compensator never reported ERROR'
     assert 'tdc/pressure_demand stale' in comp[0][3]
     trip_stamp = int(comp[0][4]['trip_stamp_ns'])
+    last_good = int(comp[0][4]['last_demand_stamp_ns'])  # the newest demand it ever got
+    assert last_good == int(demand.stamp_ns[-1])  # nothing came after
     assert 0 < trip_stamp - last_good <= 10_000_000  # safe within 10 ms of the last good sample
-    # every command after the trip until the re-arm is the bias voltage
-    after = (cmd.receive_ns > killed_at + 50_000_000) & (cmd.receive_ns < rearmed_at)
-    assert after.sum() > 3000 and np.all(cmd.values[after] == BIAS)
-    # wall clock: realtime stamps are system time, as is the compensator's trip time
-    reaction_ms = (int(comp[0][4]['trip_wall_ns']) - last_good) / 1e6
-    print(f'last good sample -> valve at bias, wall clock: {reaction_ms:.1f} ms')
-    assert reaction_ms < 100.0  # 6-8 ms typically, plus any pause of the VM
-    # the plant kept running: every sample published, stamps without gaps
+    # wall clock, at the compensator: from the last good demand's arrival to the trip
+    reaction_ms = (int(comp[0][4]['trip_wall_ns']) - int(comp[0][4]['last_demand_wall_ns'])) / 1e6
+    print(f'last good demand -> valve at bias, wall clock: {reaction_ms:.1f} ms')
+    assert reaction_ms < 100.0  # 5-6 ms typically, plus any pause of the VM
+    # from the trip on, every command is the bias voltage: the plant runs passive
+    after = cmd.receive_ns > int(comp[0][4]['trip_wall_ns']) + 20_000_000
+    assert after.sum() > 1000 and np.all(cmd.values[after] == BIAS)
     stats = json.loads((tmp_path / 'kill_stats.json').read_text())
-    assert stats['samples_published'] == 20000
-    assert np.all(np.diff(s['/payload/accel'].stamp_ns) == 1_000_000)
+    assert stats['samples_published'] == 9000
+    stamps = s['/payload/accel'].stamp_ns
+    assert stamps.size == 9000 and np.all(np.diff(stamps) == 1_000_000)  # the bag is whole
     # the TDC reported the estimate missing and switched off
     tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
     assert tdc and 'payload/state_estimate' in tdc[0][3]
-    # only the explicit enable brought the valve back to work
-    late = cmd.receive_ns > rearmed_at + 500_000_000
-    assert np.any(cmd.values[late] != BIAS)
+    assert killed_at < int(comp[0][4]['trip_wall_ns']) < killed_at + 200_000_000
+
+
+def test_stale_input_needs_an_explicit_re_arm(tmp_path):
+    # Item 1: the TDC frozen for 1 s (SIGSTOP) and thawed (SIGCONT). The valve goes to bias;
+    # when the demands flow again it stays there (no automatic re-arm); switching the TDC off
+    # and on (the explicit enable) brings the valve back to work.
+    spec = _spec(tmp_path, 'stop', clock_mode='realtime', duration=12.0)
+    graph = GraphProcess(spec)
+    graph.start()
+    client = Client(spec.domain_id)
+    try:
+        _started(graph)
+        time.sleep(3.0)
+        tdc = graph.procs['tdc_controller']
+        tdc.send_signal(signal.SIGSTOP)
+        time.sleep(1.0)
+        tdc.send_signal(signal.SIGCONT)
+        thawed = time.time_ns()
+        time.sleep(2.0)  # demands flow again; the valve must stay at bias
+        assert client.enable(False).success
+        time.sleep(0.5)
+        rearmed_at = time.time_ns()
+        assert client.enable(True).success
+        assert graph.procs['plant_sim'].wait(timeout=60) == 0
+        time.sleep(1.5)
+    finally:
+        client.close()
+        graph.stop()
+    bag = tmp_path / 'stop_bag'
+    s = bags.read_series(bag, {'/valve/command': 'float64', '/tdc/pressure_demand': 'joint:blend'})
+    cmd, demand = s['/valve/command'], s['/tdc/pressure_demand']
+    flowing = demand.receive_ns > thawed + 500_000_000
+    assert flowing.sum() > 500  # the TDC came back
+    between = (cmd.receive_ns > thawed + 500_000_000) & (cmd.receive_ns < rearmed_at - 600e6)
+    assert between.sum() > 500 and np.all(cmd.values[between] == BIAS)  # no automatic re-arm
+    late = cmd.receive_ns > rearmed_at + 1_000_000_000
+    assert np.any(cmd.values[late] != BIAS)  # the explicit off/on did
+    comp = [
+        d
+        for d in _diagnostics(bag)
+        if d[1].endswith('actuator_compensator: compensator') and d[2] == 2
+    ]
+    assert comp and 'tdc/pressure_demand stale' in comp[0][3]
 
 
 def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
@@ -258,9 +279,12 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     # the valve (the plant) got only finite commands inside 0-5 V
     assert stats['non_finite_commands'] == 2 * per_kind  # the injected NaN and inf commands
     assert 0.0 <= stats['applied_command_min'] and stats['applied_command_max'] <= 5.0
-    last = {}
-    for _, name, _level, _message, values in _diagnostics(tmp_path / 'bad_bag'):
-        last[name.split(': ')[-1]] = values
+    bag = tmp_path / 'bad_bag'
+    end = bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'].receive_ns[-1]
+    last = {}  # the last reports while the plant still ran (afterwards they see it stop)
+    for t, name, _level, _message, values in _diagnostics(bag):
+        if t <= end:
+            last[name.split(': ')[-1]] = values
     est, tdc, comp = last['estimator'], last['tdc'], last['compensator']
 
     def count(values, key, channel):

@@ -58,6 +58,7 @@ class CompensatorNode(Node):
         )
         self._last_demand: int | None = None  # stamp of the newest demand received
         self._last_demand_wall = 0.0  # monotonic time it arrived
+        self._last_demand_epoch: int | None = None  # and in system time [ns]
         self._first_pressure = 0
         self._demands_seen = 0  # since start or re-arm
         self._last_rx: float | None = None
@@ -110,6 +111,7 @@ class CompensatorNode(Node):
         if self.pairer.counters.accepted.get('demand', 0) > accepted:  # not a forged stamp
             self._last_demand = stamp
             self._last_demand_wall = time.monotonic()
+            self._last_demand_epoch = time.time_ns()
             self._demands_seen += 1
         self._emit(samples)
 
@@ -147,14 +149,14 @@ class CompensatorNode(Node):
         Measured in sample time (stamps), so the reaction is the same however the machine
         schedules the nodes: a demand that stops is found stale at the 6th pressure sample
         with the default 5. A burst of samples (the plant catching up after a pause, the
-        controller close behind) is not staleness: demands that keep arriving, even a few
-        samples behind, are fresh.
+        controller close behind) is not staleness: a demand that arrived within the last
+        sample period is fresh, even a few samples behind.
         """
         if self._last_demand is None:
             return stamp - self._first_pressure > self.stale_ns
         if stamp - self._last_demand <= self.stale_ns:
             return False
-        return time.monotonic() - self._last_demand_wall > self.stale_ns / 2e9
+        return time.monotonic() - self._last_demand_wall > self.period_ns / 1e9
 
     def _trip(self, reason: str, stamp: int | None = None) -> None:
         self.core.trip(reason)
@@ -205,6 +207,7 @@ class CompensatorNode(Node):
             fault=self.core.fault,
             trip_stamp_ns=self.trip_stamp,
             trip_wall_ns=self.trip_wall_ns,
+            last_demand_wall_ns=self._last_demand_epoch,
             last_demand_stamp_ns=self._last_demand,
         )
         self.diagnostics.publish([(level, 'compensator', message, values)])

@@ -170,11 +170,17 @@ class DecodedBatch:
         Selected float64 values.
     fallback : int
         How many messages needed rosbags' deserialiser.
+    undecodable : int
+        Messages dropped because neither path could decode them (``skip_undecodable``).
+    keep : numpy.ndarray or None
+        Mask of the batch's messages that were kept (None: all).
     """
 
     stamp_ns: np.ndarray | None
     values: np.ndarray
     fallback: int
+    undecodable: int = 0
+    keep: np.ndarray | None = None
 
 
 def _gather(buf: np.ndarray, pos: np.ndarray, dtype: str) -> np.ndarray:
@@ -313,6 +319,7 @@ def decode(
     sel: FieldSelector,
     deserialize: Callable[[bytes, str], Any],
     describe: Callable[[int], str],
+    skip_undecodable: bool = False,
 ) -> DecodedBatch:
     """Decode the selected field of many CDR messages stored in one buffer.
 
@@ -330,6 +337,10 @@ def decode(
         ``deserialize_cdr``), used for messages the fast path does not accept.
     describe : callable
         ``describe(i)`` returns a description of message ``i`` for error messages.
+    skip_undecodable : bool
+        Drop (and count in ``undecodable``) a message neither path can decode, instead of
+        raising: a bag of a live graph may hold bytes someone published that are not a
+        message of the topic's type.
 
     Returns
     -------
@@ -351,6 +362,7 @@ def decode(
     else:
         ok, stamp, values = _decode_fixed(buf, start, length, sel)
     bad = np.flatnonzero(~ok)
+    keep = None
     if bad.size:
         values = values.copy()
         stamp = None if stamp is None else stamp.copy()
@@ -360,10 +372,23 @@ def decode(
                 msg = deserialize(raw, sel.msgtype)
                 value = sel.value_of(msg)
             except Exception as err:
-                text = f'{describe(int(i))} cannot be decoded as {sel.msgtype}: {err}'
-                raise RecordError(text) from err
+                if not skip_undecodable:
+                    text = f'{describe(int(i))} cannot be decoded as {sel.msgtype}: {err}'
+                    raise RecordError(text) from err
+                keep = np.ones(values.size, bool) if keep is None else keep
+                keep[i] = False
+                continue
             values[i] = value
             if stamp is not None:
                 st = msg.header.stamp
                 stamp[i] = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    if keep is not None:
+        dropped = int((~keep).sum())
+        return DecodedBatch(
+            None if stamp is None else stamp[keep],
+            values[keep],
+            int(bad.size) - dropped,
+            dropped,
+            keep,
+        )
     return DecodedBatch(stamp, values, int(bad.size))

@@ -247,6 +247,9 @@ class Series:
         Field selector the values were read with.
     recovered : bool
         True if the bag was read although its writer did not close it, or had been repaired.
+    undecodable : int
+        Messages that could not be decoded as the topic's type and were left out (e.g.
+        bytes someone published on a live graph's topic); a warning says so.
     fallback_count : int
         Messages decoded by rosbags' deserialiser instead of the fast path.
     """
@@ -259,6 +262,7 @@ class Series:
     selector: str = ''
     recovered: bool = False
     fallback_count: int = 0
+    undecodable: int = 0
 
     def __post_init__(self) -> None:
         n = np.shape(self.values)
@@ -326,6 +330,7 @@ class _Collector:
             t: [] for t in self.topics
         }
         self.fallback = dict.fromkeys(self.topics, 0)
+        self.undecodable = dict.fromkeys(self.topics, 0)
         self.catalogue: dict[str, dict[str, Any]] = {}
         self._batch: list[tuple[bytes | memoryview, np.ndarray, np.ndarray, np.ndarray]] = []
         self._batch_topics: list[np.ndarray] = []
@@ -424,9 +429,13 @@ class _Collector:
                 self.sels[topic],
                 self.ts.deserialize_cdr,
                 describe,
+                skip_undecodable=True,
             )
+            if got.keep is not None:
+                rc = rc[got.keep]
             self.parts[topic].append((got.stamp_ns, got.values, rc))
             self.fallback[topic] += got.fallback
+            self.undecodable[topic] += got.undecodable
 
     def series(self, topic: str, recovered: bool) -> Series:
         parts = self.parts[topic]
@@ -449,6 +458,7 @@ class _Collector:
             sel.text,
             recovered,
             self.fallback[topic],
+            self.undecodable[topic],
         )
 
 
@@ -699,6 +709,13 @@ def read_series(
             )
             raise RecordError(msg)
         out[topic] = series
+        if series.undecodable:
+            warnings.warn(
+                f'bag {bag.path}: topic {topic}: {series.undecodable} message(s) that are not '
+                f'{sel.msgtype} were left out',
+                RuntimeWarning,
+                stacklevel=2,
+            )
         expected = _jazzy().hash_rihs01(sel.msgtype) if sel.msgtype in _jazzy().fielddefs else ''
         if entry['hash'] and expected and entry['hash'] != expected:
             warnings.warn(

@@ -152,7 +152,10 @@ def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None
     """Command line that starts ``node`` as its own process."""
     cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, overrides_file)]
     if node == 'recorder':
-        return ['nice', '-n', str(RECORDER_NICE), *cmd]  # logging must not delay the loop
+        # logging must not delay the loop; the recorder is left free to run on any CPU
+        # (pinned to the other CPU, it held up the loop's DDS traffic: the plant then received
+        # 3 % of its commands, measured here)
+        return ['nice', '-n', str(RECORDER_NICE), *cmd]
     if spec.rt_priority:
         chain = node not in ('plant_sim', 'sensor_bridge')
         cmd = ['chrt', '-f', str(spec.rt_priority + (1 if chain else 0)), *cmd]

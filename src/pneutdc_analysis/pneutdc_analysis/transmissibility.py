@@ -137,6 +137,7 @@ def load_record(
         'duration': float(keep.sum() / fs),
         'skipped_s': skip,
         'recovered': bool(base.recovered or payload.recovered),
+        'undecodable': base.undecodable + payload.undecodable,
         'recovery': '; '.join(notes),
         'messages': {base_name: len(base), payload_name: len(payload)},
         'base': _quality(aligned.base_quality),

@@ -50,9 +50,11 @@ class StateEstimatorNode(Node):
             period_ns,
             limits={'accel': v['accel_range'], 'pressure': v['pressure_range']},
             max_fill=self.stale_limit,
-            max_pending=self.stale_limit + 1,  # a channel that stops is held within N samples
+            max_pending=1000,  # a burst (one topic's backlog before the other's) still pairs
         )
-        self._held_run = {'accel': 0, 'pressure': 0}
+        self._period_ns = period_ns
+        self._newest = {'accel': None, 'pressure': None}  # newest stamp per channel
+        self._arrival = {'accel': 0.0, 'pressure': 0.0}  # monotonic arrival per channel
         self.stale: str | None = None  # topic that went stale, until it is back
         self.stale_events = 0
         self.suppressed = 0
@@ -73,46 +75,69 @@ class StateEstimatorNode(Node):
         self.bad_messages = 0
 
     def _on_accel(self, raw: bytes) -> None:
-        self._last_rx = time.monotonic()
         try:
             stamp, accel = decode_imu_z(raw)
         except RecordError:
             self.bad_messages += 1
             return
-        self._emit(self.pairer.push('accel', stamp, (accel,)))
+        self._arrived('accel', stamp, (accel,))
 
     def _on_pressure(self, raw: bytes) -> None:
-        self._last_rx = time.monotonic()
         try:
             stamp, absolute = decode_fluid_pressure(raw)
         except RecordError:
             self.bad_messages += 1
             return
-        self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
+        self._arrived('pressure', stamp, (absolute - self.p0,))
+
+    def _arrived(self, channel: str, stamp: int, values: tuple[float, ...]) -> None:
+        now = time.monotonic()
+        self._last_rx = now
+        accepted = self.pairer.counters.accepted.get(channel, 0)
+        samples = self.pairer.push(channel, stamp, values)
+        if self.pairer.counters.accepted.get(channel, 0) > accepted:
+            self._arrival[channel] = now
+            if self._newest[channel] is None or stamp > self._newest[channel]:
+                self._newest[channel] = stamp
+        # A channel is stale when the other has run more than stale_samples samples ahead of
+        # it and nothing of it arrived for a period (a burst is not staleness): the samples
+        # waiting for it are delivered with its last values, and the estimate is withheld.
+        stale = None
+        newest = max((s for s in self._newest.values() if s is not None), default=None)
+        for ch, mine in self._newest.items():
+            if mine is None or newest is None:
+                continue
+            if (
+                newest - mine > self.stale_limit * self._period_ns
+                and now - self._arrival[ch] > self._period_ns / 1e9
+            ):
+                stale = self._topics[ch]
+        if stale:
+            samples += self.pairer.flush()
+        self._set_stale(stale)
+        self._emit(samples)
+
+    def _set_stale(self, stale: str | None) -> None:
+        if stale and not self.stale:
+            self.stale_events += 1
+            self.get_logger().error(
+                f'{stale} stale: more than {self.stale_limit} samples behind; the state '
+                'estimate is withheld'
+            )
+            self.stale = stale
+            self._publish_diagnostics()
+        elif self.stale and not stale:
+            self.get_logger().info(f'{self.stale} back: publishing the state estimate again')
+        self.stale = stale
 
     def _emit(self, samples: list) -> None:
         if self.pairer.counters.jumps != self._jumps:  # time base broken: restart the filters
             self._jumps = self.pairer.counters.jumps
             self.core.reset()
         for s in samples:
-            stale = None
-            for ch in self._held_run:
-                self._held_run[ch] = self._held_run[ch] + 1 if ch in s.held else 0
-                if self._held_run[ch] > self.stale_limit:
-                    stale = self._topics[ch]
-            if stale and not self.stale:
-                self.stale_events += 1
-                self.get_logger().error(
-                    f'{stale} stale: no sample for more than {self.stale_limit} samples; '
-                    'the state estimate is withheld'
-                )
-                self._publish_diagnostics()
-            elif self.stale and not stale:
-                self.get_logger().info(f'{self.stale} back: publishing the state estimate again')
-            self.stale = stale
             est = self.core.step(s.values['accel'][0], s.values['pressure'][0])
-            if stale:
-                self.suppressed += 1
+            if self.stale or s.held:
+                self.suppressed += 1  # a held channel: the estimate is withheld
                 continue
             self.pub.publish(self._codec.encode(s.stamp, est))
 

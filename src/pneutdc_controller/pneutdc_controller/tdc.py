@@ -164,6 +164,7 @@ class TimeDelayController:
         self.output = 0.0
         self.fault: str | None = None
         self._div_ms = 0.0
+        self._refill = False
 
     def _apply_config(self, config: TdcConfig) -> None:
         wm = config.reference_omega
@@ -211,6 +212,8 @@ class TimeDelayController:
 
     def enable(self, immediately: bool = False) -> None:
         """Switch on (clearing a fault); the output ramps in over ``ramp_time`` or at once."""
+        if self.fault is not None:
+            self._refill = True  # the delay line holds samples from before: start afresh
         self.fault = None
         self._div_ms = 0.0
         self._target = 1.0
@@ -269,6 +272,12 @@ class TimeDelayController:
         float
             Desired dynamic chamber pressure [Pa].
         """
+        if self._refill:
+            self._refill = False
+            n = len(self._accel_hist)
+            self._accel_hist = [accel] * n
+            self._input_hist = [pressure] * n
+            self._slot = slot = 0
         slot = self._slot
         accel_then = self._accel_hist[slot]
         input_then = self._input_hist[slot]
@@ -297,7 +306,8 @@ class TimeDelayController:
         # from the measured pressure (the actuator no longer follows). Their largest ratio to
         # its limit is averaged in mean square over divergence_time, so an oscillation that
         # crosses zero is caught as surely as a steady drift; above 1 the controller trips.
-        gap = out - pressure
+        # (u before the ramp: while ramping, alpha u is meant to leave the measured pressure)
+        gap = (u if u < self._limit and u > -self._limit else out) - pressure
         runaway = abs(gap) >= self._margin
         if self._div_samples and alpha > 0.0:
             r = max(abs(accel) / self._div_accel, abs(gap) / self._margin, abs(out) / self._limit)

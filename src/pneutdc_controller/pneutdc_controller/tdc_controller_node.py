@@ -40,6 +40,9 @@ __all__ = ['DEMAND_NAMES', 'TdcControllerNode', 'main']
 
 #: Names in ``tdc/pressure_demand``.
 DEMAND_NAMES = ('desired_pressure', 'blend')
+#: Largest plausible |value| of each entry of the state estimate (m, m/s, m/s^2, Pa): an
+#: estimate beyond these is rejected at the boundary.
+STATE_LIMITS = (0.1, 1.0, 50.0, 1e6)
 
 
 class TdcControllerNode(Node):
@@ -58,7 +61,13 @@ class TdcControllerNode(Node):
         self.live = LiveParameters(self, specs, self.values, self._build, self._apply)
         period_ns = int(round(1e9 / self.values['sample_rate']))
         self.stale_limit = int(self.values['stale_samples'])
-        self.pairer = StampPairer(('state',), period_ns, max_fill=self.stale_limit)
+        # plausibility bounds of the estimate [m, m/s, m/s^2, Pa]: far beyond any table
+        self.pairer = StampPairer(
+            ('state',),
+            period_ns,
+            limits={'state': STATE_LIMITS},
+            max_fill=self.stale_limit,
+        )
         self._jumps = 0
         self._last_rx: float | None = None
         self.trips = 0

@@ -61,13 +61,21 @@ def _header_bytes(frame_id: str) -> tuple[bytes, int]:
     return raw + b'\x00' * (end - len(raw)), end
 
 
-def _read_header(raw: bytes) -> tuple[int, int]:
-    """(stamp_ns, payload offset of the first float64 after the header)."""
+def _read_header(raw: bytes, body: int) -> tuple[int, int]:
+    """(stamp_ns, payload offset of the first float64 after the header).
+
+    Raises RecordError unless ``raw`` holds the header and ``body`` bytes after it.
+    """
     if raw[:4] != _ENCAPSULATION:
         raise RecordError(f'not little-endian plain CDR (encapsulation {raw[:4].hex()})')
+    if len(raw) < 16:
+        raise RecordError(f'message of {len(raw)} bytes is shorter than a header')
     sec, nanosec = _STAMP.unpack_from(raw, 4)
     (length,) = _U32.unpack_from(raw, 12)
-    return sec * _NS + nanosec, _align(12 + length, 8)
+    first = _align(12 + length, 8)
+    if len(raw) < 4 + first + body:
+        raise RecordError(f'message of {len(raw)} bytes is too short for its fields')
+    return sec * _NS + nanosec, first
 
 
 def _stamp_fields(stamp_ns: int) -> tuple[int, int]:
@@ -108,7 +116,7 @@ class ImuCodec:
 
 def decode_imu_z(raw: bytes) -> tuple[int, float]:
     """(stamp [ns], linear_acceleration.z [m/s^2]) of a serialized sensor_msgs/Imu."""
-    stamp, first = _read_header(raw)
+    stamp, first = _read_header(raw, 8 * 37)
     return stamp, _F64.unpack_from(raw, 4 + first + 8 * 27)[0]
 
 
@@ -136,7 +144,7 @@ class PressureCodec:
 
 def decode_fluid_pressure(raw: bytes) -> tuple[int, float]:
     """(stamp [ns], fluid_pressure [Pa]) of a serialized sensor_msgs/FluidPressure."""
-    stamp, first = _read_header(raw)
+    stamp, first = _read_header(raw, 16)
     return stamp, _F64.unpack_from(raw, 4 + first)[0]
 
 
@@ -223,6 +231,8 @@ def decode_named(raw: bytes, names: Sequence[str]) -> tuple[int, tuple[float, ..
     """
     if raw[:4] != _ENCAPSULATION:
         raise RecordError(f'not little-endian plain CDR (encapsulation {raw[:4].hex()})')
+    if len(raw) < 16:
+        raise RecordError(f'message of {len(raw)} bytes is shorter than a header')
     try:
         sec, nanosec = _STAMP.unpack_from(raw, 4)
         (length,) = _U32.unpack_from(raw, 12)

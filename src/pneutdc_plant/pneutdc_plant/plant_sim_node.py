@@ -25,6 +25,7 @@ Clock modes:
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import rclpy
@@ -309,6 +310,10 @@ class PlantSimNode(Node):
         k = 0
         while not self.done and rclpy.ok():
             deadline = start + k * period
+            # Let this process's DDS threads run: under SCHED_FIFO they have the loop's own
+            # priority, and a loop catching up after a pause (never blocking) would otherwise
+            # keep them, and the commands they deliver, off the CPU.
+            os.sched_yield()
             executor.spin_once(timeout_sec=0.0)  # a command that is already here, even when late
             while True:
                 remaining = deadline - time.monotonic_ns()

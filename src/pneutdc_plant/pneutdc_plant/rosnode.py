@@ -334,6 +334,7 @@ def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
     (the recorder) handle the last messages.
     """
     deadline = None
+    guard = SpinGuard()
     while rclpy.ok():
         if deadline is None and any(getattr(n, 'done', False) for n in nodes):
             if len(nodes) == 1:
@@ -341,7 +342,36 @@ def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
             deadline = time.monotonic() + drain
         if deadline is not None and time.monotonic() > deadline:
             return
+        t0 = time.perf_counter()
         executor.spin_once(timeout_sec=0.1)
+        guard.after(time.perf_counter() - t0)
+
+
+class SpinGuard:
+    """Keeps a spin loop from burning a CPU if the executor stops blocking.
+
+    A ``spin_once`` that handles a callback takes tens of microseconds; one that returns in
+    a few microseconds again and again did nothing and did not wait. Seen once here with the
+    EventsExecutor: under SCHED_FIFO such a loop would starve every other task of its CPU.
+    After 200 such returns in a row the loop sleeps 1 ms (counted in :attr:`stalls`).
+    """
+
+    def __init__(self, fast: float = 20e-6, run: int = 200) -> None:
+        self.fast = fast
+        self.run = run
+        self._count = 0
+        self.stalls = 0
+
+    def after(self, elapsed: float) -> None:
+        """Call after each ``spin_once`` with the time it took [s]."""
+        if elapsed >= self.fast:
+            self._count = 0
+            return
+        self._count += 1
+        if self._count >= self.run:
+            self._count = 0
+            self.stalls += 1
+            time.sleep(0.001)
 
 
 def run(

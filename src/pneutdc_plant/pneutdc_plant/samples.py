@@ -105,7 +105,8 @@ class StampPairer:
     period_ns : int
         Sample period [ns].
     limits : mapping, optional
-        Channel -> largest accepted magnitude of any of its values (sensor range).
+        Channel -> largest accepted magnitude of its values (sensor range): one number for
+        all of a channel's values, or a tuple with one per value.
     max_fill : int
         Largest number of lost sample periods filled with held values at once.
     max_pending : int
@@ -165,6 +166,22 @@ class StampPairer:
         self._last_stamp = None
         self._last_values.clear()
 
+    def flush(self) -> list[PairedSample]:
+        """Deliver every pending sample now, holding the channels that have not arrived.
+
+        For a channel found stale by its caller: the samples waiting for it are delivered
+        with its last values rather than held back.
+        """
+        out: list[PairedSample] = []
+        for stamp in sorted(self._pending):
+            slot = self._pending.pop(stamp)
+            missing = tuple(ch for ch in self.channels if ch not in slot)
+            if any(ch not in self._last_values for ch in missing):
+                continue
+            slot = {**{ch: self._last_values[ch] for ch in missing}, **slot}
+            out.extend(self._deliver(stamp, slot, missing))
+        return out
+
     def _reject(self, table: dict[str, int], channel: str) -> list[PairedSample]:
         table[channel] = table.get(channel, 0) + 1
         return []
@@ -175,11 +192,13 @@ class StampPairer:
             raise ParameterError(f'unknown channel {channel!r}; channels: {self.channels}')
         c = self.counters
         limit = self.limits.get(channel)
-        for v in values:
+        for i, v in enumerate(values):
             if not math.isfinite(v):
                 return self._reject(c.non_finite, channel)
-            if limit is not None and abs(v) > limit:
-                return self._reject(c.out_of_range, channel)
+            if limit is not None:
+                bound = limit[i] if isinstance(limit, tuple) else limit
+                if abs(v) > bound:
+                    return self._reject(c.out_of_range, channel)
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return self._reject(c.stale_stamp, channel)
         if (
