@@ -11,7 +11,8 @@
 
 Targets (issue "ROS 2 node graph"): realtime p99 < 1 ms, < 0.1 % missed, none lost;
 lockstep >= 2x real time over separate processes. Prints its figures; asserts nothing.
-Usage: ``.venv/bin/python benchmarks/bench_graph.py [--realtime-seconds 60] [--rt-priority 0]``
+Usage: ``.venv/bin/python benchmarks/bench_graph.py [--realtime-seconds 60]``
+``[--rt-priority 50 --cpus 1]``
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ from pneutdc_analysis.graphconfig import default_config_path
 from pneutdc_analysis.launcher import LaunchSpec, pick_domain_id
 
 
-def run_graph(tmp: Path, name: str, plant: dict, record: bool, rt_priority: int = 0) -> dict:
+def run_graph(
+    tmp: Path, name: str, plant: dict, record: bool, rt_priority: int = 0, cpus: str | None = None
+) -> dict:
     nodes = GRAPH + (['recorder'] if record else [])
     stats = tmp / f'{name}_stats.json'
     overrides = {
@@ -47,6 +50,7 @@ def run_graph(tmp: Path, name: str, plant: dict, record: bool, rt_priority: int 
         domain_id=pick_domain_id(),
         log_dir=tmp / f'{name}_logs',
         rt_priority=rt_priority,
+        cpus=cpus,
     )
     (result,) = run_graphs([GraphRun(name, spec, stats)])
     if record:
@@ -86,6 +90,11 @@ def main() -> None:
         default=0,
         help='SCHED_FIFO priority of the control-loop processes (0: normal)',
     )
+    p.add_argument(
+        '--cpus',
+        default=None,
+        help="CPU list for the control-loop processes (taskset), e.g. '1'; recorder unpinned",
+    )
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
@@ -95,6 +104,7 @@ def main() -> None:
             {'clock_mode': 'realtime', 'duration': args.realtime_seconds},
             True,
             args.rt_priority,
+            args.cpus,
         )
         n = rt['samples_published']
         lat = rt['latency_ms']
@@ -102,7 +112,8 @@ def main() -> None:
         rec = rt['recorded']
         print(
             f'realtime {args.realtime_seconds:g} s at 1 kHz, separate processes + recorder'
-            f'{f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""}:'
+            f'{f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""}'
+            f'{f", pinned to CPU {args.cpus}" if args.cpus else ""}:'
         )
         print(
             f'  loop latency (sample published -> command received): p50 {lat["p50_ms"]:.3f} ms, '

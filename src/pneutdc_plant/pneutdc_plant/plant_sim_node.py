@@ -336,7 +336,8 @@ class PlantSimNode(Node):
         """Before the process exits: let every subscriber acknowledge the last samples.
 
         Only after a normal end (``duration`` reached); after Ctrl-C/SIGTERM rclpy has
-        already shut the context down.
+        already shut the context down (:func:`~pneutdc_plant.rosnode.run` absorbs the error
+        of a signal that comes while waiting).
         """
         from rclpy.duration import Duration
 

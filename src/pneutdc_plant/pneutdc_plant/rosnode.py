@@ -413,7 +413,13 @@ def run(
         for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
-                close()
+                try:
+                    close()
+                except RuntimeError:  # rclpy's RCLError
+                    if node.context.ok():
+                        raise
+                    # Ctrl-C/SIGTERM shut the context down while the node was closing
+                    # (e.g. waiting for acknowledgements): nothing is left to send.
             node.destroy_node()
         rclpy.try_shutdown()
     return code
