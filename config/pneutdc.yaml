@@ -90,11 +90,11 @@
     ground_period: 400.0
     # seed of the ground record and the sensor noise (range 0 .. 2.14748e+09)
     seed: 0
-    # frame_id of the base accelerometer messages
+    # frame_id of the base accelerometer
     base_frame_id: base
-    # frame_id of the payload accelerometer messages
+    # frame_id of the payload accelerometer
     payload_frame_id: payload
-    # frame_id of the chamber pressure messages
+    # frame_id of the chamber pressure sensor
     chamber_frame_id: chamber
 
 '/**/state_estimator':
@@ -257,9 +257,9 @@
     hold_on_reject: true
     # stop after this much DAQ time, counted in DAQ samples (0: run until shut down) [s] (range 0 .. 1e+07)
     duration: 0.0
-    # frame_id of the base accelerometer messages
+    # frame_id of the base accelerometer
     base_frame_id: base
-    # frame_id of the payload accelerometer messages
+    # frame_id of the payload accelerometer
     payload_frame_id: payload
-    # frame_id of the chamber pressure messages
+    # frame_id of the chamber pressure sensor
     chamber_frame_id: chamber

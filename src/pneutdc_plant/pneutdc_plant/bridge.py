@@ -37,6 +37,7 @@ from pneutdc_plant.errors import ParameterError
 from pneutdc_plant.paramspec import ParamSpec
 from pneutdc_plant.sensors import (
     ACCELEROMETER_SENSITIVITY,
+    FRAME_ID_PARAMETERS,
     PRESSURE_SENSITIVITY,
     Calibration,
     accelerometer_calibration,
@@ -229,14 +230,7 @@ BRIDGE_PARAMETERS: tuple[ParamSpec, ...] = (
         1e7,
         read_only=True,
     ),
-    S('base_frame_id', 'base', 'frame_id of the base accelerometer messages', read_only=True),
-    S(
-        'payload_frame_id',
-        'payload',
-        'frame_id of the payload accelerometer messages',
-        read_only=True,
-    ),
-    S('chamber_frame_id', 'chamber', 'frame_id of the chamber pressure messages', read_only=True),
+    *FRAME_ID_PARAMETERS,
 )
 
 

@@ -17,6 +17,7 @@ from pneutdc_plant.isolator import BASE_INTERPOLATIONS
 from pneutdc_plant.parameters import IsolatorParameters
 from pneutdc_plant.paramspec import ParamSpec, apply_overrides
 from pneutdc_plant.plant import PlantSimulator, SensorNoise
+from pneutdc_plant.sensors import FRAME_ID_PARAMETERS
 
 __all__ = [
     'PLANT_PARAMETERS',
@@ -380,14 +381,7 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         2.0**31,
         read_only=True,
     ),
-    S('base_frame_id', 'base', 'frame_id of the base accelerometer messages', read_only=True),
-    S(
-        'payload_frame_id',
-        'payload',
-        'frame_id of the payload accelerometer messages',
-        read_only=True,
-    ),
-    S('chamber_frame_id', 'chamber', 'frame_id of the chamber pressure messages', read_only=True),
+    *FRAME_ID_PARAMETERS,
 )
 
 

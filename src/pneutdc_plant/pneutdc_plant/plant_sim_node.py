@@ -31,16 +31,16 @@ import time
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import FluidPressure, Imu
 from std_msgs.msg import Bool, Float64
 
-from pneutdc_plant.cdr import ImuCodec, PressureCodec, decode_float64
+from pneutdc_plant.cdr import decode_float64
 from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS, build_plant
 from pneutdc_plant.errors import ParameterError, RecordError
 from pneutdc_plant.rosnode import (
     CONTROL_QOS,
     LATCHED_QOS,
     Diagnostics,
+    SensorPublishers,
     declare,
     run,
     stamp_from_ns,
@@ -70,18 +70,7 @@ class PlantSimNode(Node):
         if not self.lockstep and self.command_latency != 1:
             self.get_logger().warning('realtime mode holds the latest command: latency is 1')
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
-        self._variances = (
-            v['base_accel_noise'] ** 2,
-            v['payload_accel_noise'] ** 2,
-            v['pressure_noise'] ** 2,
-        )
-        self._frames = (v['base_frame_id'], v['payload_frame_id'], v['chamber_frame_id'])
-        vb, vp, vpr = self._variances
-        fb, fp, fc = self._frames
-        self._codecs = (ImuCodec(fb, vb), ImuCodec(fp, vp), PressureCodec(fc, vpr))
-        self.pub_base = self.create_publisher(Imu, 'base/accel', CONTROL_QOS)
-        self.pub_payload = self.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
-        self.pub_pressure = self.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
+        self.sensors = SensorPublishers(self, v)
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.lockstep else None
         sub = self.create_subscription(
             Float64, 'valve/command', self._on_command, CONTROL_QOS, raw=True
@@ -125,8 +114,8 @@ class PlantSimNode(Node):
         if self.values['wait_for_recorder'] and not self._recorder_ready:
             return False
         return (
-            self.count_subscribers(self.pub_payload.topic_name) > 0
-            and self.count_subscribers(self.pub_pressure.topic_name) > 1
+            self.count_subscribers(self.sensors.payload.topic_name) > 0
+            and self.count_subscribers(self.sensors.pressure.topic_name) > 1
             and self.count_publishers(self._command_topic) > 0
         )
 
@@ -160,11 +149,9 @@ class PlantSimNode(Node):
         t_ns = k * self.period_ns
         if not self.lockstep:
             t_ns += self._t0_ns
-        base, payload, pressure = self._codecs
-        # payload and pressure first: the estimator waits for both; the base only for the bag
-        self.pub_payload.publish(payload.encode(t_ns, meas.payload_accel))
-        self.pub_pressure.publish(pressure.encode(t_ns, self.p0 + meas.chamber_pressure))
-        self.pub_base.publish(base.encode(t_ns, meas.base_accel))
+        self.sensors.publish(
+            t_ns, meas.base_accel, meas.payload_accel, self.p0 + meas.chamber_pressure
+        )
         now = time.perf_counter_ns()
         if self.lockstep:
             self._publish_wall[k] = now
@@ -343,7 +330,7 @@ class PlantSimNode(Node):
 
         if not self.context.ok():
             return
-        for pub in (self.pub_base, self.pub_payload, self.pub_pressure):
+        for pub in self.sensors.publishers:
             pub.wait_for_all_acked(Duration(seconds=1.0))
 
     # -- diagnostics ----------------------------------------------------------------------

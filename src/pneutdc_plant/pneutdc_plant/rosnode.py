@@ -41,6 +41,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from pneutdc_plant.cdr import ImuCodec, PressureCodec
 from pneutdc_plant.errors import ConfigurationError, ParameterError, PneutdcError
 from pneutdc_plant.paramspec import ParamSpec
 
@@ -49,6 +50,7 @@ __all__ = [
     'LATCHED_QOS',
     'Diagnostics',
     'LiveParameters',
+    'SensorPublishers',
     'declare',
     'fluid_pressure',
     'imu',
@@ -258,6 +260,42 @@ def fluid_pressure(
     return msg
 
 
+class SensorPublishers:
+    """The three sensor topics of an isolator, from the plant simulator or the rig bridge.
+
+    ``base/accel``, ``payload/accel`` (sensor_msgs/Imu, vertical axis) and
+    ``chamber/pressure`` (sensor_msgs/FluidPressure, absolute), with CONTROL_QOS.
+
+    Messages are serialized by the raw CDR codecs of :mod:`pneutdc_plant.cdr` (the same
+    bytes as :func:`imu` and :func:`fluid_pressure`, at half the cost). Frame ids and
+    variances come from the node's ``*_frame_id`` and ``*_noise`` parameters.
+    """
+
+    def __init__(self, node: Node, values: Mapping[str, Any]) -> None:
+        self.base = node.create_publisher(Imu, 'base/accel', CONTROL_QOS)
+        self.payload = node.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
+        self.pressure = node.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
+        self._base = ImuCodec(values['base_frame_id'], values['base_accel_noise'] ** 2)
+        self._payload = ImuCodec(values['payload_frame_id'], values['payload_accel_noise'] ** 2)
+        self._pressure = PressureCodec(values['chamber_frame_id'], values['pressure_noise'] ** 2)
+
+    @property
+    def publishers(self) -> tuple[Any, Any, Any]:
+        """(base, payload, pressure) publishers."""
+        return self.base, self.payload, self.pressure
+
+    def publish(
+        self, stamp_ns: int, base_accel: float, payload_accel: float, chamber_pressure: float
+    ) -> None:
+        """Publish one sample: accelerations [m/s^2], absolute chamber pressure [Pa].
+
+        The payload and the pressure go first: they are what the control loop waits for.
+        """
+        self.payload.publish(self._payload.encode(stamp_ns, payload_accel))
+        self.pressure.publish(self._pressure.encode(stamp_ns, chamber_pressure))
+        self.base.publish(self._base.encode(stamp_ns, base_accel))
+
+
 def named_values(
     stamp_ns: int, frame_id: str, names: Sequence[str], values: Iterable[float]
 ) -> JointState:
@@ -409,6 +447,11 @@ def run(
             spin(ex, nodes)  # (after a driver: only the drain of the other nodes)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except RuntimeError:  # rclpy's RCLError
+            if rclpy.ok():
+                raise
+            # Ctrl-C/SIGTERM shut the context down between two calls of a timer or of the
+            # realtime loop, so a publish found it invalid: that is the normal end.
     finally:
         for node in nodes:
             close = getattr(node, 'close', None)

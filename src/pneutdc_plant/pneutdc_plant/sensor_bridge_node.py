@@ -23,7 +23,6 @@ import sys
 import time
 
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure, Imu
 from std_msgs.msg import Float64, Float64MultiArray
 
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
@@ -33,9 +32,8 @@ from pneutdc_plant.rosnode import (
     CONTROL_QOS,
     Diagnostics,
     LiveParameters,
+    SensorPublishers,
     declare,
-    fluid_pressure,
-    imu,
     run,
 )
 
@@ -65,15 +63,7 @@ class SensorBridgeNode(Node):
         self.p0 = v['static_pressure']
         self.hold_on_reject = v['hold_on_reject']
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
-        self._variances = (
-            v['base_accel_noise'] ** 2,
-            v['payload_accel_noise'] ** 2,
-            v['pressure_noise'] ** 2,
-        )
-        self._frames = (v['base_frame_id'], v['payload_frame_id'], v['chamber_frame_id'])
-        self.pub_base = self.create_publisher(Imu, 'base/accel', CONTROL_QOS)
-        self.pub_payload = self.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
-        self.pub_pressure = self.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
+        self.sensors = SensorPublishers(self, v)
         self.pub_out = self.create_publisher(Float64, v['daq_output_topic'], CONTROL_QOS)
         sub = self.create_subscription(
             Float64MultiArray, v['daq_input_topic'], self._on_scan, CONTROL_QOS
@@ -123,11 +113,9 @@ class SensorBridgeNode(Node):
                 throttle_duration_sec=5.0,
             )
         t_ns = self.t0_ns + result.index * self.period_ns
-        vb, vp, vpr = self._variances
-        fb, fp, fc = self._frames
-        self.pub_base.publish(imu(t_ns, fb, result.base_accel, vb))
-        self.pub_payload.publish(imu(t_ns, fp, result.payload_accel, vp))
-        self.pub_pressure.publish(fluid_pressure(t_ns, fc, self.p0 + result.chamber_pressure, vpr))
+        self.sensors.publish(
+            t_ns, result.base_accel, result.payload_accel, self.p0 + result.chamber_pressure
+        )
         self._check_done(result.index)
 
     def _check_done(self, index: int | None) -> None:

@@ -16,9 +16,11 @@ import numpy as np
 
 from pneutdc_plant.errors import ParameterError
 from pneutdc_plant.parameters import STANDARD_GRAVITY
+from pneutdc_plant.paramspec import ParamSpec
 from pneutdc_plant.validation import as_finite, as_nonnegative, as_positive
 
 __all__ = [
+    'FRAME_ID_PARAMETERS',
     'ACCELEROMETER_SENSITIVITY',
     'PRESSURE_SENSITIVITY',
     'Calibration',
@@ -26,6 +28,18 @@ __all__ = [
     'accelerometer_calibration',
     'pressure_calibration',
 ]
+
+#: frame_id parameters of the three sensor topics, shared by the plant simulator and the
+#: rig bridge (node parameters; the messages are built in :mod:`pneutdc_plant.rosnode`).
+FRAME_ID_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('base_frame_id', 'base', 'frame_id of the base accelerometer', read_only=True),
+    ParamSpec(
+        'payload_frame_id', 'payload', 'frame_id of the payload accelerometer', read_only=True
+    ),
+    ParamSpec(
+        'chamber_frame_id', 'chamber', 'frame_id of the chamber pressure sensor', read_only=True
+    ),
+)
 
 #: PCB 393B05 sensitivity, 10 V/g, in V per m/s^2.
 ACCELEROMETER_SENSITIVITY = 10.0 / STANDARD_GRAVITY
