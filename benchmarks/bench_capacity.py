@@ -22,7 +22,8 @@ their deadline, no messages lost. Prints its figures and a final line
 should be otherwise idle (``--wait-idle S`` waits for that before each step; "rest of the
 machine" in each heading is the CPU everything else used during the run).
 Usage: ``.venv/bin/python benchmarks/bench_capacity.py [--seconds 30] [--copies 1 2 3]
-[--record] [--stress] [--stress-duty 1.0] [--rt-priority 0] [--set NODE.PARAM=VALUE]
+[--record] [--stress] [--stress-duty 1.0] [--rt-priority 0] [--cpus LIST|spread]
+[--set NODE.PARAM=VALUE]
 [--wait-idle S] [--keep DIR]``
 """
 
@@ -139,8 +140,14 @@ def copies_run(
     stress_duty: float | None,
     extra: dict | None = None,
     rt_priority: int = 0,
+    cpus: str | None = None,
 ) -> list[dict]:
-    """Run ``copies`` namespaced graphs in one domain; return each plant's figures."""
+    """Run ``copies`` namespaced graphs in one domain; return each plant's figures.
+
+    ``cpus``: a taskset CPU list for every copy's loop nodes, or ``'spread'``: copy i on
+    CPU (i - 1) mod N, one copy per CPU.
+    """
+    online = sorted(os.sched_getaffinity(0))
     domain = pick_domain_id()
     nodes = GRAPH + (['recorder'] if record else [])
     tag = f'{copies}{"_stress" if stress_duty is not None else ""}{"_rec" if record else ""}'
@@ -169,6 +176,7 @@ def copies_run(
             namespace=ns,
             log_dir=where / 'logs',
             rt_priority=rt_priority,
+            cpus=str(online[(i - 1) % len(online)]) if cpus == 'spread' else cpus,
         )
         runs.append(GraphRun(ns, spec, where / 'stats.json'))
 
@@ -317,6 +325,11 @@ def main() -> None:
         help='SCHED_FIFO priority of the control-loop processes (0: normal scheduling)',
     )
     p.add_argument(
+        '--cpus',
+        default=None,
+        help="taskset CPU list of every copy's loop nodes, or 'spread': one copy per CPU",
+    )
+    p.add_argument(
         '--wait-idle',
         type=float,
         default=0.0,
@@ -358,7 +371,7 @@ def main() -> None:
             idle()
             try:
                 results = copies_run(
-                    tmp, k, args.seconds, args.record, duty, extra, args.rt_priority
+                    tmp, k, args.seconds, args.record, duty, extra, args.rt_priority, args.cpus
                 )
             except RuntimeError as exc:
                 print(f'{label}: run failed: {exc}')
@@ -393,8 +406,13 @@ def main() -> None:
         why = (
             f'the host pauses the vCPUs {base["host_percent"]:.1f} % of the time (every CPU at '
             f'once {host["pauses_per_s"]:.1f} times per second, up to {host["longest_ms"]:.0f} '
-            f'ms); every 1 ms deadline inside a pause is missed, so p99 < 1 ms and < 0.1 % '
-            f'missed cannot be met by any software on this machine'
+            f'ms); with this scheduling the loop misses the deadlines around every pause'
+            + (
+                ''
+                if args.rt_priority
+                else '; SCHED_FIFO lets the chain catch up with the plant after one: try '
+                '--rt-priority 50 --cpus spread'
+            )
         )
     elif n_ok == 0:
         why = 'one copy already fails on ' + ', '.join(

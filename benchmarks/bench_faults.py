@@ -5,9 +5,11 @@ nodes one level above the plant, all on one CPU, recorder at nice 10) and prints
 what was injected, after how many ms it was detected, after how many ms the safe state was
 reached (valve at bias / TDC off), and how many samples of data were lost.
 
-Times are wall clock from the injection (or from the last good sample, for a killed node)
-to the node's own report of the fault on /diagnostics. Usage:
-``.venv/bin/python benchmarks/bench_faults.py [--seconds 12]``. Figures only.
+Detection: wall clock from the injection to the trip the node records (its diagnostics
+carry the trip's wall and sample time). Safe state: from the last good input to the valve at
+bias, in sample time (what the table sees) and in wall time. Each fault runs ``--repeat``
+times (3); the median, min and max are printed. Usage:
+``.venv/bin/python benchmarks/bench_faults.py [--seconds 12] [--repeat 3]``. Figures only.
 """
 
 from __future__ import annotations
@@ -94,38 +96,40 @@ def _first_error(statuses, suffix: str):
     return next((s for s in statuses if s[0].endswith(suffix) and s[1] == 2), None)
 
 
-def kill_node(tmp: Path, node: str, seconds: float) -> str:
-    graph = _graph(tmp, f'kill_{node}', seconds)
+def kill_node(tmp: Path, node: str, seconds: float, run: int) -> dict[str, float] | None:
+    """SIGKILL a node mid-run; times from the compensator's own record of the trip."""
+    name = f'kill_{node}_{run}'
+    graph = _graph(tmp, name, seconds)
     time.sleep(3.0)
     graph.procs[node].send_signal(signal.SIGKILL)
     killed = time.time_ns()
     _finish(graph)
-    bag = tmp / f'kill_{node}_bag'
-    s = bags.read_series(bag, {'/tdc/pressure_demand': 'joint:blend', '/payload/accel': 'imu.z'})
-    demand = s['/tdc/pressure_demand']
-    last_good = int(demand.stamp_ns[demand.receive_ns < killed][-1])
+    bag = tmp / f'{name}_bag'
     comp = _first_error(_statuses(bag), 'actuator_compensator: compensator')
-    stats = json.loads((tmp / f'kill_{node}.json').read_text())
-    lost = stats['samples_published'] - len(s['/payload/accel'])
     if comp is None:
-        return f'kill -9 {node:16s}: NOT detected by the compensator'
-    trip_wall = int(comp[3]['trip_wall_ns'])
-    trip_stamp = int(comp[3]['trip_stamp_ns'])
-    return (
-        f'kill -9 {node:16s}: detected after {(trip_wall - killed) / 1e6:6.1f} ms (kill to trip), '
-        f'safe (valve at bias) {(trip_wall - last_good) / 1e6:6.1f} ms after the last good '
-        f'sample ({(trip_stamp - last_good) / 1e6:.0f} ms of sample time); data lost: {lost} '
-        f'recorded plant samples'
-    )
+        return None
+    v = comp[3]
+    stats = json.loads((tmp / f'{name}.json').read_text())
+    n_bag = len(bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'])
+    return {
+        'detected_ms': (int(v['trip_wall_ns']) - killed) / 1e6,
+        # wall and sample time from the last demand the compensator got to the trip, when it
+        # sent the valve to bias
+        'safe_wall_ms': (int(v['trip_wall_ns']) - int(v['last_demand_wall_ns'])) / 1e6,
+        'safe_sample_ms': (int(v['trip_stamp_ns']) - int(v['last_demand_stamp_ns'])) / 1e6,
+        'lost': stats['samples_published'] - n_bag,
+    }
 
 
-def bad_samples(tmp: Path, seconds: float) -> str:
+def bad_samples(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
+    """100 NaN samples injected on payload/accel at 200 Hz."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from pneutdc_analysis.faults import FaultInjector
 
-    graph = _graph(tmp, 'nan', seconds)
+    name = f'nan_{run}'
+    graph = _graph(tmp, name, seconds)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=graph.spec.domain_id)
     node = rclpy.create_node('bench_faults', context=ctx)
@@ -142,72 +146,133 @@ def bad_samples(tmp: Path, seconds: float) -> str:
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
     _finish(graph)
-    bag = tmp / 'nan_bag'
+    bag = tmp / f'{name}_bag'
     est = [s for s in _statuses(bag) if s[0].endswith('state_estimator: estimator')]
     seen = next((s for s in est if s[3]['_t'] > t0 and "'accel': " in s[3]['non_finite']), None)
-    stats = json.loads((tmp / 'nan.json').read_text())
+    if seen is None:
+        return None
+    stats = json.loads((tmp / f'{name}.json').read_text())
     n_est = len(
         bags.read_series(bag, {'/payload/state_estimate': 'joint:payload_velocity'})[
             '/payload/state_estimate'
         ]
     )
-    detected = f'{(seen[3]["_t"] - t0) / 1e6:.0f} ms (next 1 Hz report)' if seen else 'never'
-    return (
-        f'100 NaN on payload/accel  : rejected at once, counted on /diagnostics after {detected}; '
-        f'safe state not needed (no NaN reached the valve: {stats["non_finite_commands"]} '
-        f'non-finite commands); data lost: {stats["samples_published"] - n_est} estimates'
-    )
+    return {
+        'reported_ms': (seen[3]['_t'] - t0) / 1e6,
+        'non_finite_commands': stats['non_finite_commands'],
+        'lost': stats['samples_published'] - n_est,
+    }
 
 
-def divergence(tmp: Path, seconds: float) -> str:
-    graph = _graph(tmp, 'div', seconds, gain=66000.0)
-    started = time.time_ns()
+def divergence(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
+    """TDC started with b = 66 000, far beyond the stable range at 13 ms."""
+    name = f'div_{run}'
+    graph = _graph(tmp, name, seconds, gain=66000.0)
     _finish(graph)
-    bag = tmp / 'div_bag'
+    bag = tmp / f'{name}_bag'
     tdc = _first_error(_statuses(bag), 'tdc_controller: tdc')
-    s = bags.read_series(bag, {'/tdc/pressure_demand': 'joint:blend', '/valve/command': 'float64'})
-    blend = s['/tdc/pressure_demand']
+    series = bags.read_series(
+        bag, {'/tdc/pressure_demand': 'joint:blend', '/valve/command': 'float64'}
+    )
+    blend, valve = series['/tdc/pressure_demand'], series['/valve/command']
     off = np.flatnonzero(blend.values == 0.0)
     if tdc is None or not off.size:
-        return 'b = 66000 (unstable)      : NOT detected'
+        return None
     t_off = int(blend.stamp_ns[off[0]])
-    first = int(blend.stamp_ns[0])
-    return (
-        f'b = 66000 (unstable)      : detected {(t_off - first) / 1e6:.0f} ms after TDC started '
-        f'(divergence detector, 50 ms averaging), safe state (TDC off, valve at bias) at the '
-        f'same sample; data lost: 0 samples (run started {(first - started) / 1e6:.0f} ms '
-        f'after launch)'
-    )
+    # the first valve command at bias after TDC went off (sample time)
+    at_bias = np.flatnonzero((valve.stamp_ns >= t_off) & (np.abs(valve.values - BIAS) < 1e-9))
+    t_bias = int(valve.stamp_ns[at_bias[0]]) if at_bias.size else None
+    return {
+        'detected_ms': (t_off - int(blend.stamp_ns[0])) / 1e6,
+        'safe_sample_ms': (t_bias - t_off) / 1e6 if t_bias is not None else float('nan'),
+        'lost': 0,
+    }
 
 
-def recorder_kill(tmp: Path, seconds: float) -> str:
-    graph = _graph(tmp, 'rec', seconds)
+def recorder_kill(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
+    """SIGKILL the recorder; what the bag still holds."""
+    name = f'rec_{run}'
+    graph = _graph(tmp, name, seconds)
     time.sleep(4.0)
     graph.procs['recorder'].send_signal(signal.SIGKILL)
     killed = time.time_ns()
     _finish(graph)
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
-        s = bags.read_series(tmp / 'rec_bag', {'/payload/accel': 'imu.z'})['/payload/accel']
-    last = int(s.stamp_ns[-1])
-    return (
-        f'kill -9 recorder          : bag readable after the kill ({len(s)} samples kept); '
-        f'data lost: {(killed - last) / 1e6:.0f} ms = {(killed - last) // 1_000_000} samples '
-        f'(flush period 200 ms)'
-    )
+        s = bags.read_series(tmp / f'{name}_bag', {'/payload/accel': 'imu.z'})['/payload/accel']
+    # the recorder's own receive time of the last sample it kept
+    last = int(s.receive_ns[-1])
+    return {'kept': len(s), 'lost_ms': (killed - last) / 1e6}
+
+
+def _fmt(values: list[float], unit: str = 'ms') -> str:
+    """Median, min and max of the repeats."""
+    a = np.asarray(values, dtype=float)
+    if a.size == 1:
+        return f'{a[0]:.1f} {unit}'
+    return f'{np.median(a):.1f} {unit} (min {a.min():.1f}, max {a.max():.1f})'
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--seconds', type=float, default=12.0, help='length of each run [s]')
+    p.add_argument('--repeat', type=int, default=3, help='runs of each fault (median printed)')
     args = p.parse_args()
+    n = args.repeat
+    print(f'each fault {n}x on a fresh realtime graph; median (min, max) of the runs', flush=True)
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
-        print(kill_node(tmp, 'state_estimator', args.seconds), flush=True)
-        print(kill_node(tmp, 'tdc_controller', args.seconds), flush=True)
-        print(bad_samples(tmp, args.seconds), flush=True)
-        print(divergence(tmp, args.seconds), flush=True)
-        print(recorder_kill(tmp, args.seconds), flush=True)
+
+        def runs(fn, *a) -> tuple[list[dict[str, float]], int]:
+            out = [fn(tmp, *a, args.seconds, i) for i in range(n)]
+            return [r for r in out if r is not None], n - sum(r is not None for r in out)
+
+        for node in ('state_estimator', 'tdc_controller'):
+            ok, missed = runs(kill_node, node)
+            label = f'kill -9 {node}'
+            if not ok:
+                print(f'{label:26s}: NOT detected by the compensator in {missed} run(s)')
+                continue
+            print(
+                f'{label:26s}: detected {_fmt([r["detected_ms"] for r in ok])} after the kill; '
+                f'valve at bias {_fmt([r["safe_sample_ms"] for r in ok])} of sample time, '
+                f'{_fmt([r["safe_wall_ms"] for r in ok])} wall, after the last good demand; '
+                f'data lost: {max(r["lost"] for r in ok)} recorded plant samples'
+                + (f'; NOT detected in {missed} run(s)' if missed else ''),
+                flush=True,
+            )
+        ok, missed = runs(bad_samples)
+        label = '100 NaN on payload/accel'
+        if ok:
+            print(
+                f'{label:26s}: rejected at the node boundary, on /diagnostics after '
+                f'{_fmt([r["reported_ms"] for r in ok])} (1 Hz report); no NaN reached the '
+                f'valve ({max(r["non_finite_commands"] for r in ok)} non-finite commands), so no '
+                f'safe state is needed; data lost: {max(r["lost"] for r in ok)} estimates'
+                + (f'; NOT reported in {missed} run(s)' if missed else ''),
+                flush=True,
+            )
+        else:
+            print(f'{label:26s}: NOT reported in {missed} run(s)')
+        ok, missed = runs(divergence)
+        label = 'b = 66000 (unstable)'
+        if ok:
+            print(
+                f'{label:26s}: tripped {_fmt([r["detected_ms"] for r in ok])} of sample time '
+                f'after TDC started (divergence detector, 50 ms window); valve at bias '
+                f'{_fmt([r["safe_sample_ms"] for r in ok])} after the trip; data lost: 0'
+                + (f'; NOT detected in {missed} run(s)' if missed else ''),
+                flush=True,
+            )
+        else:
+            print(f'{label:26s}: NOT detected in {missed} run(s)')
+        ok, _ = runs(recorder_kill)
+        print(
+            f'{"kill -9 recorder":26s}: bag readable in {len(ok)} of {n} runs; data lost: '
+            f'{_fmt([r["lost_ms"] for r in ok])} before the kill (= samples at 1 kHz; '
+            f'flush period 200 ms)',
+            flush=True,
+        )
 
 
 if __name__ == '__main__':

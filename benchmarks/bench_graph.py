@@ -127,9 +127,12 @@ def main() -> None:
         recorded = min(rec.get(t, 0) for t in ('/payload/accel', '/valve/command'))
         print(f'  messages lost: {lost} commands; recorded {recorded} of {n} per loop topic')
         tl = rt.get('tick_lateness_ms', {})
+        late = rt.get('late_ticks', 0)
         print(
             f'  plant tick lateness: p50 {tl.get("p50_ms", 0):.3f} ms, '
-            f'p99 {tl.get("p99_ms", 0):.3f} ms, max {tl.get("max_ms", 0):.3f} ms'
+            f'p99 {tl.get("p99_ms", 0):.3f} ms, max {tl.get("max_ms", 0):.3f} ms; '
+            f'{late} ticks ({100.0 * late / n:.2f} %) began > 1 ms late (the loop was held '
+            f'off, then caught up in a burst)'
         )
         print(
             '  CPU per node: ' + ', '.join(f'{k} {v:.0f} %' for k, v in rt['cpu_percent'].items())

@@ -16,6 +16,7 @@ import importlib
 import importlib.util
 from pathlib import Path
 import runpy
+import subprocess
 import sys
 import types
 import xml.etree.ElementTree as ET
@@ -363,6 +364,7 @@ def test_launch_file_default_graph(ament_prefix, monkeypatch):
         params = node.kwargs['parameters']
         assert len(params) == 2 and params[0] == yaml_path and isinstance(params[1], dict)
         assert 'namespace' not in node.kwargs
+        assert node.kwargs['additional_env']['OPENBLAS_NUM_THREADS'] == '1'
     assert by['plant_sim'].kwargs['parameters'][1] == {'clock_mode': 'lockstep'}
     assert by['tdc_controller'].kwargs['parameters'][1] == {'enabled': True}
     assert isinstance(by['plant_sim'].kwargs.get('on_exit'), FakeShutdown)
@@ -409,3 +411,21 @@ def test_launch_file_params_file_argument_and_choices(ament_prefix, monkeypatch)
         evaluate_launch_file(LAUNCH_FILE, monkeypatch, mode='fast')
     with pytest.raises(ValueError, match='clock_mode:=sim'):
         evaluate_launch_file(LAUNCH_FILE, monkeypatch, clock_mode='sim')
+
+
+def test_node_processes_get_a_single_threaded_blas(monkeypatch):
+    """A BLAS worker pool under SCHED_FIFO livelocks (measured: two realtime plants at
+    SCHED_FIFO 50 on two CPUs hung at 100 % CPU); the launcher's environment gives every node
+    process one BLAS thread, and numpy imported under it starts no worker thread."""
+    from pneutdc_analysis.launcher import graph_environment
+
+    monkeypatch.delenv('OPENBLAS_NUM_THREADS', raising=False)
+    env = graph_environment(None)
+    assert env['OPENBLAS_NUM_THREADS'] == env['OMP_NUM_THREADS'] == '1'
+    code = 'import os, numpy, scipy.linalg; print(len(os.listdir("/proc/self/task")))'
+    threads = subprocess.run(
+        [sys.executable, '-c', code], env=env, capture_output=True, text=True, check=True
+    )
+    assert int(threads.stdout) == 1
+    monkeypatch.setenv('OPENBLAS_NUM_THREADS', '2')
+    assert graph_environment(None)['OPENBLAS_NUM_THREADS'] == '2', 'an explicit choice stays'

@@ -38,6 +38,8 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch_ros.actions import Node
 
+from pneutdc_analysis.launcher import NODE_ENVIRONMENT
+
 #: Launch arguments: name -> (default, description, choices or None).
 ARGUMENTS: dict[str, tuple[str, str, list[str] | None]] = {
     'mode': ('active', 'passive: TDC off at start; active: TDC on', ['passive', 'active']),
@@ -76,6 +78,7 @@ def _node(package: str, executable: str, params_file: str, overrides: dict, ns: 
         'name': executable,
         'parameters': [params_file, overrides],
         'output': 'screen',
+        'additional_env': dict(NODE_ENVIRONMENT),  # one BLAS thread (see the launcher)
         **kw,
     }
     if ns:

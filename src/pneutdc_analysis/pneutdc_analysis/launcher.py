@@ -33,6 +33,7 @@ from pneutdc_plant.errors import ConfigurationError, PneutdcError
 
 __all__ = [
     'NODES',
+    'NODE_ENVIRONMENT',
     'write_overrides',
     'GraphProcess',
     'LaunchSpec',
@@ -164,9 +165,23 @@ def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None
     return cmd
 
 
+#: Environment every node process gets: numpy/scipy's BLAS on one thread. A 1 kHz node does
+#: only tiny matrix work, and a BLAS worker pool under SCHED_FIFO livelocks: the main thread
+#: spin-waits for workers of the same priority that can never run (two realtime plants on two
+#: CPUs then hang at 100 % CPU). Values already set in the environment are kept.
+NODE_ENVIRONMENT: dict[str, str] = {
+    'OPENBLAS_NUM_THREADS': '1',
+    'OMP_NUM_THREADS': '1',
+    'MKL_NUM_THREADS': '1',
+}
+
+
 def graph_environment(domain_id: int | None, executor: str = 'events') -> dict[str, str]:
-    """Environment of the node processes: localhost discovery and the chosen domain."""
-    env = dict(os.environ)
+    """Environment of the node processes: localhost discovery, the domain, one BLAS thread.
+
+    :data:`NODE_ENVIRONMENT` fills in what the caller's environment does not set.
+    """
+    env = {**NODE_ENVIRONMENT, **os.environ}
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PNEUTDC_EXECUTOR'] = executor
     env['PYTHONUNBUFFERED'] = '1'

@@ -160,7 +160,7 @@ class PlantSimNode(Node):
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
-        if self.n_total is not None and self.published >= self.n_total:
+        if self.lockstep and self.n_total is not None and self.published >= self.n_total:
             self._finish()
 
     def stats(self) -> dict[str, object]:
@@ -183,6 +183,9 @@ class PlantSimNode(Node):
         }
         if self.tick_lateness.count:
             out['tick_lateness_ms'] = self.tick_lateness.summary_ms()
+            # ticks that began more than a period after their wall-clock time: the machine
+            # (or the host of a VM) held the loop off; the samples then come in a burst
+            out['late_ticks'] = self.tick_lateness.count_above(self.period_ns)
         return out
 
     def _finish(self) -> None:
@@ -295,7 +298,7 @@ class PlantSimNode(Node):
         self._t0_ns = time.time_ns()
         start = time.monotonic_ns()
         k = 0
-        while not self.done and rclpy.ok():
+        while rclpy.ok() and (self.n_total is None or k < self.n_total):
             deadline = start + k * period
             # Let this process's DDS threads run: under SCHED_FIFO they have the loop's own
             # priority, and a loop catching up after a pause (never blocking) would otherwise
@@ -318,6 +321,13 @@ class PlantSimNode(Node):
                 self._advance()
             self._publish_sample()
             k += 1
+        # duration reached: collect the commands still in flight for the last samples, so
+        # that only a command that never came counts as lost
+        t_end = time.monotonic() + 0.2
+        while rclpy.ok() and self.commands_received < self.published and time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.01)
+        if rclpy.ok():
+            self._finish()
 
     def close(self) -> None:
         """Before the process exits: let every subscriber acknowledge the last samples.
