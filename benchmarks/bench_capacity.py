@@ -269,7 +269,8 @@ def print_run(label: str, results: list[dict]) -> list[dict]:
             f'  {r["namespace"]}: latency p50 {lat.get("p50_ms", math.nan):.3f} / '
             f'p99 {lat.get("p99_ms", math.nan):.3f} / max {lat.get("max_ms", math.nan):.1f} ms; '
             f'missed deadline {f["missed"]:.2f} % ({r["missing_commands"]} of {f["n"]}), '
-            f'late {f["late"]}; tick lateness p99 {tick.get("p99_ms", math.nan):.2f} ms'
+            f'late {f["late"]}; tick lateness p99 {tick.get("p99_ms", math.nan):.2f} ms, '
+            f'{100.0 * r.get("late_ticks", 0) / f["n"]:.1f} % of ticks > 1 ms late'
         )
         lost = '?' if f['lost'] is None else f['lost']
         print(

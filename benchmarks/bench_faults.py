@@ -179,12 +179,16 @@ def divergence(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
     if tdc is None or not off.size:
         return None
     t_off = int(blend.stamp_ns[off[0]])
-    # the first valve command at bias after TDC went off (sample time)
-    at_bias = np.flatnonzero((valve.stamp_ns >= t_off) & (np.abs(valve.values - BIAS) < 1e-9))
-    t_bias = int(valve.stamp_ns[at_bias[0]]) if at_bias.size else None
+    # std_msgs/Float64 has no stamp: the first valve command at bias the recorder received
+    # after the demand that switched TDC off (wall time)
+    t_off_recv = int(blend.receive_ns[off[0]])
+    at_bias = np.flatnonzero(
+        (valve.receive_ns >= t_off_recv) & (np.abs(valve.values - BIAS) < 1e-9)
+    )
+    t_bias = int(valve.receive_ns[at_bias[0]]) if at_bias.size else None
     return {
         'detected_ms': (t_off - int(blend.stamp_ns[0])) / 1e6,
-        'safe_sample_ms': (t_bias - t_off) / 1e6 if t_bias is not None else float('nan'),
+        'safe_wall_ms': (t_bias - t_off_recv) / 1e6 if t_bias is not None else float('nan'),
         'lost': 0,
     }
 
@@ -260,7 +264,7 @@ def main() -> None:
             print(
                 f'{label:26s}: tripped {_fmt([r["detected_ms"] for r in ok])} of sample time '
                 f'after TDC started (divergence detector, 50 ms window); valve at bias '
-                f'{_fmt([r["safe_sample_ms"] for r in ok])} after the trip; data lost: 0'
+                f'{_fmt([r["safe_wall_ms"] for r in ok])} (wall) after the trip; data lost: 0'
                 + (f'; NOT detected in {missed} run(s)' if missed else ''),
                 flush=True,
             )

@@ -53,7 +53,6 @@ class StateEstimatorNode(Node):
             max_pending=1000,  # a burst (one topic's backlog before the other's) still pairs
         )
         self._period_ns = period_ns
-        self._newest = {'accel': None, 'pressure': None}  # newest stamp per channel
         self._arrival = {'accel': 0.0, 'pressure': 0.0}  # monotonic arrival per channel
         self.stale: str | None = None  # topic that went stale, until it is back
         self.stale_events = 0
@@ -93,24 +92,17 @@ class StateEstimatorNode(Node):
     def _arrived(self, channel: str, stamp: int, values: tuple[float, ...]) -> None:
         now = time.monotonic()
         self._last_rx = now
-        accepted = self.pairer.counters.accepted.get(channel, 0)
+        newest = self.pairer.newest.get(channel)
         samples = self.pairer.push(channel, stamp, values)
-        if self.pairer.counters.accepted.get(channel, 0) > accepted:
-            self._arrival[channel] = now
-            if self._newest[channel] is None or stamp > self._newest[channel]:
-                self._newest[channel] = stamp
+        if self.pairer.newest.get(channel) != newest:
+            self._arrival[channel] = now  # a new valid message, paired or arriving late
         # A channel is stale when the other has run more than stale_samples samples ahead of
         # it and nothing of it arrived for a period (a burst is not staleness): the samples
         # waiting for it are delivered with its last values, and the estimate is withheld.
+        # Its late messages count as arrivals, so it recovers when they come again.
         stale = None
-        newest = max((s for s in self._newest.values() if s is not None), default=None)
-        for ch, mine in self._newest.items():
-            if mine is None or newest is None:
-                continue
-            if (
-                newest - mine > self.stale_limit * self._period_ns
-                and now - self._arrival[ch] > self._period_ns / 1e9
-            ):
+        for ch in self.pairer.behind(self.stale_limit):
+            if now - self._arrival[ch] > self._period_ns / 1e9:
                 stale = self._topics[ch]
         if stale:
             samples += self.pairer.flush()

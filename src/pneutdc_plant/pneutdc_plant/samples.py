@@ -154,17 +154,53 @@ class StampPairer:
         self._pending: dict[int, dict[str, tuple[float, ...]]] = {}
         self._last_stamp: int | None = None
         self._last_values: dict[str, tuple[float, ...]] = {}
+        #: Channel -> newest stamp of a valid message [ns], paired or not: a message that
+        #: comes after its sample was delivered without it (held over) still shows that
+        #: the channel is alive. See :meth:`behind`.
+        self.newest: dict[str, int] = {}
 
     @property
     def last_stamp(self) -> int | None:
         """Stamp of the last sample delivered [ns]."""
         return self._last_stamp
 
+    def behind(self, limit: int) -> tuple[str, ...]:
+        """Channels whose newest valid stamp trails the newest of all by > ``limit`` periods.
+
+        The stamp half of a staleness test (the caller adds "and nothing arrived for a
+        while", which needs a clock). It recovers by itself: once a held-over channel's
+        messages come again, late or not, it is no longer behind.
+
+        Examples
+        --------
+        >>> p = StampPairer(('accel', 'pressure'), 1)
+        >>> for k in range(8):
+        ...     _ = p.push('accel', k, (0.0,))
+        >>> _ = p.push('pressure', 0, (0.0,))
+        >>> p.behind(5)
+        ('pressure',)
+        >>> _ = p.flush()  # deliver 1..7 with the pressure held
+        >>> _ = p.push('pressure', 7, (0.0,))  # too late to pair, but alive
+        >>> p.behind(5)
+        ()
+        """
+        if not self.newest:
+            return ()
+        top = max(self.newest.values())
+        return tuple(
+            ch for ch, stamp in self.newest.items() if top - stamp > int(limit) * self.period
+        )
+
+    def _alive(self, channel: str, stamp: int) -> None:
+        if stamp > self.newest.get(channel, stamp - 1):
+            self.newest[channel] = stamp
+
     def reset(self) -> None:
         """Forget the sample history (the next stamp is accepted as a fresh start)."""
         self._pending.clear()
         self._last_stamp = None
         self._last_values.clear()
+        self.newest.clear()
 
     def flush(self) -> list[PairedSample]:
         """Deliver every pending sample now, holding the channels that have not arrived.
@@ -200,6 +236,8 @@ class StampPairer:
                 if abs(v) > bound:
                     return self._reject(c.out_of_range, channel)
         if self._last_stamp is not None and stamp <= self._last_stamp:
+            if stamp > self._last_stamp - self.max_ahead * self.period:
+                self._alive(channel, stamp)  # late (its sample went out held), not broken
             return self._reject(c.stale_stamp, channel)
         if (
             self._last_stamp is not None
@@ -216,6 +254,7 @@ class StampPairer:
             return self._reject(c.stale_stamp, channel)
         slot[channel] = tuple(values)
         c.accepted[channel] = c.accepted.get(channel, 0) + 1
+        self._alive(channel, stamp)
         return self._drain()
 
     def _drain(self) -> list[PairedSample]:
