@@ -231,45 +231,51 @@ def main() -> None:
             out = [fn(tmp, *a, args.seconds, i) for i in range(n)]
             return [r for r in out if r is not None], n - sum(r is not None for r in out)
 
-        for node in ('state_estimator', 'tdc_controller'):
-            ok, missed = runs(kill_node, node)
-            label = f'kill -9 {node}'
+        def report(label: str, fn, line, *a, failure: str = 'NOT detected') -> None:
+            """One line per fault: the figures over the runs that saw it, or the failure."""
+            ok, missed = runs(fn, *a)
             if not ok:
-                print(f'{label:26s}: NOT detected by the compensator in {missed} run(s)')
-                continue
-            print(
-                f'{label:26s}: detected {_fmt([r["detected_ms"] for r in ok])} after the kill; '
-                f'valve at bias {_fmt([r["safe_sample_ms"] for r in ok])} of sample time, '
-                f'{_fmt([r["safe_wall_ms"] for r in ok])} wall, after the last good demand; '
-                f'data lost: {max(r["lost"] for r in ok)} recorded plant samples'
-                + (f'; NOT detected in {missed} run(s)' if missed else ''),
-                flush=True,
+                print(f'{label:26s}: {failure} in {missed} run(s)', flush=True)
+                return
+            tail = f'; {failure} in {missed} run(s)' if missed else ''
+            print(f'{label:26s}: {line(ok)}{tail}', flush=True)
+
+        def col(ok, key: str) -> str:
+            return _fmt([r[key] for r in ok])
+
+        for node in ('state_estimator', 'tdc_controller'):
+            report(
+                f'kill -9 {node}',
+                kill_node,
+                lambda ok: (
+                    f'detected {col(ok, "detected_ms")} after the kill; valve at bias '
+                    f'{col(ok, "safe_sample_ms")} of sample time, {col(ok, "safe_wall_ms")} '
+                    f'wall, after the last good demand; data lost: '
+                    f'{max(r["lost"] for r in ok)} recorded plant samples'
+                ),
+                node,
+                failure='NOT detected by the compensator',
             )
-        ok, missed = runs(bad_samples)
-        label = '100 NaN on payload/accel'
-        if ok:
-            print(
-                f'{label:26s}: rejected at the node boundary, on /diagnostics after '
-                f'{_fmt([r["reported_ms"] for r in ok])} (1 Hz report); no NaN reached the '
-                f'valve ({max(r["non_finite_commands"] for r in ok)} non-finite commands), so no '
-                f'safe state is needed; data lost: {max(r["lost"] for r in ok)} estimates'
-                + (f'; NOT reported in {missed} run(s)' if missed else ''),
-                flush=True,
-            )
-        else:
-            print(f'{label:26s}: NOT reported in {missed} run(s)')
-        ok, missed = runs(divergence)
-        label = 'b = 66000 (unstable)'
-        if ok:
-            print(
-                f'{label:26s}: tripped {_fmt([r["detected_ms"] for r in ok])} of sample time '
-                f'after TDC started (divergence detector, 50 ms window); valve at bias '
-                f'{_fmt([r["safe_wall_ms"] for r in ok])} (wall) after the trip; data lost: 0'
-                + (f'; NOT detected in {missed} run(s)' if missed else ''),
-                flush=True,
-            )
-        else:
-            print(f'{label:26s}: NOT detected in {missed} run(s)')
+        report(
+            '100 NaN on payload/accel',
+            bad_samples,
+            lambda ok: (
+                f'rejected at the node boundary, on /diagnostics after {col(ok, "reported_ms")} '
+                f'(1 Hz report); no NaN reached the valve '
+                f'({max(r["non_finite_commands"] for r in ok)} non-finite commands), so no safe '
+                f'state is needed; data lost: {max(r["lost"] for r in ok)} estimates'
+            ),
+            failure='NOT reported',
+        )
+        report(
+            'b = 66000 (unstable)',
+            divergence,
+            lambda ok: (
+                f'tripped {col(ok, "detected_ms")} of sample time after TDC started '
+                f'(divergence detector, 50 ms window); valve at bias {col(ok, "safe_wall_ms")} '
+                f'(wall) after the trip; data lost: 0'
+            ),
+        )
         ok, _ = runs(recorder_kill)
         print(
             f'{"kill -9 recorder":26s}: bag readable in {len(ok)} of {n} runs; data lost: '

@@ -157,3 +157,39 @@ def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale():
     finally:
         rclpy.try_shutdown(context=ctx)
         release_domain_id(domain)
+
+
+def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them():
+    """Fault 2 at the compensator, in process: a chamber-pressure message stamped 10 s ahead
+    is rejected and counted, not taken as "the demand is 10 000 samples old" (which tripped
+    the valve to bias in a fault-injection run); an out-of-range demand is counted also while
+    the compensator is in its safe state."""
+    import rclpy
+
+    from pneutdc_actuator.compensator_node import DEMAND_NAMES, WARM_UP, CompensatorNode
+    from pneutdc_analysis.launcher import pick_domain_id, release_domain_id
+    from pneutdc_plant.cdr import NamedVectorCodec, PressureCodec
+
+    domain = pick_domain_id()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = CompensatorNode(context=ctx)
+        sent: list[bytes] = []
+        node.pub.publish = sent.append
+        pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+        for k in range(WARM_UP + 50):
+            node._on_pressure(pressure.encode(k * MS, node.p0 + 1.0))
+            node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
+        assert node.core.fault is None and node._demands_seen >= WARM_UP
+        time.sleep(0.003)  # the last demand is older than a period: a stale check would trip
+        node._on_pressure(pressure.encode((WARM_UP + 10_000) * MS, node.p0 + 1.0))
+        assert node.core.fault is None, node.core.fault
+        assert node.pairer.counters.far_ahead == {'pressure': 1}
+        node._trip('test: safe state')
+        node._on_demand(demand.encode((WARM_UP + 60) * MS, (1e12, 1.0)))
+        assert node.pairer.counters.out_of_range == {'demand': 1}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        release_domain_id(domain)

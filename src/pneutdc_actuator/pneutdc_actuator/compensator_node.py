@@ -9,7 +9,6 @@ bias can be set live.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -91,10 +90,9 @@ class CompensatorNode(Node):
             self.bad_messages += 1
             return
         stamp, (desired, blend) = decoded
-        if not (math.isfinite(desired) and math.isfinite(blend)):
-            self.pairer.counters.non_finite['demand'] = (
-                self.pairer.counters.non_finite.get('demand', 0) + 1
-            )
+        reason = self.pairer.value_reason('demand', (desired, blend))
+        if reason is not None:  # rejected and counted in every state, tripped or not
+            self.pairer.count_rejected(reason, 'demand')
             return
         if self.core.fault is not None:
             if self._last_demand is None or stamp > self._last_demand:
@@ -124,24 +122,37 @@ class CompensatorNode(Node):
             return
         if not self._first_pressure:
             self._first_pressure = stamp
-        if self.core.fault is None and self._demand_stale(stamp):
-            if self._demands_seen < WARM_UP:
-                # not established yet (start-up, or no TDC at all): stay passive, clocked by
-                # the pressure samples, without latching a fault
-                self.pub.publish(FloatCodec.encode(self.core.hold()))
-                self.safe_commands += 1
-                return
-            lag = (stamp - self._last_demand) // self.period_ns
-            self._trip(
-                f'tdc/pressure_demand stale: the newest is {lag} samples older than '
-                f'chamber/pressure (limit {self.stale_samples})',
-                stamp,
-            )
+        pressure = absolute - self.p0
+        if self.core.fault is None and self._plausible(stamp, pressure):
+            if self._demand_stale(stamp):
+                if self._demands_seen < WARM_UP:
+                    # not established yet (start-up, or no TDC at all): stay passive, clocked
+                    # by the pressure samples, without latching a fault
+                    self.pub.publish(FloatCodec.encode(self.core.hold()))
+                    self.safe_commands += 1
+                    return
+                lag = (stamp - self._last_demand) // self.period_ns
+                self._trip(
+                    f'tdc/pressure_demand stale: the newest is {lag} samples older than '
+                    f'chamber/pressure (limit {self.stale_samples})',
+                    stamp,
+                )
         if self.core.fault is not None:
             self.pub.publish(FloatCodec.encode(self.core.hold()))  # safe: bias, every sample
             self.safe_commands += 1
             return
-        self._emit(self.pairer.push('pressure', stamp, (absolute - self.p0,)))
+        self._emit(self.pairer.push('pressure', stamp, (pressure,)))
+
+    def _plausible(self, stamp: int, pressure: float) -> bool:
+        """Whether this pressure sample may clock the staleness test.
+
+        Not if the pairer will reject it: a bad value or a forged stamp far ahead must be
+        counted, not trip the valve.
+        """
+        if self.pairer.value_reason('pressure', (pressure,)) is not None:
+            return False
+        newest = self.pairer.newest.get('pressure')
+        return newest is None or stamp - newest <= self.pairer.max_ahead * self.period_ns
 
     def _demand_stale(self, stamp: int) -> bool:
         """True when the desired pressure is more than ``stale_samples`` samples old.

@@ -222,19 +222,34 @@ class StampPairer:
         table[channel] = table.get(channel, 0) + 1
         return []
 
+    def value_reason(self, channel: str, values: tuple[float, ...]) -> str | None:
+        """``'non_finite'`` or ``'out_of_range'`` if :meth:`push` would refuse these values.
+
+        No state changes and nothing is counted (see :meth:`count_rejected`): for a caller
+        that must screen a message before it decides what to do with it.
+        """
+        limit = self.limits.get(channel)
+        for i, v in enumerate(values):
+            if not math.isfinite(v):
+                return 'non_finite'
+            if limit is not None:
+                bound = limit[i] if isinstance(limit, tuple) else limit
+                if abs(v) > bound:
+                    return 'out_of_range'
+        return None
+
+    def count_rejected(self, reason: str, channel: str) -> list[PairedSample]:
+        """Count one message of ``channel`` rejected for ``reason`` (a counter name)."""
+        return self._reject(getattr(self.counters, reason), channel)
+
     def push(self, channel: str, stamp: int, values: tuple[float, ...]) -> list[PairedSample]:
         """Add one message; return the samples that became complete (oldest first)."""
         if channel not in self.channels:
             raise ParameterError(f'unknown channel {channel!r}; channels: {self.channels}')
         c = self.counters
-        limit = self.limits.get(channel)
-        for i, v in enumerate(values):
-            if not math.isfinite(v):
-                return self._reject(c.non_finite, channel)
-            if limit is not None:
-                bound = limit[i] if isinstance(limit, tuple) else limit
-                if abs(v) > bound:
-                    return self._reject(c.out_of_range, channel)
+        reason = self.value_reason(channel, values)
+        if reason is not None:
+            return self.count_rejected(reason, channel)
         if self._last_stamp is not None and stamp <= self._last_stamp:
             if stamp > self._last_stamp - self.max_ahead * self.period:
                 self._alive(channel, stamp)  # late (its sample went out held), not broken
