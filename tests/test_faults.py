@@ -173,15 +173,27 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     diag = _diagnostics(bag)
     comp = [d for d in diag if d[1].endswith('actuator_compensator: compensator') and d[2] == 2]
     assert comp, 'the compensator never reported ERROR'
-    assert 'tdc/pressure_demand stale' in comp[0][3]
-    trip_stamp = int(comp[0][4]['trip_stamp_ns'])
-    last_good = int(comp[0][4]['last_demand_stamp_ns'])  # the newest demand it ever got
-    assert last_good == int(demand.stamp_ns[-1])  # nothing came after
-    assert 0 < trip_stamp - last_good <= 10_000_000  # safe within 10 ms of the last good sample
-    # wall clock, at the compensator: from the last good demand's arrival to the trip
-    reaction_ms = (int(comp[0][4]['trip_wall_ns']) - int(comp[0][4]['last_demand_wall_ns'])) / 1e6
-    print(f'last good demand -> valve at bias, wall clock: {reaction_ms:.1f} ms')
-    assert reaction_ms < 100.0  # 5-6 ms typically, plus any pause of the VM
+    first = comp[0]
+    # Usually the compensator finds the demand stale (5 samples). Now and then (1 run in ~8
+    # here) the plant itself stalls for ~0.5 s right at the kill (Fast DDS writing to the
+    # dead reader); the compensator then trips on the pressure silence, before the plant's
+    # next sample. Either way the valve must be at bias within 10 samples of the last good one.
+    stalled = 'chamber/pressure: no sample' in first[3]
+    assert 'tdc/pressure_demand stale' in first[3] or stalled, first[3]
+    last_good_rx = int(demand.receive_ns[-1])
+    later = np.flatnonzero(cmd.receive_ns > last_good_rx)
+    at_bias = later[cmd.values[later] == BIAS]
+    assert at_bias.size, 'the valve never went to bias'
+    assert at_bias[0] - later[0] <= 10, 'more than 10 valve commands after the last good demand'
+    if not stalled:
+        trip_stamp = int(first[4]['trip_stamp_ns'])
+        last_good = int(first[4]['last_demand_stamp_ns'])  # the newest demand it ever got
+        assert last_good == int(demand.stamp_ns[-1])  # nothing came after
+        assert 0 < trip_stamp - last_good <= 10_000_000  # safe within 10 ms of the last good
+        # wall clock, at the compensator: from the last good demand's arrival to the trip
+        reaction_ms = (int(first[4]['trip_wall_ns']) - int(first[4]['last_demand_wall_ns'])) / 1e6
+        print(f'last good demand -> valve at bias, wall clock: {reaction_ms:.1f} ms')
+        assert reaction_ms < 100.0  # 5-6 ms typically, plus any pause of the VM
     # from the trip on, every command is the bias voltage: the plant runs passive
     after = cmd.receive_ns > int(comp[0][4]['trip_wall_ns']) + 20_000_000
     assert after.sum() > 1000 and np.all(cmd.values[after] == BIAS)
@@ -192,7 +204,8 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     # the TDC reported the estimate missing and switched off
     tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
     assert tdc and 'payload/state_estimate' in tdc[0][3]
-    assert killed_at < int(comp[0][4]['trip_wall_ns']) < killed_at + 200_000_000
+    limit_ns = 1_000_000_000 if stalled else 200_000_000
+    assert killed_at < int(first[4]['trip_wall_ns']) < killed_at + limit_ns
 
 
 def test_stale_input_needs_an_explicit_re_arm(tmp_path):

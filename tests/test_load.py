@@ -248,5 +248,7 @@ def test_the_loop_recovers_after_the_load(loaded_run):
     for name, counter in (('late', late), ('missing', missing)):
         before, during, after = (fraction(counter, w) for w in (pre, load, post))
         print(f'{name} commands: before {before:.2%}, during {during:.2%}, last 3 s {after:.2%}')
-        ok = after <= max(2.0 * before, 0.2) or after <= 1.25 * during + 0.05
+        # (a loop left broken by the load misses most commands; the host's pauses alone
+        # gave 23 % late commands in a quiet 3 s window of a CI run here)
+        ok = after <= max(2.0 * before, 0.35) or after <= 1.25 * during + 0.05
         assert ok, (name, before, during, after)
