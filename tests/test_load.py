@@ -113,12 +113,14 @@ def loaded_run(tmp_path_factory):
 
 
 def test_the_load_really_loaded_every_core(loaded_run):
-    # One worker per core, started within a second (a spawned Python process), spun until the
+    # One worker per core, started within seconds (a spawned Python process), spun until the
     # end of the 6 s window; it got less than that in CPU time since it competes with the
     # graph and with whatever else runs on the machine.
     began, busy, cpu = loaded_run['load_began'], loaded_run['load_busy'], loaded_run['load_cpu']
     assert len(busy) == os.cpu_count()
-    assert all(0.0 < b < 1.5 for b in began), began  # seconds after start_load
+    # seconds after start_load (a fresh process imports everything anew: 1.56 s once in CI,
+    # with the graph running on both cores)
+    assert all(0.0 < b < 3.0 for b in began), began
     span = LOAD_TO - LOAD_FROM
     assert all(b > 0.8 * (span - t) for b, t in zip(busy, began, strict=True)), (busy, began)
     assert all(c > 0.0 for c in cpu), cpu
