@@ -41,7 +41,13 @@ from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs, wait_unti
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, parse_overrides, pick_domain_id
+from pneutdc_analysis.launcher import (
+    GraphProcess,
+    LaunchSpec,
+    experiment_overrides,
+    parse_overrides,
+    pick_domain_id,
+)
 from pneutdc_analysis.stress import start_load
 
 P99_TARGET_MS = 1.0
@@ -155,19 +161,13 @@ def copies_run(
     for i in range(1, copies + 1):
         ns = f'iso{i}'
         where = tmp / f'{tag}_{ns}'
-        overrides = {
-            'plant_sim': {
-                'clock_mode': 'realtime',
-                'duration': seconds,
-                'stats_file': str(where / 'stats.json'),
-                'wait_for_recorder': record,
-            },
-            'tdc_controller': {'enabled': True},
-        }
-        for node, values in (extra or {}).items():
-            overrides.setdefault(node, {}).update(values)
-        if record:
-            overrides['recorder'] = {'path': str(where / 'bag')}
+        overrides = experiment_overrides(
+            'realtime',
+            seconds,
+            bag=where / 'bag' if record else None,
+            stats_file=where / 'stats.json',
+            extra=extra,
+        )
         spec = LaunchSpec(
             nodes=nodes,
             params_file=default_config_path(),

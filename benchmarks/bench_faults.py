@@ -26,7 +26,12 @@ import numpy as np
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, pick_domain_id
+from pneutdc_analysis.launcher import (
+    GraphProcess,
+    LaunchSpec,
+    experiment_overrides,
+    pick_domain_id,
+)
 
 GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder']
 BIAS = 2.5
@@ -36,16 +41,13 @@ def _graph(tmp: Path, name: str, seconds: float, **tdc) -> GraphProcess:
     spec = LaunchSpec(
         nodes=GRAPH,
         params_file=default_config_path(),
-        overrides={
-            'plant_sim': {
-                'clock_mode': 'realtime',
-                'duration': seconds,
-                'wait_for_recorder': True,
-                'stats_file': str(tmp / f'{name}.json'),
-            },
-            'tdc_controller': {'enabled': True, **tdc},
-            'recorder': {'path': str(tmp / f'{name}_bag'), 'flush_period': 0.2},
-        },
+        overrides=experiment_overrides(
+            'realtime',
+            seconds,
+            bag=tmp / f'{name}_bag',
+            stats_file=tmp / f'{name}.json',
+            extra={'tdc_controller': tdc, 'recorder': {'flush_period': 0.2}},
+        ),
         domain_id=pick_domain_id(),
         log_dir=tmp / f'{name}_logs',
         rt_priority=50,

@@ -29,7 +29,7 @@ from _graphbench import GRAPH, GraphRun, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import LaunchSpec, pick_domain_id
+from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, pick_domain_id
 
 
 def run_graph(
@@ -37,12 +37,12 @@ def run_graph(
 ) -> dict:
     nodes = GRAPH + (['recorder'] if record else [])
     stats = tmp / f'{name}_stats.json'
-    overrides = {
-        'plant_sim': {'stats_file': str(stats), 'wait_for_recorder': record, **plant},
-        'tdc_controller': {'enabled': True},
-    }
-    if record:
-        overrides['recorder'] = {'path': str(tmp / f'{name}_bag')}
+    overrides = experiment_overrides(
+        str(plant.pop('clock_mode')),
+        plant.pop('duration'),
+        bag=tmp / f'{name}_bag' if record else None,
+        stats_file=stats,
+    )
     spec = LaunchSpec(
         nodes=nodes,
         params_file=default_config_path(),

@@ -24,6 +24,7 @@ from pneutdc_analysis.graphconfig import default_config_path
 from pneutdc_analysis.launcher import (
     GraphProcess,
     LaunchSpec,
+    experiment_overrides,
     pick_domain_id,
 )
 
@@ -48,16 +49,17 @@ def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
     return LaunchSpec(
         nodes=nodes,
         params_file=default_config_path(),
-        overrides={
-            'plant_sim': {
-                'wait_for_recorder': 'recorder' in nodes,
-                'stats_file': str(tmp / f'{name}_stats.json'),
-                **plant,
+        overrides=experiment_overrides(
+            str(plant.pop('clock_mode', 'lockstep')),
+            plant.pop('duration', None),
+            bag=tmp / f'{name}_bag' if 'recorder' in nodes else None,
+            stats_file=tmp / f'{name}_stats.json',
+            extra={
+                'plant_sim': plant,
+                'actuator_compensator': {'stale_samples': STALE} if realtime else {},
+                'recorder': {'flush_period': 0.2},
             },
-            'tdc_controller': {'enabled': True},
-            'actuator_compensator': {'stale_samples': STALE} if realtime else {},
-            'recorder': {'path': str(tmp / f'{name}_bag'), 'flush_period': 0.2},
-        },
+        ),
         domain_id=pick_domain_id(),
         log_dir=tmp / f'{name}_logs',
         rt_priority=RT_PRIORITY if realtime else 0,

@@ -19,7 +19,7 @@ import pytest
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path, graph_values
-from pneutdc_analysis.launcher import LaunchSpec, launch, pick_domain_id
+from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
 from pneutdc_analysis.runs import simulate
 from pneutdc_analysis.transmissibility import analyse_bags
 
@@ -33,16 +33,9 @@ def _spec(tmp: Path, name: str, **plant: object) -> LaunchSpec:
     return LaunchSpec(
         nodes=GRAPH,
         params_file=default_config_path(),
-        overrides={
-            'plant_sim': {
-                'clock_mode': 'lockstep',
-                'duration': DURATION,
-                'wait_for_recorder': True,
-                **plant,
-            },
-            'tdc_controller': {'enabled': True},
-            'recorder': {'path': str(tmp / f'{name}_bag')},
-        },
+        overrides=experiment_overrides(
+            'lockstep', DURATION, bag=tmp / f'{name}_bag', extra={'plant_sim': plant}
+        ),
         domain_id=pick_domain_id(),
         log_dir=tmp / f'{name}_logs',
     )

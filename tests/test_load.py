@@ -29,7 +29,12 @@ import pytest
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import GraphProcess, LaunchSpec, pick_domain_id
+from pneutdc_analysis.launcher import (
+    GraphProcess,
+    LaunchSpec,
+    experiment_overrides,
+    pick_domain_id,
+)
 from pneutdc_analysis.stress import start_load
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -69,16 +74,7 @@ def loaded_run(tmp_path_factory):
     spec = LaunchSpec(
         nodes=GRAPH,
         params_file=default_config_path(),
-        overrides={
-            'plant_sim': {
-                'clock_mode': 'realtime',
-                'duration': DURATION,
-                'wait_for_recorder': True,
-                'stats_file': str(stats),
-            },
-            'tdc_controller': {'enabled': True},
-            'recorder': {'path': str(tmp / 'bag')},
-        },
+        overrides=experiment_overrides('realtime', DURATION, bag=tmp / 'bag', stats_file=stats),
         domain_id=pick_domain_id(),
         log_dir=tmp / 'logs',
     )

@@ -24,7 +24,7 @@ import time
 from typing import Any
 
 from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import LaunchSpec, launch, pick_domain_id
+from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
 from pneutdc_analysis.report import write_json
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
 from pneutdc_plant.errors import PneutdcError
@@ -87,15 +87,9 @@ def _run_graph(
     spec = LaunchSpec(
         nodes=GRAPH,
         params_file=default_config_path(),
-        overrides={
-            'plant_sim': {
-                'clock_mode': 'lockstep',
-                'duration': duration,
-                'wait_for_recorder': True,
-            },
-            'tdc_controller': {'enabled': mode == 'active'},
-            'recorder': {'path': str(bag), 'storage': storage},
-        },
+        overrides=experiment_overrides(
+            'lockstep', duration, tdc_enabled=mode == 'active', bag=bag, storage=storage
+        ),
         domain_id=domain,
         log_dir=out / 'logs' / mode,
         executor=executor,

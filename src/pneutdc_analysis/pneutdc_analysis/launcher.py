@@ -40,6 +40,7 @@ __all__ = [
     'launch',
     'main',
     'node_command',
+    'experiment_overrides',
     'pick_domain_id',
     'release_domain_id',
 ]
@@ -380,16 +381,58 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def experiment_overrides(
+    clock_mode: str,
+    duration: float | None,
+    *,
+    tdc_enabled: bool = True,
+    bag: Path | str | None = None,
+    storage: str | None = None,
+    stats_file: Path | str | None = None,
+    extra: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Parameter overrides of one experiment on the simulated graph.
+
+    The plant's clock mode and duration [s] (None: the YAML's), the TDC on or off, and, with
+    ``bag``, the recorder's path (and ``storage``) with the plant waiting for it to be ready.
+    ``stats_file`` is where the plant writes its run statistics. ``extra``
+    (``{node: {param: value}}``) is applied last and wins.
+
+    Examples
+    --------
+    >>> experiment_overrides('realtime', 5.0, bag='runs/b')['plant_sim']
+    {'clock_mode': 'realtime', 'wait_for_recorder': True, 'duration': 5.0}
+    """
+    plant: dict[str, Any] = {'clock_mode': clock_mode, 'wait_for_recorder': bag is not None}
+    if duration is not None:
+        plant['duration'] = duration
+    if stats_file is not None:
+        plant['stats_file'] = str(stats_file)
+    out: dict[str, dict[str, Any]] = {
+        'plant_sim': plant,
+        'tdc_controller': {'enabled': tdc_enabled},
+    }
+    if bag is not None:
+        out['recorder'] = {'path': str(bag)}
+        if storage is not None:
+            out['recorder']['storage'] = storage
+    for node, values in (extra or {}).items():
+        out.setdefault(node, {}).update(values)
+    return out
+
+
 def build_spec(args: argparse.Namespace) -> LaunchSpec:
     """LaunchSpec from the command line."""
-    overrides = parse_overrides(args.set)
-    plant = overrides.setdefault('plant_sim', {})
-    plant.setdefault('clock_mode', args.clock)
-    if args.duration is not None:
-        plant.setdefault('duration', args.duration)
+    overrides = experiment_overrides(
+        args.clock,
+        args.duration,
+        tdc_enabled=args.mode == 'active',
+        bag=args.record or None,
+        storage=args.storage,
+        extra=parse_overrides(args.set),
+    )
     if args.rig and args.duration is not None:
         overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
-    overrides.setdefault('tdc_controller', {}).setdefault('enabled', args.mode == 'active')
     nodes = [
         'sensor_bridge' if args.rig else 'plant_sim',
         'state_estimator',
@@ -398,10 +441,6 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     ]
     if args.record:
         nodes.append('recorder')
-        plant.setdefault('wait_for_recorder', True)
-        rec = overrides.setdefault('recorder', {})
-        rec.setdefault('path', str(args.record))
-        rec.setdefault('storage', args.storage)
     domain = args.domain_id
     domain_id = pick_domain_id() if domain == 'auto' else (int(domain) if domain else None)
     return LaunchSpec(
