@@ -22,6 +22,23 @@ MS = 1_000_000
 CHANNELS = ('accel', 'pressure')
 
 
+@pytest.fixture
+def ctx():
+    """An rclpy context in a domain of its own, for a node driven in process."""
+    import rclpy
+
+    from pneutdc_analysis.launcher import pick_domain_id, release_domain_id
+
+    domain = pick_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+        release_domain_id(domain)
+
+
 def _pair(p: StampPairer, k: int, a: float = 0.0, pr: float = 0.0) -> list:
     p.push('accel', k * MS, (a,))
     return p.push('pressure', k * MS, (pr,))
@@ -109,87 +126,68 @@ def test_a_channel_flushed_by_a_burst_recovers_from_its_late_messages():
         assert not s.held, f'sample {k} still held after the channel came back'
 
 
-def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale():
+def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale(ctx):
     """The real node, in process: a burst makes chamber/pressure stale (estimate withheld,
     ERROR); the late messages and the next in-step samples bring it back."""
-    import rclpy
-
-    from pneutdc_analysis.launcher import pick_domain_id, release_domain_id
     from pneutdc_controller.state_estimator_node import StateEstimatorNode
     from pneutdc_plant.cdr import ImuCodec, PressureCodec
 
-    domain = pick_domain_id()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    try:
-        node = StateEstimatorNode(context=ctx)
-        published: list[bytes] = []
-        node.pub.publish = published.append  # count what the node would send
-        imu, pressure = ImuCodec('payload', 0.0), PressureCodec('chamber', 0.0)
-        p0 = node.p0
+    node = StateEstimatorNode(context=ctx)
+    published: list[bytes] = []
+    node.pub.publish = published.append  # count what the node would send
+    imu, pressure = ImuCodec('payload', 0.0), PressureCodec('chamber', 0.0)
+    p0 = node.p0
 
-        def accel(k):
-            node._on_accel(imu.encode(k * MS, 0.01))
+    def accel(k):
+        node._on_accel(imu.encode(k * MS, 0.01))
 
-        def press(k):
-            node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
+    def press(k):
+        node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
 
-        for k in range(50):
-            accel(k)
-            press(k)
-        assert len(published) == 50 and node.stale is None
-        for k in range(50, 60):  # burst: accel ahead, pressure silent for > 1 period
-            accel(k)
-            time.sleep(0.0005)
-        assert node.stale == 'chamber/pressure'
-        withheld = node.suppressed
-        assert withheld > 0
-        for k in range(50, 60):  # the pressure backlog, late
-            press(k)
-        n = len(published)
-        for k in range(60, 100):
-            accel(k)
-            press(k)
-        assert node.stale is None, 'the estimator stayed latched on a channel that is back'
-        assert len(published) - n == 40
-        assert node.suppressed == withheld
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
-        release_domain_id(domain)
+    for k in range(50):
+        accel(k)
+        press(k)
+    assert len(published) == 50 and node.stale is None
+    for k in range(50, 60):  # burst: accel ahead, pressure silent for > 1 period
+        accel(k)
+        time.sleep(0.0005)
+    assert node.stale == 'chamber/pressure'
+    withheld = node.suppressed
+    assert withheld > 0
+    for k in range(50, 60):  # the pressure backlog, late
+        press(k)
+    n = len(published)
+    for k in range(60, 100):
+        accel(k)
+        press(k)
+    assert node.stale is None, 'the estimator stayed latched on a channel that is back'
+    assert len(published) - n == 40
+    assert node.suppressed == withheld
+    node.destroy_node()
 
 
-def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them():
+def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx):
     """Fault 2 at the compensator, in process: a chamber-pressure message stamped 10 s ahead
     is rejected and counted, not taken as "the demand is 10 000 samples old" (which tripped
     the valve to bias in a fault-injection run); an out-of-range demand is counted also while
     the compensator is in its safe state."""
-    import rclpy
 
     from pneutdc_actuator.compensator_node import DEMAND_NAMES, WARM_UP, CompensatorNode
-    from pneutdc_analysis.launcher import pick_domain_id, release_domain_id
     from pneutdc_plant.cdr import NamedVectorCodec, PressureCodec
 
-    domain = pick_domain_id()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    try:
-        node = CompensatorNode(context=ctx)
-        sent: list[bytes] = []
-        node.pub.publish = sent.append
-        pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
-        for k in range(WARM_UP + 50):
-            node._on_pressure(pressure.encode(k * MS, node.p0 + 1.0))
-            node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
-        assert node.core.fault is None and node._demands_seen >= WARM_UP
-        time.sleep(0.003)  # the last demand is older than a period: a stale check would trip
-        node._on_pressure(pressure.encode((WARM_UP + 10_000) * MS, node.p0 + 1.0))
-        assert node.core.fault is None, node.core.fault
-        assert node.pairer.counters.far_ahead == {'pressure': 1}
-        node._trip('test: safe state')
-        node._on_demand(demand.encode((WARM_UP + 60) * MS, (1e12, 1.0)))
-        assert node.pairer.counters.out_of_range == {'demand': 1}
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
-        release_domain_id(domain)
+    node = CompensatorNode(context=ctx)
+    sent: list[bytes] = []
+    node.pub.publish = sent.append
+    pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+    for k in range(WARM_UP + 50):
+        node._on_pressure(pressure.encode(k * MS, node.p0 + 1.0))
+        node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
+    assert node.core.fault is None and node._demands_seen >= WARM_UP
+    time.sleep(0.003)  # the last demand is older than a period: a stale check would trip
+    node._on_pressure(pressure.encode((WARM_UP + 10_000) * MS, node.p0 + 1.0))
+    assert node.core.fault is None, node.core.fault
+    assert node.pairer.counters.far_ahead == {'pressure': 1}
+    node._trip('test: safe state')
+    node._on_demand(demand.encode((WARM_UP + 60) * MS, (1e12, 1.0)))
+    assert node.pairer.counters.out_of_range == {'demand': 1}
+    node.destroy_node()
