@@ -5,7 +5,7 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-PKGS   := src/pneutdc_plant src/pneutdc_controller src/pneutdc_actuator src/pneutdc_analysis
+PKGS   := src/pneutdc_common src/pneutdc_plant src/pneutdc_controller src/pneutdc_actuator src/pneutdc_analysis src/pneutdc_bringup
 STAMP  := $(VENV)/.installed
 # Every test run gets its own DDS domain so parallel runs never cross-talk.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST

@@ -18,7 +18,7 @@ from pathlib import Path
 import time
 from typing import Any
 
-from pneutdc_analysis.launcher import GraphProcess, LaunchSpec
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec
 
 GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator']
 CLK = os.sysconf('SC_CLK_TCK')

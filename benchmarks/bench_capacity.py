@@ -13,7 +13,7 @@
    a recorder of /diagnostics only), the CPU of every process (``/proc/<pid>/stat``, over
    the plant's run), the ERRORs the nodes logged (safety trips), and whether the targets
    are met.
-3. ``--stress``: the same with :mod:`pneutdc_analysis.stress` spinning on every core during
+3. ``--stress``: the same with :mod:`pneutdc_bringup.stress` spinning on every core during
    the run (``--stress-duty``), for comparison.
 
 Targets (issue "Reliability", item 7): loop latency p99 < 1 ms, < 0.1 % of cycles missing
@@ -40,15 +40,15 @@ import tempfile
 from _graphbench import GRAPH, GraphRun, machine_baseline, run_graphs, wait_until_idle
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import (
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import (
     GraphProcess,
     LaunchSpec,
     experiment_overrides,
     parse_overrides,
     pick_domain_id,
 )
-from pneutdc_analysis.stress import start_load
+from pneutdc_bringup.stress import start_load
 
 P99_TARGET_MS = 1.0
 MISSED_TARGET_PERCENT = 0.1

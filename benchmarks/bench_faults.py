@@ -25,13 +25,8 @@ import warnings
 import numpy as np
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import (
-    GraphProcess,
-    LaunchSpec,
-    experiment_overrides,
-    pick_domain_id,
-)
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides, pick_domain_id
 
 GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder']
 BIAS = 2.5
@@ -128,7 +123,7 @@ def bad_samples(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from pneutdc_analysis.faults import FaultInjector
+    from pneutdc_bringup.faults import FaultInjector
 
     name = f'nan_{run}'
     graph = _graph(tmp, name, seconds)

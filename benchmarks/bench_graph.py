@@ -28,8 +28,8 @@ import tempfile
 from _graphbench import GRAPH, GraphRun, run_graphs
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, pick_domain_id
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, pick_domain_id
 
 
 def run_graph(
@@ -65,7 +65,7 @@ def single_process(tmp: Path, seconds: float) -> float:
     cmd = [
         sys.executable,
         '-m',
-        'pneutdc_analysis.launcher',
+        'pneutdc_bringup.launcher',
         '--single-process',
         '--duration',
         str(seconds),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import statistics
 import time
 
-from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.runs import simulate
 
 TARGET = 50.0

@@ -20,6 +20,6 @@ def table1():
 @pytest.fixture(scope='session')
 def default_values():
     """Parameter values of the whole graph from config/pneutdc.yaml."""
-    from pneutdc_analysis.graphconfig import graph_values
+    from pneutdc_analysis.graphvalues import graph_values
 
     return graph_values()

@@ -18,20 +18,21 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
-from pneutdc_analysis import bag_cdr, bag_mcap
+from pneutdc_analysis.alignment import align
 from pneutdc_analysis.bags import (
     BagRecoveredWarning,
     BagWriter,
     QosSpec,
     Series,
     TopicSpec,
-    align,
     list_topics,
     read_series,
     recover,
     recover_with_report,
 )
-from pneutdc_plant.errors import ConfigurationError, ParameterError, RecordError
+from pneutdc_analysis.bags import cdr as bag_cdr
+from pneutdc_analysis.bags import storage_mcap as bag_mcap
+from pneutdc_common.errors import ConfigurationError, ParameterError, RecordError
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types

@@ -11,8 +11,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64
 
-from pneutdc_plant import cdr, rosnode
-from pneutdc_plant.errors import RecordError
+from pneutdc_common import cdr
+from pneutdc_common.errors import RecordError
+from pneutdc_common.ros import messages as rosnode
 
 STAMPS = [0, 1, 999_999_999, 1_000_000_000, 1_797_000_000_123_456_789]
 

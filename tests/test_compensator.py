@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator, ValveModel
-from pneutdc_plant.errors import ParameterError
+from pneutdc_common.errors import ParameterError
 
 
 def test_no_error_no_demand_gives_bias():

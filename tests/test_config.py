@@ -6,15 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from pneutdc_analysis.graphconfig import (
-    NODE_PARAMETERS,
-    graph_values,
-    render_parameter_file,
-    render_parameter_tables,
-)
-from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.errors import ConfigurationError, ParameterError
-from pneutdc_plant.paramspec import ParamSpec, load_parameter_file, spec_table
+from pneutdc_analysis.graphvalues import NODE_PARAMETERS, graph_values
+from pneutdc_bringup.graphconfig import render_parameter_file, render_parameter_tables
+from pneutdc_common.errors import ConfigurationError, ParameterError
+from pneutdc_common.paramspec import ParamSpec, load_parameter_file, spec_table
+from pneutdc_common.shared import SHARED_PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config' / 'pneutdc.yaml'

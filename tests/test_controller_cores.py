@@ -8,14 +8,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.filters import butterworth_lowpass, modified_integrator, realisable_derivative
 from pneutdc_controller.estimator import EstimatorConfig, StateEstimator
-from pneutdc_controller.filters import (
-    butterworth_lowpass,
-    modified_integrator,
-    realisable_derivative,
-)
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
-from pneutdc_plant.errors import ParameterError
 
 FS = 1000.0
 

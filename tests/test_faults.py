@@ -1,6 +1,6 @@
 """Fault injection over the real node processes (issue "Reliability", items 1-4).
 
-Each test starts the graph (``pneutdc_analysis.launcher``) in a DDS domain of its own, injects
+Each test starts the graph (``pneutdc_bringup.launcher``) in a DDS domain of its own, injects
 a fault (a killed node, bad samples, bad parameters, an unstable gain) and asserts the safe
 outcome from the recorded bag and the nodes' own reports, not only that nothing crashed.
 """
@@ -20,13 +20,8 @@ import numpy as np
 import pytest
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import (
-    GraphProcess,
-    LaunchSpec,
-    experiment_overrides,
-    pick_domain_id,
-)
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides, pick_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -257,7 +252,7 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     # Item 2: NaN, inf, out-of-range values, stamps going backwards or jumping, and garbage
     # bytes, injected on every input topic: rejected at the node boundary and counted; no
     # non-finite command ever reaches the valve, and the loop keeps running.
-    from pneutdc_analysis.faults import FAULT_KINDS, FaultInjector
+    from pneutdc_bringup.faults import FAULT_KINDS, FaultInjector
 
     spec = _spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
     graph = GraphProcess(spec)
@@ -430,7 +425,7 @@ def test_unstable_gain_trips_tdc_and_the_table_ends_passive(tmp_path):
     assert np.all(blend[off[0] :] == 0.0)  # and stayed off
     cmd = s['/valve/command'].values
     assert np.all(cmd[off[0] + 2 :] == BIAS)
-    from pneutdc_analysis.graphconfig import graph_values
+    from pneutdc_analysis.graphvalues import graph_values
     from pneutdc_analysis.runs import simulate
 
     passive = simulate(graph_values(), 'passive', 10.0, 0.0)['payload_accel'][5000:]

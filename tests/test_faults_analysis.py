@@ -22,12 +22,12 @@ import sys
 
 import pytest
 
-from pneutdc_analysis import bag_mcap
 from pneutdc_analysis.bags import BagWriter, TopicSpec
-from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.bags import storage_mcap as bag_mcap
+from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.runs import simulate
 from pneutdc_analysis.transmissibility import cli
-from pneutdc_plant.cdr import ImuCodec, PressureCodec
+from pneutdc_common.cdr import ImuCodec, PressureCodec
 
 FIXTURE = Path(__file__).parent / 'fixtures' / 'bagel_fluidpressure_mcap'
 DURATION = 30.0  # s at 1 kHz

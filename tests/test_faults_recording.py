@@ -35,10 +35,11 @@ from rosbags.highlevel import AnyReader
 from rosutil import ros_env, start_node, stop, unique_domain_id, unique_namespace
 import yaml
 
-from pneutdc_analysis import bag_mcap, bags
-from pneutdc_analysis.bag_writer import jazzy_typestore
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import release_domain_id
+from pneutdc_analysis import bags
+from pneutdc_analysis.bags import storage_mcap as bag_mcap
+from pneutdc_analysis.bags.writer import jazzy_typestore
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import release_domain_id
 
 pytestmark = pytest.mark.ros
 

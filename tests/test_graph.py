@@ -1,6 +1,6 @@
 """The node graph over real processes and loopback DDS (issue: ROS 2 node graph, must show 1-2).
 
-Every test starts the real nodes as separate processes (``pneutdc_analysis.launcher``) in a
+Every test starts the real nodes as separate processes (``pneutdc_bringup.launcher``) in a
 DDS domain of its own (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), records a bag with the
 recorder node, and checks the bag and the analysis.
 """
@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path, graph_values
-from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
+from pneutdc_analysis.graphvalues import default_config_path, graph_values
 from pneutdc_analysis.runs import simulate
 from pneutdc_analysis.transmissibility import analyse_bags
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -169,7 +169,7 @@ def test_single_process_graph_gives_the_same_record(tmp_path, offline):
         [
             sys.executable,
             '-c',
-            'import sys; from pneutdc_analysis.launcher import main; sys.exit(main(sys.argv[1:]))',
+            'import sys; from pneutdc_bringup.launcher import main; sys.exit(main(sys.argv[1:]))',
             '--single-process',
             '--duration',
             str(DURATION),
@@ -198,7 +198,7 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
 
     spec = _spec(tmp_path, 'rt', clock_mode='realtime', duration=12.0)
     spec.overrides['tdc_controller']['enabled'] = False
-    from pneutdc_analysis.launcher import GraphProcess
+    from pneutdc_bringup.launcher import GraphProcess
 
     graph = GraphProcess(spec)
     graph.start()

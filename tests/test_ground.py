@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pneutdc_common.errors import ParameterError
 from pneutdc_plant.criteria import CRITERIA, criterion, third_octave_bands
-from pneutdc_plant.errors import ParameterError
 from pneutdc_plant.ground import (
     band_limited_random,
     criterion_shaped,

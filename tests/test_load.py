@@ -1,7 +1,7 @@
 """Message loss and load (issue "Reliability", item 7).
 
 The real graph runs in realtime mode with the recorder for 15 s; from 4 s to 10 s of the run
-a CPU load (:mod:`pneutdc_analysis.stress`) spins on every core. The loop must keep running
+a CPU load (:mod:`pneutdc_bringup.stress`) spins on every core. The loop must keep running
 through it: the plant publishes every sample on its 1 kHz grid, the estimator never
 integrates a sample twice and accounts for every sample it published no estimate for
 (withheld as stale, or skipped in a jump, in its diagnostics), the plant counts late and
@@ -28,14 +28,9 @@ import numpy as np
 import pytest
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import (
-    GraphProcess,
-    LaunchSpec,
-    experiment_overrides,
-    pick_domain_id,
-)
-from pneutdc_analysis.stress import start_load
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides, pick_domain_id
+from pneutdc_bringup.stress import start_load
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

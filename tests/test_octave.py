@@ -14,8 +14,8 @@ from pneutdc_analysis.octave import (
     criterion_met,
     third_octave_velocity,
 )
+from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_plant.criteria import criterion, third_octave_bands
-from pneutdc_plant.errors import ParameterError, RecordError
 
 FS = 1000.0
 

@@ -59,7 +59,7 @@ PIP_ONLY = {'rosbags'}
 PENDING_MODULES = {
     'pneutdc_analysis.recorder_node',
     'pneutdc_analysis.transmissibility',
-    'pneutdc_analysis.demo',
+    'pneutdc_bringup.demo',
 }
 #: Node executables the launch file may start, per package.
 LAUNCH_EXECUTABLES = {
@@ -417,7 +417,7 @@ def test_node_processes_get_a_single_threaded_blas(monkeypatch):
     """A BLAS worker pool under SCHED_FIFO livelocks (measured: two realtime plants at
     SCHED_FIFO 50 on two CPUs hung at 100 % CPU); the launcher's environment gives every node
     process one BLAS thread, and numpy imported under it starts no worker thread."""
-    from pneutdc_analysis.launcher import graph_environment
+    from pneutdc_bringup.launcher import graph_environment
 
     monkeypatch.delenv('OPENBLAS_NUM_THREADS', raising=False)
     env = graph_environment(None)

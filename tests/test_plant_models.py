@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from pneutdc_plant.actuator import IdealPressureActuator, ValveActuator, ValveParameters
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.isolator import Isolator, discretise
-from pneutdc_plant.parameters import PAPER_GAIN_BOUND, IsolatorParameters
-from pneutdc_plant.sensors import (
+from pneutdc_common.calibration import (
     ACCELEROMETER_SENSITIVITY,
-    SensorModel,
     accelerometer_calibration,
     pressure_calibration,
 )
+from pneutdc_common.errors import ParameterError
+from pneutdc_plant.actuator import IdealPressureActuator, ValveActuator, ValveParameters
+from pneutdc_plant.isolator import Isolator, discretise
+from pneutdc_plant.parameters import PAPER_GAIN_BOUND, IsolatorParameters
+from pneutdc_plant.sensors import SensorModel
 
 
 def test_table1_derived_values_match_spec_section1(table1):

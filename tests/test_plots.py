@@ -16,8 +16,8 @@ from pneutdc_analysis.plots import (
     plot_transmissibility,
 )
 from pneutdc_analysis.spectral import FirstOrderFit, FrequencyResponse, frf_h1
+from pneutdc_common.errors import ParameterError
 from pneutdc_plant.criteria import third_octave_bands
-from pneutdc_plant.errors import ParameterError
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 MIN_BYTES = 10_000

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from pneutdc_analysis.actuator_id import identify_valve, pressure_tracking
-from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.report import Record, analyse_transmissibility
 from pneutdc_analysis.runs import simulate
 from pneutdc_analysis.scenarios import SCENARIOS, apply_scenario, build_loop
 from pneutdc_analysis.spectral import transmissibility
 from pneutdc_analysis.transient import resonance_settling
+from pneutdc_common.errors import InstabilityError
 from pneutdc_plant.config import build_isolator, residual_delay
-from pneutdc_plant.errors import InstabilityError
 
 pytestmark = pytest.mark.slow
 

@@ -15,8 +15,8 @@ import time
 
 import pytest
 
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.samples import StampPairer
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.samples import StampPairer
 
 MS = 1_000_000
 CHANNELS = ('accel', 'pressure')
@@ -27,7 +27,7 @@ def ctx():
     """An rclpy context in a domain of its own, for a node driven in process."""
     import rclpy
 
-    from pneutdc_analysis.launcher import pick_domain_id, release_domain_id
+    from pneutdc_bringup.launcher import pick_domain_id, release_domain_id
 
     domain = pick_domain_id()
     context = rclpy.Context()
@@ -129,8 +129,8 @@ def test_a_channel_flushed_by_a_burst_recovers_from_its_late_messages():
 def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale(ctx):
     """The real node, in process: a burst makes chamber/pressure stale (estimate withheld,
     ERROR); the late messages and the next in-step samples bring it back."""
+    from pneutdc_common.cdr import ImuCodec, PressureCodec
     from pneutdc_controller.state_estimator_node import StateEstimatorNode
-    from pneutdc_plant.cdr import ImuCodec, PressureCodec
 
     node = StateEstimatorNode(context=ctx)
     published: list[bytes] = []
@@ -173,7 +173,7 @@ def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx):
     the compensator is in its safe state."""
 
     from pneutdc_actuator.compensator_node import DEMAND_NAMES, WARM_UP, CompensatorNode
-    from pneutdc_plant.cdr import NamedVectorCodec, PressureCodec
+    from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
 
     node = CompensatorNode(context=ctx)
     sent: list[bytes] = []

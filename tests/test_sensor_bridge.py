@@ -11,6 +11,9 @@ import time
 
 import pytest
 
+from pneutdc_common.calibration import accelerometer_calibration, pressure_calibration
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.paramspec import defaults
 from pneutdc_plant.bridge import (
     BRIDGE_PARAMETERS,
     BridgeConfig,
@@ -21,7 +24,6 @@ from pneutdc_plant.bridge import (
     bridge_config,
 )
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant, plant_values
-from pneutdc_plant.errors import ParameterError
 from pneutdc_plant.fake_daq import (
     FAULT_LOST,
     FAULT_NAN,
@@ -30,8 +32,6 @@ from pneutdc_plant.fake_daq import (
     fake_daq_parameters,
     fault_at,
 )
-from pneutdc_plant.paramspec import defaults
-from pneutdc_plant.sensors import accelerometer_calibration, pressure_calibration
 
 G = 9.80665  # standard gravity [m/s^2]
 NAN = float('nan')
@@ -270,7 +270,8 @@ def test_fake_daq_through_bridge(tmp_path, monkeypatch):
     from sensor_msgs.msg import FluidPressure, Imu
     from std_msgs.msg import Float64, Float64MultiArray
 
-    from pneutdc_plant.rosnode import CONTROL_QOS, ns_from_stamp
+    from pneutdc_common.ros.messages import ns_from_stamp
+    from pneutdc_common.ros.qos import CONTROL_QOS
 
     domain = unique_domain_id()
     env = ros_env(domain)

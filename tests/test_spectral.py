@@ -19,7 +19,7 @@ from pneutdc_analysis.spectral import (
     segment_count,
     transmissibility,
 )
-from pneutdc_plant.errors import ParameterError, RecordError
+from pneutdc_common.errors import ParameterError, RecordError
 
 FS = 1000.0
 # Eq. 14, the identified valve-to-chamber model: G = K / (jw + a).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.scenarios import SCENARIOS, apply_scenario
 from pneutdc_analysis.stability import closed_loop_poles, gain_sweep, stable_intervals
 

@@ -1,36 +1,23 @@
 """Packaging for pneutdc_analysis: ament_python for colcon, and a plain pip package."""
 
-from glob import glob
-import os
-
 from setuptools import find_packages, setup
 
 package_name = 'pneutdc_analysis'
-# The parameter files live once, in the repository's top-level config/ directory.
-config_dir = os.path.join('..', '..', 'config')
-config_files = sorted(glob(os.path.join(config_dir, '*.yaml')))
-if not config_files:
-    # Without this check a copy of src/ alone builds without share/<pkg>/config, silently.
-    raise SystemExit(
-        f'{package_name}: no parameter files in {os.path.abspath(config_dir)}: build from a '
-        'checkout of the whole pneutdc repository (config/ sits beside src/)'
-    )
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', config_files),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
     install_requires=[
         'numpy',
         'scipy',
         'pyyaml',
+        'pneutdc_common',
         'pneutdc_plant',
         'pneutdc_controller',
         'pneutdc_actuator',
@@ -44,14 +31,12 @@ setup(
     maintainer_email='maintainers@pneutdc.invalid',
     description=(
         'Offline closed-loop simulator, stability analysis, transmissibility and '
-        'vibration-criterion analysis from rosbag2 bags, recorder and graph launcher.'
+        'vibration-criterion analysis from rosbag2 bags, the recorder and its bag I/O.'
     ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'pneutdc-sim = pneutdc_analysis.sim_cli:main',
-            'pneutdc-launch = pneutdc_analysis.launcher:main',
-            'pneutdc-demo = pneutdc_analysis.demo:main',
             'pneutdc-transmissibility = pneutdc_analysis.transmissibility:cli',
             'recorder = pneutdc_analysis.recorder_node:main',
             'transmissibility = pneutdc_analysis.transmissibility:main',

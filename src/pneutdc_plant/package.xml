@@ -2,22 +2,19 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>pneutdc_plant</name>
-  <version>0.1.0</version>
-  <description>Plant model of a single-chamber pneumatic vibration isolator (Shin &amp; Kim 2009), its sensors, ground-motion generators, and the ROS 2 plant simulator and rig sensor bridge.</description>
+  <version>0.2.0</version>
+  <description>The plant side of the loop: the single-chamber pneumatic isolator of Shin &amp; Kim (2009) as a simulated plant (plant_sim), its sensors and ground motion, and the rig side: the sensor bridge to a real DAQ and a fake DAQ.</description>
   <maintainer email="maintainers@pneutdc.invalid">pneutdc developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>pneutdc_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,45 +1,38 @@
 """Packaging for pneutdc_plant: ament_python for colcon, and a plain pip package."""
 
-from glob import glob
-import os
-
 from setuptools import find_packages, setup
 
 package_name = 'pneutdc_plant'
-# The parameter files live once, in the repository's top-level config/ directory.
-config_dir = os.path.join('..', '..', 'config')
-config_files = sorted(glob(os.path.join(config_dir, '*.yaml')))
-if not config_files:
-    # Without this check a copy of src/ alone builds without share/<pkg>/config, silently.
-    raise SystemExit(
-        f'{package_name}: no parameter files in {os.path.abspath(config_dir)}: build from a '
-        'checkout of the whole pneutdc repository (config/ sits beside src/)'
-    )
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', config_files),
     ],
     python_requires='>=3.10',
-    install_requires=['numpy', 'scipy', 'pyyaml'],
+    install_requires=[
+        'numpy',
+        'scipy',
+        'pyyaml',
+        'pneutdc_common',
+    ],
     zip_safe=True,
     maintainer='pneutdc developers',
     maintainer_email='maintainers@pneutdc.invalid',
     description=(
-        'Plant model of a single-chamber pneumatic vibration isolator (Shin & Kim 2009), '
-        'its sensors, ground-motion generators, and the ROS 2 plant simulator and rig '
-        'sensor bridge.'
+        'The plant side of the loop: the single-chamber pneumatic isolator of Shin & Kim '
+        '(2009) as a simulated plant (plant_sim), its sensors and ground motion, and the '
+        'rig side: the sensor bridge to a real DAQ and a fake DAQ.'
     ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'plant_sim = pneutdc_plant.plant_sim_node:main',
             'sensor_bridge = pneutdc_plant.sensor_bridge_node:main',
+            'fake_daq = pneutdc_plant.fake_daq:main',
         ],
     },
 )

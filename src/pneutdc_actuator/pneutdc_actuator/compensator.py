@@ -25,10 +25,10 @@ import math
 
 import numpy as np
 
-from pneutdc_controller.filters import realisable_derivative
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.sensors import PRESSURE_SENSITIVITY
-from pneutdc_plant.validation import as_finite, as_nonnegative, as_positive
+from pneutdc_common.calibration import PRESSURE_SENSITIVITY
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.filters import realisable_derivative
+from pneutdc_common.validation import as_finite, as_nonnegative, as_positive
 
 __all__ = ['ERROR_UNITS', 'CompensatorConfig', 'PressureCompensator', 'ValveModel']
 

@@ -18,16 +18,19 @@ from std_msgs.msg import Float64
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
 from pneutdc_actuator.config import COMPENSATOR_PARAMETERS, compensator_config
-from pneutdc_plant.cdr import FloatCodec, decode_fluid_pressure, decode_named
-from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.errors import RecordError
-from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, LiveParameters, declare, run
-from pneutdc_plant.samples import StampPairer
-from pneutdc_plant.timing import Watchdog
+from pneutdc_common.cdr import FloatCodec, decode_fluid_pressure, decode_named
+from pneutdc_common.errors import RecordError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import LiveParameters, declare
+from pneutdc_common.ros.qos import CONTROL_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.samples import StampPairer
+from pneutdc_common.shared import SHARED_PARAMETERS
+from pneutdc_common.timing import Watchdog
+from pneutdc_common.topics import DEMAND_NAMES
 
 __all__ = ['CompensatorNode', 'main']
 
-DEMAND_NAMES = ('desired_pressure', 'blend')  # as published by tdc_controller
 #: Demands that must have arrived (since start or re-arm) before a stale demand latches a
 #: fault; before that, a missing demand only holds the valve at bias (start-up of the graph).
 WARM_UP = 200

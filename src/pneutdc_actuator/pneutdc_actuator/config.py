@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from pneutdc_actuator.compensator import ERROR_UNITS, CompensatorConfig
-from pneutdc_plant.paramspec import ParamSpec
+from pneutdc_common.paramspec import ParamSpec
 
 __all__ = ['COMPENSATOR_PARAMETERS', 'compensator_config']
 

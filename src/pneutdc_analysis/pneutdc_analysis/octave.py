@@ -21,8 +21,8 @@ import math
 import numpy as np
 from scipy import signal
 
+from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_plant.criteria import CRITERIA, criterion, third_octave_bands
-from pneutdc_plant.errors import ParameterError, RecordError
 
 __all__ = [
     'ThirdOctaveSpectrum',

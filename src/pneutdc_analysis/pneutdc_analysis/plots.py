@@ -22,8 +22,8 @@ import numpy as np
 
 from pneutdc_analysis.octave import ThirdOctaveSpectrum
 from pneutdc_analysis.spectral import FirstOrderFit, FrequencyResponse, band_rms
+from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_plant.criteria import criterion
-from pneutdc_plant.errors import ParameterError, RecordError
 
 __all__ = [
     'LOW_COHERENCE_BELOW',

@@ -26,8 +26,11 @@ from std_msgs.msg import Bool
 
 from pneutdc_analysis.bags import BagWriter, QosSpec, TopicSpec
 from pneutdc_analysis.recording import RECORDER_PARAMETERS, parse_topic_list
-from pneutdc_plant.errors import ConfigurationError
-from pneutdc_plant.rosnode import CONTROL_QOS, LATCHED_QOS, Diagnostics, declare, run
+from pneutdc_common.errors import ConfigurationError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
+from pneutdc_common.ros.spin import run
 
 __all__ = ['RecorderNode', 'main']
 

@@ -5,21 +5,11 @@ ROS-free, so the YAML generator and the analysis use the same table as the recor
 
 from __future__ import annotations
 
-from pneutdc_plant.paramspec import ParamSpec
+from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.topics import LOOP_TOPICS
 
 __all__ = ['LOOP_TOPICS', 'RECORDER_PARAMETERS', 'parse_topic_list']
 
-#: Control-loop topics (relative names) and their message types.
-LOOP_TOPICS: dict[str, str] = {
-    'base/accel': 'sensor_msgs/msg/Imu',
-    'payload/accel': 'sensor_msgs/msg/Imu',
-    'chamber/pressure': 'sensor_msgs/msg/FluidPressure',
-    'payload/state_estimate': 'sensor_msgs/msg/JointState',
-    'tdc/pressure_demand': 'sensor_msgs/msg/JointState',
-    'valve/command': 'std_msgs/msg/Float64',
-    'tdc/active': 'std_msgs/msg/Bool',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
 
 S = ParamSpec
 

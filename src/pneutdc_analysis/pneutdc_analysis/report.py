@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pneutdc_analysis import octave, plots, spectral
-from pneutdc_plant.errors import RecordError
+from pneutdc_common.errors import RecordError
 from pneutdc_plant.parameters import IsolatorParameters
 
 __all__ = [

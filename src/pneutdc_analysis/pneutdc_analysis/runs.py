@@ -18,7 +18,7 @@ import numpy as np
 
 from pneutdc_analysis import plots
 from pneutdc_analysis.actuator_id import identify_valve, pressure_tracking
-from pneutdc_analysis.graphconfig import GraphValues
+from pneutdc_analysis.graphvalues import GraphValues
 from pneutdc_analysis.report import (
     Record,
     analyse_transmissibility,

@@ -26,13 +26,13 @@ from typing import Any
 
 from pneutdc_actuator.compensator import PressureCompensator
 from pneutdc_actuator.config import compensator_config
-from pneutdc_analysis.graphconfig import GraphValues
+from pneutdc_analysis.graphvalues import GraphValues
 from pneutdc_analysis.simulator import ClosedLoop
+from pneutdc_common.errors import ParameterError
 from pneutdc_controller.config import estimator_config, tdc_config
 from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.tdc import TimeDelayController
 from pneutdc_plant.config import build_isolator, build_plant
-from pneutdc_plant.errors import ParameterError
 from pneutdc_plant.ground import GroundMotion
 
 __all__ = ['CLOSED_LOOP_SCENARIOS', 'FIG17_SET', 'SCENARIOS', 'Scenario', 'build_loop', 'scenario']

@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphconfig import graph_values
+from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.runs import (
     RunOptions,
     band_table,
@@ -33,8 +33,8 @@ from pneutdc_analysis.runs import (
     run_transient,
 )
 from pneutdc_analysis.scenarios import FIG17_SET, SCENARIOS
+from pneutdc_common.errors import PneutdcError
 from pneutdc_plant.config import transport_for_residual
-from pneutdc_plant.errors import PneutdcError
 
 __all__ = ['main', 'parse_args']
 

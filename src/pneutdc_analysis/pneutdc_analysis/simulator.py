@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from pneutdc_actuator.compensator import PressureCompensator
+from pneutdc_common.errors import InstabilityError, ParameterError
 from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.tdc import TimeDelayController
-from pneutdc_plant.errors import InstabilityError, ParameterError
 from pneutdc_plant.plant import PlantSimulator
 
 __all__ = ['SIGNAL_SOURCES', 'ClosedLoop', 'SimulationResult', 'linearise']

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from scipy import optimize, signal
 
-from pneutdc_plant.errors import ParameterError, RecordError
+from pneutdc_common.errors import ParameterError, RecordError
 
 __all__ = [
     'FirstOrderFit',

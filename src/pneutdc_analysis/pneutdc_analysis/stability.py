@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pneutdc_analysis.graphconfig import GraphValues
+from pneutdc_analysis.graphvalues import GraphValues
 from pneutdc_analysis.scenarios import Scenario, apply_scenario, build_loop
 from pneutdc_analysis.simulator import linearise
 from pneutdc_plant.config import build_isolator, transport_for_residual

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from pneutdc_plant.errors import RecordError
+from pneutdc_common.errors import RecordError
 
 __all__ = ['TransientResult', 'resonance_settling']
 

@@ -32,14 +32,15 @@ import warnings
 import numpy as np
 
 from pneutdc_analysis import bags
+from pneutdc_analysis.alignment import align
 from pneutdc_analysis.report import (
     Record,
     analyse_transmissibility,
     write_json,
     write_transmissibility_plots,
 )
-from pneutdc_plant.errors import PneutdcError, RecordError
-from pneutdc_plant.paramspec import ParamSpec
+from pneutdc_common.errors import PneutdcError, RecordError
+from pneutdc_common.paramspec import ParamSpec
 
 __all__ = [
     'BagRecord',
@@ -122,7 +123,7 @@ def load_record(
         raise RecordError(f'bag {path}: {base_name} has no increasing sample times')
     period = float(np.median(dt)) / 1e9  # whole nanoseconds: 1 ms exactly at 1 kHz
     try:
-        aligned = bags.align(base, payload, period)
+        aligned = align(base, payload, period)
     except RecordError as exc:
         raise RecordError(f'bag {path}: {exc}') from None
     keep = aligned.time >= aligned.time[0] + skip
@@ -356,7 +357,9 @@ def main(args: list[str] | None = None) -> int:
     """
     from rclpy.node import Node
 
-    from pneutdc_plant.rosnode import Diagnostics, declare, run
+    from pneutdc_common.ros.diagnostics import Diagnostics
+    from pneutdc_common.ros.parameters import declare
+    from pneutdc_common.ros.spin import run
 
     class TransmissibilityNode(Node):
         def __init__(self) -> None:

@@ -1,6 +1,6 @@
 """Parameters of the ``state_estimator`` and ``tdc_controller`` nodes and their core configs.
 
-One declaration per parameter (:class:`~pneutdc_plant.paramspec.ParamSpec`), mirrored by
+One declaration per parameter (:class:`~pneutdc_common.paramspec.ParamSpec`), mirrored by
 ``config/pneutdc.yaml``; :func:`estimator_config` and :func:`tdc_config` build the frozen
 configs (which check the cross-parameter rules) for the nodes and the offline simulator alike.
 """
@@ -10,10 +10,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from pneutdc_common.filters import INTEGRATOR_METHODS
+from pneutdc_common.paramspec import ParamSpec
 from pneutdc_controller.estimator import EstimatorConfig
-from pneutdc_controller.filters import INTEGRATOR_METHODS
 from pneutdc_controller.tdc import DELAYED_INPUTS, TdcConfig
-from pneutdc_plant.paramspec import ParamSpec
 
 __all__ = ['ESTIMATOR_PARAMETERS', 'TDC_PARAMETERS', 'estimator_config', 'tdc_config']
 

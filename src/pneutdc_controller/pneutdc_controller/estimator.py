@@ -17,13 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from pneutdc_controller.filters import (
-    INTEGRATOR_METHODS,
-    butterworth_lowpass,
-    modified_integrator,
-)
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.validation import as_int_at_least, as_nonnegative, as_positive
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.filters import INTEGRATOR_METHODS, butterworth_lowpass, modified_integrator
+from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
 
 __all__ = ['EstimatorConfig', 'StateEstimate', 'StateEstimator']
 

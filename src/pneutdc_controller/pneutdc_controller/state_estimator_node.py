@@ -2,7 +2,7 @@
 
 Subscribes ``payload/accel`` (sensor_msgs/Imu, ``linear_acceleration.z``) and
 ``chamber/pressure`` (sensor_msgs/FluidPressure, absolute), pairs them by header stamp
-(:class:`~pneutdc_plant.samples.StampPairer`: NaN, out-of-range and stale samples are
+(:class:`~pneutdc_common.samples.StampPairer`: NaN, out-of-range and stale samples are
 rejected and counted, lost ones held over) and publishes ``payload/state_estimate``
 (sensor_msgs/JointState used as a stamped named vector, see :data:`STATE_NAMES`).
 """
@@ -14,24 +14,20 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from pneutdc_common.cdr import NamedVectorCodec, decode_fluid_pressure, decode_imu_z
+from pneutdc_common.errors import RecordError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.qos import CONTROL_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.samples import StampPairer
+from pneutdc_common.shared import SHARED_PARAMETERS
+from pneutdc_common.timing import Watchdog
+from pneutdc_common.topics import STATE_NAMES
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, estimator_config
 from pneutdc_controller.estimator import StateEstimator
-from pneutdc_plant.cdr import NamedVectorCodec, decode_fluid_pressure, decode_imu_z
-from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.errors import RecordError
-from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, declare, run
-from pneutdc_plant.samples import StampPairer
-from pneutdc_plant.timing import Watchdog
 
 __all__ = ['STATE_NAMES', 'StateEstimatorNode', 'main']
-
-#: Names in ``payload/state_estimate`` (values in ``position``, SI units, dynamic pressure).
-STATE_NAMES = (
-    'payload_displacement',
-    'payload_velocity',
-    'payload_accel_filtered',
-    'chamber_pressure_filtered',
-)
 
 
 class StateEstimatorNode(Node):

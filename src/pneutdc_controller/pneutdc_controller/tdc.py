@@ -24,8 +24,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.validation import as_finite, as_int_at_least, as_nonnegative, as_positive
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.validation import as_finite, as_int_at_least, as_nonnegative, as_positive
 
 __all__ = ['DELAYED_INPUTS', 'TdcConfig', 'TimeDelayController']
 

@@ -19,27 +19,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
+from pneutdc_common.cdr import NamedVectorCodec, decode_named
+from pneutdc_common.errors import RecordError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import LiveParameters, declare
+from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.samples import StampPairer
+from pneutdc_common.shared import SHARED_PARAMETERS
+from pneutdc_common.timing import Watchdog
+from pneutdc_common.topics import DEMAND_NAMES, STATE_NAMES
 from pneutdc_controller.config import TDC_PARAMETERS, tdc_config
-from pneutdc_controller.state_estimator_node import STATE_NAMES
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
-from pneutdc_plant.cdr import NamedVectorCodec, decode_named
-from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.errors import RecordError
-from pneutdc_plant.rosnode import (
-    CONTROL_QOS,
-    LATCHED_QOS,
-    Diagnostics,
-    LiveParameters,
-    declare,
-    run,
-)
-from pneutdc_plant.samples import StampPairer
-from pneutdc_plant.timing import Watchdog
 
 __all__ = ['DEMAND_NAMES', 'TdcControllerNode', 'main']
 
-#: Names in ``tdc/pressure_demand``.
-DEMAND_NAMES = ('desired_pressure', 'blend')
 #: Largest plausible |value| of each entry of the state estimate (m, m/s, m/s^2, Pa): an
 #: estimate beyond these is rejected at the boundary.
 STATE_LIMITS = (0.1, 1.0, 50.0, 1e6)

@@ -24,8 +24,8 @@ from collections import deque
 from dataclasses import dataclass
 import math
 
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.validation import as_finite, as_nonnegative, as_positive
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.validation import as_finite, as_nonnegative, as_positive
 
 __all__ = ['IdealPressureActuator', 'ValveActuator', 'ValveParameters']
 

@@ -32,18 +32,18 @@ from dataclasses import dataclass, field
 import math
 from typing import Any, NamedTuple
 
-from pneutdc_plant.actuator import ValveParameters
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.paramspec import ParamSpec
-from pneutdc_plant.sensors import (
+from pneutdc_common.calibration import (
     ACCELEROMETER_SENSITIVITY,
-    FRAME_ID_PARAMETERS,
     PRESSURE_SENSITIVITY,
     Calibration,
     accelerometer_calibration,
     pressure_calibration,
 )
-from pneutdc_plant.validation import as_finite, as_positive
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.shared import FRAME_ID_PARAMETERS
+from pneutdc_common.validation import as_finite, as_positive
+from pneutdc_plant.actuator import ValveParameters
 
 __all__ = [
     'BRIDGE_PARAMETERS',
@@ -375,7 +375,7 @@ def bridge_config(values: Mapping[str, Any]) -> BridgeConfig:
 
     Examples
     --------
-    >>> from pneutdc_plant.paramspec import defaults
+    >>> from pneutdc_common.paramspec import defaults
     >>> cfg = bridge_config(defaults(BRIDGE_PARAMETERS))
     >>> round(cfg.pressure.to_si(0.043), 6), cfg.channels.counter
     (1000.0, 3)

@@ -11,17 +11,16 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from pneutdc_common.paramspec import ParamSpec, apply_overrides
+from pneutdc_common.shared import FRAME_ID_PARAMETERS, SHARED_PARAMETERS
 from pneutdc_plant.actuator import IdealPressureActuator, ValveActuator, ValveParameters
 from pneutdc_plant.ground import GROUND_KINDS, GroundMotion, from_config
 from pneutdc_plant.isolator import BASE_INTERPOLATIONS
 from pneutdc_plant.parameters import IsolatorParameters
-from pneutdc_plant.paramspec import ParamSpec, apply_overrides
 from pneutdc_plant.plant import PlantSimulator, SensorNoise
-from pneutdc_plant.sensors import FRAME_ID_PARAMETERS
 
 __all__ = [
     'PLANT_PARAMETERS',
-    'SHARED_PARAMETERS',
     'build_ground',
     'build_isolator',
     'build_plant',
@@ -37,19 +36,6 @@ HOLD_AND_DERIVATIVE_SAMPLES = 1
 
 S = ParamSpec
 
-#: Parameters every node reads (``/**`` in config/pneutdc.yaml).
-SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
-    S('sample_rate', 1000.0, 'control-loop sample rate', 'Hz', 10.0, 20000.0, read_only=True),
-    S(
-        'static_pressure',
-        3.51e5,
-        'absolute static chamber pressure P0; FluidPressure messages carry P0 + dynamic pressure',
-        'Pa',
-        1.0e4,
-        2.0e6,
-        read_only=True,
-    ),
-)
 
 _TABLE1 = IsolatorParameters()
 _VALVE = ValveParameters()

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pneutdc_plant.errors import ParameterError
+from pneutdc_common.errors import ParameterError
 
 __all__ = [
     'CRITERIA',

@@ -42,12 +42,16 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.qos import CONTROL_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, bridge_config
-from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS, build_plant
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.paramspec import ParamSpec
+from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
 from pneutdc_plant.plant import PlantSample
-from pneutdc_plant.rosnode import CONTROL_QOS, Diagnostics, declare, run
 
 __all__ = [
     'FAKE_DAQ_PARAMETERS',

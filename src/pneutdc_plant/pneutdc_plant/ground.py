@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.validation import as_nonnegative, as_positive
 from pneutdc_plant.criteria import criterion, third_octave_bands
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.validation import as_nonnegative, as_positive
 
 __all__ = [
     'GROUND_KINDS',

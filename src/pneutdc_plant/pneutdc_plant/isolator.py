@@ -29,9 +29,9 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from pneutdc_plant.errors import ParameterError
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.validation import as_positive
 from pneutdc_plant.parameters import IsolatorParameters
-from pneutdc_plant.validation import as_positive
 
 __all__ = ['BASE_INTERPOLATIONS', 'DiscreteIsolator', 'Isolator', 'discretise']
 

@@ -12,12 +12,10 @@ import math
 
 import numpy as np
 
-from pneutdc_plant.validation import as_positive
+from pneutdc_common.validation import as_positive
 
-__all__ = ['STANDARD_GRAVITY', 'IsolatorParameters', 'PAPER_GAIN_BOUND']
+__all__ = ['PAPER_GAIN_BOUND', 'IsolatorParameters']
 
-#: Standard gravity [m/s^2] (used to convert the accelerometers' 10 V/g).
-STANDARD_GRAVITY = 9.80665
 
 #: The TDC gain bound the paper prints in Eq. (10). It is *not* m/Ap of Table 1
 #: (87 / 2.518e-3 = 34 551); pneutdc computes m/Ap and reports this value only for comparison.

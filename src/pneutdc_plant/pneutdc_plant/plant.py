@@ -19,11 +19,11 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from pneutdc_common.validation import as_finite, as_nonnegative
 from pneutdc_plant.ground import GroundMotion
 from pneutdc_plant.isolator import Isolator
 from pneutdc_plant.parameters import IsolatorParameters
 from pneutdc_plant.sensors import SensorModel
-from pneutdc_plant.validation import as_finite, as_nonnegative
 
 __all__ = ['Actuator', 'PlantSample', 'PlantSimulator', 'PlantTruth', 'SensorNoise']
 

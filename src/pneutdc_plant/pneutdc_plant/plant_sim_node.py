@@ -33,19 +33,17 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
-from pneutdc_plant.cdr import decode_float64
-from pneutdc_plant.config import PLANT_PARAMETERS, SHARED_PARAMETERS, build_plant
-from pneutdc_plant.errors import ParameterError, RecordError
-from pneutdc_plant.rosnode import (
-    CONTROL_QOS,
-    LATCHED_QOS,
-    Diagnostics,
-    SensorPublishers,
-    declare,
-    run,
-    stamp_from_ns,
-)
-from pneutdc_plant.timing import LatencyHistogram
+from pneutdc_common.cdr import decode_float64
+from pneutdc_common.errors import ParameterError, RecordError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.messages import stamp_from_ns
+from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.shared import SHARED_PARAMETERS
+from pneutdc_common.timing import LatencyHistogram
+from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
+from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['PlantSimNode', 'main']
 
@@ -333,7 +331,7 @@ class PlantSimNode(Node):
         """Before the process exits: let every subscriber acknowledge the last samples.
 
         Only after a normal end (``duration`` reached); after Ctrl-C/SIGTERM rclpy has
-        already shut the context down (:func:`~pneutdc_plant.rosnode.run` absorbs the error
+        already shut the context down (:func:`~pneutdc_common.ros.spin.run` absorbs the error
         of a signal that comes while waiting).
         """
         from rclpy.duration import Duration

@@ -25,17 +25,14 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray
 
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.parameters import LiveParameters, declare
+from pneutdc_common.ros.qos import CONTROL_QOS
+from pneutdc_common.ros.spin import run
+from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
-from pneutdc_plant.config import SHARED_PARAMETERS
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.rosnode import (
-    CONTROL_QOS,
-    Diagnostics,
-    LiveParameters,
-    SensorPublishers,
-    declare,
-    run,
-)
+from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['SensorBridgeNode', 'main']
 
@@ -166,7 +163,7 @@ class SensorBridgeNode(Node):
         self.diagnostics.publish([(level, 'bridge', message, values)])
 
     def close(self) -> None:
-        """Publish the final counts (called by :func:`~pneutdc_plant.rosnode.run`)."""
+        """Publish the final counts (called by :func:`~pneutdc_common.ros.spin.run`)."""
         c = self.bridge.counters
         summary = (
             f'{c.scans} scans, {c.accepted} forwarded, {c.total_rejected()} rejected, '

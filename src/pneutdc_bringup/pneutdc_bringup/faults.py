@@ -1,6 +1,6 @@
 """Fault injection into a running graph: bad samples on any loop topic.
 
-``python -m pneutdc_analysis.faults TOPIC KIND [--count N] [--rate HZ]`` joins the graph (same
+``python -m pneutdc_bringup.faults TOPIC KIND [--count N] [--rate HZ]`` joins the graph (same
 domain and namespace rules as the nodes), follows the stamps on TOPIC, and publishes ``N``
 bad messages on it:
 
@@ -28,10 +28,9 @@ import sys
 import time
 from typing import Any
 
-from pneutdc_controller.state_estimator_node import STATE_NAMES
-from pneutdc_controller.tdc_controller_node import DEMAND_NAMES
-from pneutdc_plant import cdr
-from pneutdc_plant.errors import ConfigurationError
+from pneutdc_common import cdr
+from pneutdc_common.errors import ConfigurationError
+from pneutdc_common.topics import DEMAND_NAMES, STATE_NAMES
 
 __all__ = ['FAULT_KINDS', 'TOPIC_CODECS', 'FaultInjector', 'main']
 
@@ -152,8 +151,8 @@ class FaultInjector:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pneutdc_analysis.faults``: inject faults into a running graph."""
-    p = argparse.ArgumentParser(prog='python -m pneutdc_analysis.faults', description=__doc__)
+    """``python -m pneutdc_bringup.faults``: inject faults into a running graph."""
+    p = argparse.ArgumentParser(prog='python -m pneutdc_bringup.faults', description=__doc__)
     p.add_argument('topic', choices=tuple(TOPIC_CODECS))
     p.add_argument('kind', choices=FAULT_KINDS)
     p.add_argument('--count', type=int, default=10)

@@ -10,7 +10,7 @@ on a 2-core machine load both cores whatever the scheduler would have done.
 
 Command line::
 
-    python -m pneutdc_analysis.stress --seconds 10 --workers 2 --duty 1.0
+    python -m pneutdc_bringup.stress --seconds 10 --workers 2 --duty 1.0
 
 Examples
 --------
@@ -272,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         Exit status (2 for a bad argument).
     """
     p = argparse.ArgumentParser(
-        prog='python -m pneutdc_analysis.stress',
+        prog='python -m pneutdc_bringup.stress',
         description='Bounded, self-stopping CPU load: N processes spin D of every 10 ms.',
     )
     p.add_argument('--seconds', type=float, required=True, help='length of the load [s]')

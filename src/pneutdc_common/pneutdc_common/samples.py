@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 import math
 
-from pneutdc_plant.errors import ParameterError
+from pneutdc_common.errors import ParameterError
 
 __all__ = ['PairedSample', 'PairerCounters', 'StampPairer']
 

@@ -28,8 +28,8 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_plant.errors import ConfigurationError, PneutdcError
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_common.errors import ConfigurationError, PneutdcError
 
 __all__ = [
     'NODES',
@@ -346,7 +346,7 @@ def run_single_process(spec: LaunchSpec) -> int:
     """Every node in this process, on one executor (``--single-process``)."""
     import tempfile
 
-    from pneutdc_plant.rosnode import run
+    from pneutdc_common.ros.spin import run
 
     factories = [_factory(node) for node in START_ORDER if node in spec.nodes]
     os.environ.update(graph_environment(spec.domain_id, spec.executor))

@@ -4,7 +4,8 @@ ROS-free (``struct`` only). The nodes publish serialized bytes and subscribe wit
 ``raw=True``: rclpy then skips building and converting Python message objects, which halves
 the time of a hop between two nodes here (275 us to 150 us per hop measured on a 3-node relay
 chain of sensor_msgs/Imu; see README, "Performance"). rclpy deserialises the bytes to exactly
-the messages ``rosnode.imu``/``fluid_pressure``/``named_values`` build
+the messages :mod:`pneutdc_common.ros.messages` builds (``imu``, ``fluid_pressure``,
+``named_values``)
 (``tests/test_cdr.py``), so any ROS 2 tool (``ros2 topic echo``, ``ros2 bag record``, rqt)
 sees ordinary messages. Alignment padding is written as zeros.
 
@@ -28,7 +29,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import struct
 
-from pneutdc_plant.errors import RecordError
+from pneutdc_common.errors import RecordError
 
 __all__ = [
     'FloatCodec',

@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from pneutdc_plant.errors import ConfigurationError, ParameterError
+from pneutdc_common.errors import ConfigurationError, ParameterError
 
 __all__ = [
     'ParamSpec',

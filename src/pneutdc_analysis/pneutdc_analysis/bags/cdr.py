@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from pneutdc_plant.errors import ConfigurationError, RecordError
+from pneutdc_common.errors import ConfigurationError, RecordError
 
 __all__ = [
     'SELECTOR_HELP',

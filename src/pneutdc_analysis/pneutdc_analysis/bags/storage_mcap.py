@@ -42,7 +42,7 @@ from rosbags.rosbag2.storage_mcap import (
     write_string,
 )
 
-from pneutdc_plant.errors import RecordError
+from pneutdc_common.errors import RecordError
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection

@@ -23,11 +23,11 @@ import threading
 import time
 from typing import Any
 
-from pneutdc_analysis.graphconfig import default_config_path
-from pneutdc_analysis.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
+from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_analysis.report import write_json
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
-from pneutdc_plant.errors import PneutdcError
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
+from pneutdc_common.errors import PneutdcError
 
 __all__ = ['main', 'run_demo']
 

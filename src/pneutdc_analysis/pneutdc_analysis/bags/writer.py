@@ -4,7 +4,7 @@ ROS-free (rosbags and numpy only): the recorder node hands :class:`BagWriter` th
 bytes it receives from ``create_subscription(..., raw=True)`` (rclpy's CDR is byte-compatible
 with rosbags'). :class:`BagWriter` wraps rosbags' ``Writer`` (rosbag2 metadata version 9,
 MCAP or sqlite3 storage) with storage back ends that reach the disk every ``flush_period``:
-the MCAP back end (:class:`pneutdc_analysis.bag_mcap.FlushingMcapStorage`) closes its open
+the MCAP back end (:class:`pneutdc_analysis.bags.storage_mcap.FlushingMcapStorage`) closes its open
 chunk on each flush, since rosbags alone keeps up to 1 MiB in memory and writes the summary
 and footer only at close; the sqlite3 back end commits. After a SIGKILL everything up to the
 last flush is readable (:func:`pneutdc_analysis.bags.read_series` reads it directly,
@@ -38,8 +38,9 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from pneutdc_analysis import bag_mcap, bag_sqlite
-from pneutdc_plant.errors import ConfigurationError, RecordError
+from pneutdc_analysis.bags import storage_mcap as bag_mcap
+from pneutdc_analysis.bags import storage_sqlite3 as bag_sqlite
+from pneutdc_common.errors import ConfigurationError, RecordError
 
 __all__ = ['STORAGES', 'BagWriter', 'QosSpec', 'TopicSpec', 'jazzy_typestore']
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pneutdc_plant.errors import ParameterError
+from pneutdc_common.errors import ParameterError
 
 __all__ = [
     'as_finite',

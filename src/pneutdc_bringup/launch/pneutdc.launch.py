@@ -38,7 +38,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch_ros.actions import Node
 
-from pneutdc_analysis.launcher import NODE_ENVIRONMENT
+from pneutdc_bringup.launcher import NODE_ENVIRONMENT
 
 #: Launch arguments: name -> (default, description, choices or None).
 ARGUMENTS: dict[str, tuple[str, str, list[str] | None]] = {

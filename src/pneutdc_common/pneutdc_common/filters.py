@@ -18,8 +18,8 @@ import math
 import numpy as np
 from scipy import signal
 
-from pneutdc_plant.errors import ParameterError
-from pneutdc_plant.validation import as_nonnegative, as_positive
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.validation import as_nonnegative, as_positive
 
 __all__ = [
     'INTEGRATOR_METHODS',

@@ -24,7 +24,7 @@ import numpy as np
 from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
-from pneutdc_plant.errors import RecordError
+from pneutdc_common.errors import RecordError
 
 __all__ = [
     'DbTopic',

@@ -1,0 +1,168 @@
+"""ROS 2 parameters from :class:`~pneutdc_common.paramspec.ParamSpec` declarations.
+
+* :func:`declare` turns the declarations into ROS 2 parameters with a
+  ``ParameterDescriptor`` (description, unit, range, read-only); an out-of-range value at
+  start-up raises :class:`~pneutdc_common.errors.ParameterError` naming the parameter, value
+  and range, and a parameter given to the node that it does not declare is refused;
+* :class:`LiveParameters` validates a live ``ros2 param set`` against the declaration *and*
+  the node's frozen config (cross-parameter rules such as 0 < b < 2 m/Ap), answering with a
+  reason, and hands the accepted config to the node.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+import sys
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from pneutdc_common.errors import ConfigurationError, ParameterError, PneutdcError
+from pneutdc_common.paramspec import ParamSpec
+
+__all__ = ['LiveParameters', 'declare']
+
+
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    desc = ParameterDescriptor(description=f'{spec.description}{unit}', read_only=spec.read_only)
+    if spec.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    elif spec.kind is float and (spec.low is not None or spec.high is not None):
+        desc.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(spec.low if spec.low is not None else -sys.float_info.max),
+                to_value=float(spec.high if spec.high is not None else sys.float_info.max),
+                step=0.0,
+            )
+        ]
+    elif spec.kind is int and (spec.low is not None or spec.high is not None):
+        desc.integer_range = [
+            IntegerRange(
+                from_value=int(spec.low if spec.low is not None else -(2**63)),
+                to_value=int(spec.high if spec.high is not None else 2**63 - 1),
+                step=1,
+            )
+        ]
+    return desc
+
+
+def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare ``specs`` on ``node``; return their validated values.
+
+    Raises
+    ------
+    ParameterError
+        For a value (from a parameter file or ``-p``) outside its range or of the wrong
+        type, naming the node, the parameter and the value.
+    """
+    values: dict[str, Any] = {}
+    for spec in specs:
+        try:
+            param = node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        except ParameterException as exc:
+            raise ParameterError(f'{node.get_name()}: parameter {spec.name!r}: {exc}') from None
+        try:
+            values[spec.name] = spec.validate(param.value)
+        except ParameterError as exc:
+            raise ParameterError(f'{node.get_name()}: {exc}') from None
+    _check_unknown(node, specs)
+    return values
+
+
+#: Parameters a node may be given without declaring them: rclpy's own, and the shared
+#: ``/**`` section of config/pneutdc.yaml that every node of the graph receives.
+_ALWAYS_ALLOWED = (
+    'use_sim_time',
+    'start_type_description_service',
+    'sample_rate',
+    'static_pressure',
+)
+
+
+def _check_unknown(node: Node, specs: Sequence[ParamSpec]) -> None:
+    """Refuse parameters given to the node (file or ``-p``) that it does not declare.
+
+    ROS 2 silently ignores them, so a misspelt ``gian: 20000`` would leave the default gain
+    in place; pneutdc names the key, the node and the closest declared names instead.
+    """
+    import difflib
+
+    declared = {s.name for s in specs}
+    given = getattr(node, '_parameter_overrides', {}) or {}
+    for key in given:
+        if key in declared or key in _ALWAYS_ALLOWED or key.startswith('qos_overrides.'):
+            continue
+        close = difflib.get_close_matches(key, sorted(declared), n=3)
+        hint = f'; did you mean {", ".join(close)}?' if close else ''
+        raise ConfigurationError(
+            f'{node.get_name()}: unknown parameter {key!r}{hint} '
+            f'(declared: {", ".join(sorted(declared))})'
+        )
+
+
+class LiveParameters:
+    """Validate and apply live parameter changes against the declarations and a config.
+
+    Parameters
+    ----------
+    node : Node
+        The node whose parameters are watched.
+    specs : sequence of ParamSpec
+        Declarations (types, ranges, read-only).
+    values : dict
+        Current values (updated in place when a change is accepted).
+    build : callable
+        ``build(values) -> config``; raises ParameterError for a combination that is not
+        allowed. Its message becomes the ``reason`` the caller of ``ros2 param set`` sees.
+    apply : callable
+        ``apply(config)`` called with the new config once a change is accepted.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        specs: Sequence[ParamSpec],
+        values: dict[str, Any],
+        build: Callable[[Mapping[str, Any]], Any],
+        apply: Callable[[Any], None],
+    ) -> None:
+        self._specs = {s.name: s for s in specs}
+        self._values = values
+        self._build = build
+        self._apply = apply
+        self._pending: Any = None
+        self.rejected = 0
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._commit)
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        trial = dict(self._values)
+        try:
+            for p in params:
+                spec = self._specs.get(p.name)
+                if spec is None:
+                    continue  # e.g. use_sim_time: rclpy's own
+                trial[p.name] = spec.validate(p.value)
+            config = self._build(trial)
+        except (ParameterError, PneutdcError, ValueError) as exc:
+            self.rejected += 1
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = (trial, config)
+        return SetParametersResult(successful=True)
+
+    def _commit(self, params: list[Parameter]) -> None:
+        if self._pending is None:
+            return
+        trial, config = self._pending
+        self._pending = None
+        self._values.update(trial)
+        self._apply(config)

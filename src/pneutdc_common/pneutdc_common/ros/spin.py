@@ -1,0 +1,145 @@
+"""Running node processes: one executor per process, spinning, a clean shutdown.
+
+:func:`run` creates one executor per process and spins it until Ctrl-C / SIGTERM /
+``rclpy.shutdown``, then closes and destroys the nodes cleanly. What it needs of a node is
+the :class:`RunnableNode` protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import gc
+import os
+import sys
+import time
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from pneutdc_common.errors import ParameterError, PneutdcError
+
+__all__ = ['SpinGuard', 'make_executor', 'run', 'spin']
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """One executor for the process: 'events' (default) or 'single'.
+
+    ``PNEUTDC_EXECUTOR`` overrides the default. The EventsExecutor costs about a third of the
+    CPU per message of the SingleThreadedExecutor (README, benchmarks).
+    """
+    kind = kind or os.environ.get('PNEUTDC_EXECUTOR', 'events')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == 'single':
+        return SingleThreadedExecutor()
+    raise ParameterError(f'executor must be events or single, got {kind!r}')
+
+
+def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
+    """Spin until shutdown, or until a node sets its ``done`` attribute.
+
+    ``EventsExecutor.spin()`` of the rclpy 7.1.6 wheels dispatches one callback and then
+    blocks (measured here), so both executors are driven by ``spin_once`` on the same,
+    persistent executor (which is what ``spin`` does internally). When several nodes share
+    the executor, it keeps spinning ``drain`` seconds after the first is done so the others
+    (the recorder) handle the last messages.
+    """
+    deadline = None
+    guard = SpinGuard()
+    while rclpy.ok():
+        if deadline is None and any(getattr(n, 'done', False) for n in nodes):
+            if len(nodes) == 1:
+                return
+            deadline = time.monotonic() + drain
+        if deadline is not None and time.monotonic() > deadline:
+            return
+        t0 = time.perf_counter()
+        executor.spin_once(timeout_sec=0.1)
+        guard.after(time.perf_counter() - t0)
+
+
+class SpinGuard:
+    """Keeps a spin loop from burning a CPU if the executor stops blocking.
+
+    A ``spin_once`` that handles a callback takes tens of microseconds; one that returns in
+    a few microseconds again and again did nothing and did not wait. Seen once here with the
+    EventsExecutor: under SCHED_FIFO such a loop would starve every other task of its CPU.
+    After 200 such returns in a row the loop sleeps 1 ms (counted in :attr:`stalls`).
+    """
+
+    def __init__(self, fast: float = 20e-6, run: int = 200) -> None:
+        self.fast = fast
+        self.run = run
+        self._count = 0
+        self.stalls = 0
+
+    def after(self, elapsed: float) -> None:
+        """Call after each ``spin_once`` with the time it took [s]."""
+        if elapsed >= self.fast:
+            self._count = 0
+            return
+        self._count += 1
+        if self._count >= self.run:
+            self._count = 0
+            self.stalls += 1
+            time.sleep(0.001)
+
+
+def run(
+    factories: Sequence[Callable[[], Node]],
+    args: Sequence[str] | None = None,
+    executor: str | None = None,
+) -> int:
+    """Init rclpy, build the nodes, spin one executor, shut down cleanly; return exit code.
+
+    A configuration error while building a node is printed as one line (no traceback) and
+    gives exit code 2. Ctrl-C and SIGTERM end the spin and return 0.
+    """
+    rclpy.init(args=list(args) if args is not None else sys.argv)
+    nodes: list[Node] = []
+    code = 0
+    try:
+        try:
+            for factory in factories:
+                nodes.append(factory())
+        except PneutdcError as exc:
+            print(f'error: {exc}', file=sys.stderr, flush=True)
+            return 2
+        ex = make_executor(executor)
+        for node in nodes:
+            ex.add_node(node)
+        # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
+        # lives for the whole run; keep the cyclic garbage collector from scanning it: its
+        # full passes otherwise stall a 1 kHz loop by ~50 ms.
+        gc.collect()
+        gc.freeze()
+        drivers = [n for n in nodes if hasattr(n, 'spin_with')]
+        try:
+            if drivers:
+                drivers[0].spin_with(ex)  # a node with a clock of its own drives the executor
+            spin(ex, nodes)  # (after a driver: only the drain of the other nodes)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except RuntimeError:  # rclpy's RCLError
+            if rclpy.ok():
+                raise
+            # Ctrl-C/SIGTERM shut the context down between two calls of a timer or of the
+            # realtime loop, so a publish found it invalid: that is the normal end.
+    finally:
+        for node in nodes:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                try:
+                    close()
+                except RuntimeError:  # rclpy's RCLError
+                    if node.context.ok():
+                        raise
+                    # Ctrl-C/SIGTERM shut the context down while the node was closing
+                    # (e.g. waiting for acknowledgements): nothing is left to send.
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
