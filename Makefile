@@ -1,6 +1,6 @@
 # pneutdc: two commands do everything on a fresh machine.
 #   make demo   the main job (creates .venv on first use)
-#   make test   the whole test suite, linter included (creates .venv on first use)
+#   make test   the whole test suite, linters and type checker included (creates .venv on first use)
 
 PYTHON ?= python3
 VENV   := .venv
@@ -25,6 +25,7 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),$(p)/setup.py $(p)/package.xml)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 test: lint
 	$(BIN)/python -m pytest

@@ -46,9 +46,9 @@ from pneutdc_bringup.launcher import (
     LaunchSpec,
     experiment_overrides,
     parse_overrides,
-    pick_domain_id,
 )
 from pneutdc_bringup.stress import start_load
+from pneutdc_common.ros.domain import pick_domain_id
 
 P99_TARGET_MS = 1.0
 MISSED_TARGET_PERCENT = 0.1

@@ -26,7 +26,8 @@ import numpy as np
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides, pick_domain_id
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
+from pneutdc_common.ros.domain import pick_domain_id
 
 GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder']
 BIAS = 2.5

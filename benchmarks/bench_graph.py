@@ -29,7 +29,8 @@ from _graphbench import GRAPH, GraphRun, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, pick_domain_id
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides
+from pneutdc_common.ros.domain import pick_domain_id
 
 
 def run_graph(

@@ -1,4 +1,8 @@
-"""Shared fixtures of the pneutdc test suite."""
+"""Shared fixtures of the pneutdc test suite (every package's tests and the graph tests).
+
+Imports of pneutdc packages happen inside the fixtures, so a package's own tests run with
+only that package and its dependencies installed (``colcon test --packages-select``).
+"""
 
 from __future__ import annotations
 
@@ -19,7 +23,24 @@ def table1():
 
 @pytest.fixture(scope='session')
 def default_values():
-    """Parameter values of the whole graph from config/pneutdc.yaml."""
+    """Parameter values of the whole graph (declarations and the graph's parameter file)."""
     from pneutdc_analysis.graphvalues import graph_values
 
     return graph_values()
+
+
+@pytest.fixture
+def ctx():
+    """An rclpy context in a domain of its own, for a node driven in process."""
+    import rclpy
+
+    from pneutdc_common.ros.domain import pick_domain_id, release_domain_id
+
+    domain = pick_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+        release_domain_id(domain)

@@ -33,7 +33,7 @@ def unique_domain_id(offset: int = 0) -> int:
 
     ``offset`` is accepted for compatibility; every call returns a new free id.
     """
-    from pneutdc_bringup.launcher import pick_domain_id
+    from pneutdc_common.ros.domain import pick_domain_id
 
     del offset
     return pick_domain_id()

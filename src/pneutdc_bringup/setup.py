@@ -26,6 +26,7 @@ setup(
         'pneutdc_analysis',
         'tqdm',
     ],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='pneutdc developers',
     maintainer_email='maintainers@pneutdc.invalid',

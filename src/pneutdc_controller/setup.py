@@ -18,6 +18,7 @@ setup(
         'scipy',
         'pneutdc_common',
     ],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='pneutdc developers',
     maintainer_email='maintainers@pneutdc.invalid',

@@ -19,6 +19,7 @@ setup(
         'pyyaml',
         'pneutdc_common',
     ],
+    extras_require={'test': ['pytest']},
     zip_safe=True,
     maintainer='pneutdc developers',
     maintainer_email='maintainers@pneutdc.invalid',

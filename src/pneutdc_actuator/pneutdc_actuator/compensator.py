@@ -8,18 +8,22 @@ pressure. The compensator drives the valve with
 
 * feedforward G^-1(s) d = (d' + a d) / K, with d' a realisable derivative (backward
   difference by default, or s/(tau s + 1));
-* PD feedback on the pressure error (Eq. 15, Table 2: Kp = 15, Kd = 0.1). **Decision (SPEC
-  section 4):** the error is in pressure-sensor volts, S = 43 mV/kPa, and the output in valve
-  volts; with the error in Pa the loop gain is 1/S = 23 000 times larger and the loop is
+* PD feedback on the pressure error (Eq. 15, Table 2: Kp = 15, Kd = 0.1). **Decision D6**
+  (``docs/design.md``): the error is in pressure-sensor volts, S = 43 mV/kPa, and the output
+  in valve volts; with the error in Pa the loop gain is 1/S = 23 000 times larger and the loop is
   unstable at 1 kHz (``error_units='pascal'`` exists to show it);
 * the command is clamped to the valve's 0-5 V; clamps are counted.
 
 A non-finite desired or measured pressure never reaches the valve: the output is then the
-bias voltage and :attr:`PressureCompensator.rejected` counts it.
+bias voltage and :attr:`PressureCompensator.rejected` counts it. When the valve may be driven
+at all (TDC on, demand fresh, no fault) is decided by
+:class:`~pneutdc_actuator.supervisor.ValveSupervisor`, which the node and the offline
+simulator both step.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -28,6 +32,7 @@ import numpy as np
 from pneutdc_common.calibration import PRESSURE_SENSITIVITY
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.filters import realisable_derivative
+from pneutdc_common.state import concat_state, split_state
 from pneutdc_common.validation import as_finite, as_nonnegative, as_positive
 
 __all__ = ['ERROR_UNITS', 'CompensatorConfig', 'PressureCompensator', 'ValveModel']
@@ -86,9 +91,10 @@ class CompensatorConfig:
     feedforward, feedback : bool
         Switch each path (Fig. 12 compares feedforward alone with both).
     saturation_time : float
-        Averaging time of the saturation watchdog [s]: when the valve has been clamped in
-        more than half of the samples over this time, the compensator trips to the bias
-        voltage (a pegged valve means the loop no longer controls the pressure); 0 disables.
+        Averaging time of the saturation watchdog of
+        :class:`~pneutdc_actuator.supervisor.ValveSupervisor` [s]: a valve clamped in more
+        than half of the samples over this time trips it to the bias voltage (a pegged valve
+        means the loop no longer controls the pressure); 0 disables it.
     """
 
     sample_rate: float = 1000.0
@@ -160,9 +166,6 @@ class PressureCompensator:
         self.feedforward_voltage = 0.0
         self.feedback_voltage = 0.0
         self.output = c.bias_voltage
-        self.engaged = False
-        self.fault: str | None = None
-        self._sat_level = 0.0
 
     def _apply_config(self, c: CompensatorConfig) -> None:
         self._inv_gain = 1.0 / c.model_gain
@@ -172,8 +175,6 @@ class PressureCompensator:
         self._kd = c.derivative_gain if c.feedback else 0.0
         self._ff = c.feedforward
         self._bias, self._lo, self._hi = c.bias_voltage, c.min_voltage, c.max_voltage
-        n = int(round(c.saturation_time * c.sample_rate))
-        self._sat_weight = 1.0 / n if n > 0 else 0.0
 
     def reconfigure(self, config: CompensatorConfig) -> None:
         """Apply new gains or limits; the derivative filters keep running if unchanged."""
@@ -199,52 +200,22 @@ class PressureCompensator:
         self.output = self._bias
         self.saturated = False
 
+    def get_state(self) -> list[float]:
+        """States of the feedforward and the feedback derivative filters.
+
+        (:class:`~pneutdc_common.state.Stateful`)
+        """
+        return concat_state((self._ff_derivative, self._fb_derivative))
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the state from :meth:`get_state`'s layout."""
+        split_state((self._ff_derivative, self._fb_derivative), values)
+
     def hold(self) -> float:
         """Output the bias voltage (the passive, safe command)."""
         self.output = self._bias
         self.saturated = False
         return self._bias
-
-    def trip(self, reason: str) -> float:
-        """Go to the safe state (bias voltage) because of a fault, and stay there.
-
-        The fault clears only when the TDC is seen off (``active`` False): re-arming needs
-        the TDC to be switched off and on again, explicitly. Returns the bias voltage.
-        """
-        if self.fault is None:
-            self.fault = reason
-        self.engaged = False
-        return self.hold()
-
-    def command(self, desired: float, measured: float, active: bool) -> float:
-        """Valve voltage for one sample, following the TDC's on/off state.
-
-        While the TDC is off (``active`` False) the valve holds its bias voltage: the passive
-        table. When it comes on, the derivatives restart from rest (bumpless) and the
-        compensator runs. After a fault (:meth:`trip`, or the saturation watchdog) the valve
-        stays at bias until the TDC has been seen off. The offline simulator and the
-        compensator node both call this, so they switch at the same sample.
-        """
-        if not active:
-            self.engaged = False
-            self.fault = None  # re-armed: the TDC is off
-            self._sat_level = 0.0
-            return self.hold()
-        if self.fault is not None:
-            return self.hold()
-        if not self.engaged:
-            self.reset()
-            self.engaged = True
-        volts = self.step(desired, measured)
-        w = self._sat_weight
-        if w:
-            self._sat_level = (1.0 - w) * self._sat_level + (w if self.saturated else 0.0)
-            if self._sat_level > 0.5:
-                return self.trip(
-                    f'valve clamped at {self._lo:g}-{self._hi:g} V in more than half of the '
-                    f'last {self.config.saturation_time:g} s'
-                )
-        return volts
 
     def step(self, desired: float, measured: float) -> float:
         """Valve voltage for one sample.

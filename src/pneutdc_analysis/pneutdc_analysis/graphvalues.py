@@ -74,14 +74,19 @@ def share_directory(package: str) -> Path | None:
 
 
 def default_config_path() -> Path:
-    """Where ``pneutdc.yaml`` is: $PNEUTDC_CONFIG, the source checkout, or the share dir."""
+    """Where the graph's ``pneutdc.yaml`` is.
+
+    In this order: ``$PNEUTDC_CONFIG``; the ``config/`` directory of a source checkout; the
+    installed ``share/pneutdc_bringup/config`` (``pneutdc_bringup`` is the one package that
+    installs it; it is looked up by name in the ament index, not imported).
+    """
     env = os.environ.get('PNEUTDC_CONFIG')
     if env:
         return Path(env)
     checkout = Path(__file__).resolve().parents[3] / 'config' / CONFIG_FILE
     if checkout.is_file():
         return checkout
-    share = share_directory('pneutdc_analysis')
+    share = share_directory('pneutdc_bringup')
     if share is not None and (share / 'config' / CONFIG_FILE).is_file():
         return share / 'config' / CONFIG_FILE
     raise ConfigurationError(

@@ -15,9 +15,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 import os
 from pathlib import Path
+from typing import Any
 
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 import numpy as np
 
 from pneutdc_analysis.octave import ThirdOctaveSpectrum
@@ -38,7 +40,7 @@ __all__ = [
 LOW_COHERENCE_BELOW = 1.4
 
 _DPI = 110
-_CAPTION_STYLE = {'fontsize': 7, 'color': '0.35', 'ha': 'left', 'va': 'bottom'}
+_CAPTION_STYLE: dict[str, Any] = {'fontsize': 7, 'color': '0.35', 'ha': 'left', 'va': 'bottom'}
 
 
 def _new_figure(rows: int, height: float = 3.0) -> tuple[Figure, list[Axes]]:
@@ -54,7 +56,9 @@ def _save(fig: Figure, path: str | os.PathLike[str], caption: str) -> Path:
     if caption:
         lines = caption.count('\n') + 1
         strip = min(0.25, 0.03 * lines * 5.0 / fig.get_figheight())
-        fig.get_layout_engine().set(rect=(0.0, strip, 1.0, 1.0 - strip))
+        engine = fig.get_layout_engine()
+        if isinstance(engine, ConstrainedLayoutEngine):
+            engine.set(rect=(0.0, strip, 1.0, 1.0 - strip))
         fig.text(0.01, 0.005, caption, **_CAPTION_STYLE)
     fig.savefig(out, dpi=_DPI)
     fig.clear()
@@ -457,7 +461,7 @@ def plot_time_history(
     for ax, keep in windows:
         for name, values in signals.items():
             ax.plot(t[keep], np.asarray(values)[keep], lw=0.7, label=name)
-        lo, hi = (t[0], t[-1]) if ax is axes[0] else zoom
+        lo, hi = (t[0], t[-1]) if ax is axes[0] or zoom is None else zoom
         for label, when in (markers or {}).items():
             if lo <= when <= hi:
                 ax.axvline(when, color='k', lw=1.0, ls='--')

@@ -20,17 +20,17 @@ from pathlib import Path
 from typing import Any
 
 import rclpy.logging
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
 from pneutdc_analysis.bags import BagWriter, QosSpec, TopicSpec
 from pneutdc_analysis.recording import RECORDER_PARAMETERS, parse_topic_list
+from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import NodeShell, run
 
 __all__ = ['RecorderNode', 'main']
 
@@ -50,15 +50,15 @@ def _message_class(topic: str, msgtype: str) -> Any:
         raise ConfigurationError(msg) from None
 
 
-class RecorderNode(Node):
+class RecorderNode(NodeShell):
     """Recorder node; see the module docstring."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
         self.values = declare(self, RECORDER_PARAMETERS)
         v = self.values
         try:
-            topics = parse_topic_list(v['topics'])
+            recorded = parse_topic_list(v['topics'])
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         path = Path(v['path'] or f'runs/bag-{datetime.now():%Y%m%d-%H%M%S}')
@@ -66,8 +66,8 @@ class RecorderNode(Node):
         self.counts: dict[str, int] = {}
         qos_of: dict[str, QoSProfile] = {}
         specs = []
-        for name, msgtype in topics.items():
-            latched = name.endswith('tdc/active')
+        for name, msgtype in recorded.items():
+            latched = name.endswith(topics.TDC_ACTIVE)
             qos_of[name] = QoSProfile(
                 reliability=ReliabilityPolicy.RELIABLE,
                 history=HistoryPolicy.KEEP_LAST,
@@ -81,7 +81,7 @@ class RecorderNode(Node):
             specs.append(TopicSpec(full, msgtype, QosSpec.from_profile(offered)))
         # Every check before the bag exists: the message classes of rclpy first (a type rosbags
         # knows may not be installed), then BagWriter checks the path, disk space and types.
-        classes = {name: _message_class(name, msgtype) for name, msgtype in topics.items()}
+        classes = {name: _message_class(name, msgtype) for name, msgtype in recorded.items()}
         self.writer = BagWriter(
             path,
             specs,
@@ -89,7 +89,7 @@ class RecorderNode(Node):
             flush_period=v['flush_period'],
             min_free_bytes=v['min_free_bytes'],
         )
-        for name, spec in zip(topics, specs, strict=True):
+        for name, spec in zip(recorded, specs, strict=True):
             self.counts[spec.name] = 0
             self.create_subscription(
                 classes[name],
@@ -105,7 +105,7 @@ class RecorderNode(Node):
         # Latched "ready" once every recorded control-loop topic has a publisher, so that the
         # plant (wait_for_recorder) starts only when the first sample will be recorded.
         self._wanted = [s.name for s in specs if s.name.rsplit('/', 1)[-1] not in _OPTIONAL]
-        self._ready_pub = self.create_publisher(Bool, 'recorder/ready', LATCHED_QOS)
+        self._ready_pub = self.create_publisher(Bool, topics.RECORDER_READY, LATCHED_QOS)
         self._ready = False
         self._ready_timer = self.create_timer(0.1, self._check_ready)
 

@@ -5,7 +5,7 @@ active) into the numbers the paper reports (Section 3.3, Fig. 14-16): rms transm
 over 1.6-10 Hz and 1.6-100 Hz, the passive/active ratios, the peak, the mean active/passive
 ratio, the number of averages, the minimum coherence per band, the 1/3-octave band
 velocities against the vibration criteria. :func:`write_transmissibility_plots` draws them.
-Every key is listed in the README.
+Every key is listed in ``docs/reproduction.md``.
 """
 
 from __future__ import annotations
@@ -130,8 +130,8 @@ def analyse_transmissibility(
     Returns
     -------
     TransmissibilityAnalysis
-        ``summary`` (JSON-serialisable numbers, keys listed in the README), ``curves``
-        (``{'passive': FrequencyResponse, 'active': ...}``) and ``third_octave`` spectra
+        ``summary`` (JSON-serialisable numbers, keys listed in ``docs/reproduction.md``),
+        ``curves`` (``{'passive': FrequencyResponse, 'active': ...}``) and ``third_octave`` spectra
         (``floor``, ``payload_passive``, ``payload_active``).
     """
     curves: dict[str, spectral.FrequencyResponse] = {}

@@ -123,7 +123,7 @@ def simulate(
         valve_saturations=loop.plant.actuator.saturations,
         tdc_limited=loop.tdc.limited,
         tdc_fault=loop.tdc.fault,
-        compensator_fault=getattr(loop.compensator, 'fault', None),
+        compensator_fault=loop.compensator.fault if loop.compensator is not None else None,
         parameters=applied,
     )
     return result

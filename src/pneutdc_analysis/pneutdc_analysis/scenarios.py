@@ -26,6 +26,7 @@ from typing import Any
 
 from pneutdc_actuator.compensator import PressureCompensator
 from pneutdc_actuator.config import compensator_config
+from pneutdc_actuator.supervisor import ValveSupervisor
 from pneutdc_analysis.graphvalues import GraphValues
 from pneutdc_analysis.simulator import ClosedLoop
 from pneutdc_common.errors import ParameterError
@@ -34,6 +35,7 @@ from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.tdc import TimeDelayController
 from pneutdc_plant.config import build_isolator, build_plant
 from pneutdc_plant.ground import GroundMotion
+from pneutdc_plant.plant import PlantSimulator
 
 __all__ = ['CLOSED_LOOP_SCENARIOS', 'FIG17_SET', 'SCENARIOS', 'Scenario', 'build_loop', 'scenario']
 
@@ -176,6 +178,21 @@ def apply_scenario(
     return result
 
 
+def valve_supervisor(values: GraphValues, plant: PlantSimulator) -> ValveSupervisor:
+    """The compensator under its supervisor, as the ``actuator_compensator`` node builds it.
+
+    Its clock is the table time, so its staleness and silence rules run in sample time.
+    """
+    comp = values['actuator_compensator']
+    return ValveSupervisor(
+        PressureCompensator(compensator_config(comp)),
+        int(round(1e9 / comp['sample_rate'])),
+        int(comp['stale_samples']),
+        comp['input_timeout'],
+        clock=lambda: plant.time,
+    )
+
+
 def build_loop(
     values: GraphValues,
     chosen: Scenario,
@@ -188,7 +205,7 @@ def build_loop(
     tdc = TimeDelayController(tdc_config(values['tdc_controller']))
     compensator = None
     if plant_values['actuator'] == 'valve':
-        compensator = PressureCompensator(compensator_config(values['actuator_compensator']))
+        compensator = valve_supervisor(values, plant)
     loop = ClosedLoop(
         plant,
         estimator,

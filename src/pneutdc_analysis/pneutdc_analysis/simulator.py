@@ -19,13 +19,15 @@ one-sample transition matrix of the loop by stepping it from unit states;
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from pneutdc_actuator.compensator import PressureCompensator
+from pneutdc_actuator.supervisor import ValveSupervisor
 from pneutdc_common.errors import InstabilityError, ParameterError
+from pneutdc_common.state import Stateful, concat_state, split_state
 from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.tdc import TimeDelayController
 from pneutdc_plant.plant import PlantSimulator
@@ -72,7 +74,8 @@ class SimulationResult:
 
     def save_npz(self, path: str) -> None:
         """Write the channels to a compressed ``.npz`` file."""
-        np.savez_compressed(path, sample_rate=self.sample_rate, **self.channels)
+        arrays: dict[str, Any] = {'sample_rate': self.sample_rate, **self.channels}
+        np.savez_compressed(path, **arrays)
 
 
 class ClosedLoop:
@@ -87,9 +90,10 @@ class ClosedLoop:
         'estimator').
     tdc : TimeDelayController
         Eq. (9).
-    compensator : PressureCompensator or None
-        Fig. 9 compensator; None when the plant has the ideal pressure actuator, which then
-        receives the desired pressure itself.
+    compensator : ValveSupervisor or None
+        The Fig. 9 compensator under its safety supervisor (the object the
+        ``actuator_compensator`` node steps); None when the plant has the ideal pressure
+        actuator, which then receives the desired pressure itself.
     command_latency : int
         Samples between reading sample k and the command taking effect (>= 0).
     state_source, pair_source : {'estimator', 'truth'}
@@ -108,7 +112,7 @@ class ClosedLoop:
         plant: PlantSimulator,
         estimator: StateEstimator,
         tdc: TimeDelayController,
-        compensator: PressureCompensator | None = None,
+        compensator: ValveSupervisor | None = None,
         command_latency: int = 1,
         state_source: str = 'estimator',
         pair_source: str = 'estimator',
@@ -130,7 +134,8 @@ class ClosedLoop:
         self.state_source = state_source
         self.pair_source = pair_source
         self.divergence_limit = float(divergence_limit)
-        self._idle = compensator.config.bias_voltage if compensator is not None else 0.0
+        self._idle = compensator.core.config.bias_voltage if compensator is not None else 0.0
+        self._period_ns = int(round(1e9 / plant.sample_rate))
         self._pending: deque[float] = deque([self._idle] * self.command_latency)
         self.reference = 0.0
         self._needs_truth = state_source == 'truth' or pair_source == 'truth'
@@ -167,7 +172,8 @@ class ClosedLoop:
         if comp is None:
             command = desired
         else:
-            command = comp.command(desired, measured_pressure, tdc.blend > 0.0)
+            stamp = plant.index * self._period_ns
+            command = comp.lockstep_sample(stamp, desired, tdc.blend, measured_pressure)
         if self.command_latency:
             self._pending.append(command)
             applied = self._pending.popleft()
@@ -175,6 +181,33 @@ class ClosedLoop:
             applied = command
         plant.advance(applied)
         return meas, est, desired, command
+
+    def _parts(self) -> list[Stateful]:
+        parts: list[Stateful] = [self.plant, self.estimator]
+        if self.compensator is not None:
+            parts.append(self.compensator.core)
+        parts.append(self.tdc)
+        return parts
+
+    def get_state(self) -> list[float]:
+        """Plant, commands in flight (about the idle command), estimator, compensator, TDC.
+
+        (:class:`~pneutdc_common.state.Stateful`: the linear state of the whole loop.)
+        """
+        state = self.plant.get_state() + [v - self._idle for v in self._pending]
+        return state + concat_state(self._parts()[1:])
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the loop's state from :meth:`get_state`'s layout."""
+        n_plant = len(self.plant.get_state())
+        n_pending = len(self._pending)
+        self.plant.set_state(values[:n_plant])
+        self._pending = deque(v + self._idle for v in values[n_plant : n_plant + n_pending])
+        split_state(self._parts()[1:], values[n_plant + n_pending :])
+
+    def exact_pressure(self) -> None:
+        """Stop rounding the measured pressure through P0 + p (see ``static_pressure``)."""
+        self._p0 = None
 
     def enable(self) -> None:
         """Switch TDC on (bumpless; the compensator engages at the same sample)."""
@@ -270,90 +303,6 @@ class ClosedLoop:
         )
 
 
-def _state_of(loop: ClosedLoop) -> list[float]:
-    return [value for _, get, _ in _state_slots(loop) for value in get()]
-
-
-def _state_slots(loop: ClosedLoop) -> list[tuple[str, Any, Any]]:
-    """(name, getter, setter) of every state variable of the loop that is linear."""
-    slots: list[tuple[str, Any, Any]] = []
-    plant = loop.plant
-    iso = plant.isolator
-
-    def iso_get() -> list[float]:
-        return [iso.relative_displacement, iso.relative_velocity]
-
-    def iso_set(values: list[float]) -> None:
-        iso.relative_displacement, iso.relative_velocity = values
-
-    slots.append(('isolator', iso_get, iso_set))
-    act = plant.actuator
-    if hasattr(act, '_internal'):
-
-        def act_get() -> list[float]:
-            return [act._internal, act.pressure, *act._delay]
-
-        def act_set(values: list[float]) -> None:
-            act._internal, act.pressure = values[0], values[1]
-            act._delay = deque(values[2:])
-
-    else:
-
-        def act_get() -> list[float]:
-            return [act.pressure]
-
-        def act_set(values: list[float]) -> None:
-            act.pressure = values[0]
-
-    slots.append(('actuator', act_get, act_set))
-
-    def pend_get() -> list[float]:
-        return [v - loop._idle for v in loop._pending]
-
-    def pend_set(values: list[float]) -> None:
-        loop._pending = deque(v + loop._idle for v in values)
-
-    slots.append(('latency', pend_get, pend_set))
-    est = loop.estimator
-    for name in ('accel_filter', 'pressure_filter'):
-        filt = getattr(est, name)
-        if hasattr(filt, '_state'):
-
-            def f_get(filt: Any = filt) -> list[float]:
-                return [v for sec in filt._state for v in sec]
-
-            def f_set(values: list[float], filt: Any = filt) -> None:
-                filt._state = [list(values[i : i + 2]) for i in range(0, len(values), 2)]
-
-            slots.append((name, f_get, f_set))
-    sections = [est.velocity_integrator, est.displacement_integrator]
-    if loop.compensator is not None:
-        sections += [loop.compensator._ff_derivative, loop.compensator._fb_derivative]
-    for sec in sections:
-
-        def s_get(sec: Any = sec) -> list[float]:
-            return [sec._x, sec._y]
-
-        def s_set(values: list[float], sec: Any = sec) -> None:
-            sec._x, sec._y = values
-
-        slots.append(('section', s_get, s_set))
-    tdc = loop.tdc
-
-    def tdc_get() -> list[float]:
-        order = list(range(tdc._slot, len(tdc._accel_hist))) + list(range(tdc._slot))
-        return [tdc._accel_hist[i] for i in order] + [tdc._input_hist[i] for i in order]
-
-    def tdc_set(values: list[float]) -> None:
-        n = len(tdc._accel_hist)
-        tdc._accel_hist = list(values[:n])
-        tdc._input_hist = list(values[n:])
-        tdc._slot = 0
-
-    slots.append(('tdc', tdc_get, tdc_set))
-    return slots
-
-
 def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:
     """One-sample transition matrix of the loop with zero ground motion and no noise.
 
@@ -371,23 +320,17 @@ def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:
         raise ParameterError('linearise needs noise-free sensors')
     if loop.tdc.blend != 1.0:
         raise ParameterError('linearise needs the TDC fully enabled (ramp finished)')
-    loop._p0 = None  # the absolute-pressure rounding of the messages is not dynamics
+    loop.exact_pressure()  # the absolute-pressure rounding of the messages is not dynamics
     if loop.compensator is not None:
-        loop.compensator.engaged = True  # running, so command() does not restart it
-    slots = _state_slots(loop)
-    sizes = [len(get()) for _, get, _ in slots]
-    total = sum(sizes)
+        loop.step()  # engage the compensator (its bumpless start resets the derivatives)
+    total = len(loop.get_state())
     matrix = np.zeros((total, total))
     for column in range(total):
         unit = [0.0] * total
         unit[column] = epsilon
-        offset = 0
-        for (_, _, setter), size in zip(slots, sizes, strict=True):
-            setter(unit[offset : offset + size])
-            offset += size
-        loop.plant.index = 0
+        loop.set_state(unit)
         loop.step()
-        matrix[:, column] = np.asarray(_state_of(loop)) / epsilon
+        matrix[:, column] = np.asarray(loop.get_state()) / epsilon
     if not np.all(np.isfinite(matrix)):
         raise InstabilityError('linearisation produced non-finite entries')
     return matrix

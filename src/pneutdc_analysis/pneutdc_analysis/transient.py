@@ -37,7 +37,7 @@ class TransientResult:
     envelope_time: np.ndarray
     envelope: np.ndarray
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | None]:
         """JSON-friendly summary."""
         return {
             'settle_time': self.settle_time,

@@ -39,6 +39,7 @@ from pneutdc_analysis.report import (
     write_json,
     write_transmissibility_plots,
 )
+from pneutdc_common import topics
 from pneutdc_common.errors import PneutdcError, RecordError
 from pneutdc_common.paramspec import ParamSpec
 
@@ -62,8 +63,13 @@ TRANSMISSIBILITY_PARAMETERS: tuple[ParamSpec, ...] = (
         "where summary.json and plots go ('' = runs/analysis-<time>)",
         read_only=True,
     ),
-    S('base_topic', 'base/accel', 'base acceleration (sensor_msgs/Imu)', read_only=True),
-    S('payload_topic', 'payload/accel', 'payload acceleration (sensor_msgs/Imu)', read_only=True),
+    S('base_topic', topics.BASE_ACCEL, 'base acceleration (sensor_msgs/Imu)', read_only=True),
+    S(
+        'payload_topic',
+        topics.PAYLOAD_ACCEL,
+        'payload acceleration (sensor_msgs/Imu)',
+        read_only=True,
+    ),
     S('resolution', 0.2, 'frequency resolution of H1', 'Hz', 1e-3, 100.0, read_only=True),
     S(
         'skip',
@@ -92,8 +98,8 @@ def _full(topic: str) -> str:
 
 def load_record(
     path: str | Path,
-    base_topic: str = 'base/accel',
-    payload_topic: str = 'payload/accel',
+    base_topic: str = topics.BASE_ACCEL,
+    payload_topic: str = topics.PAYLOAD_ACCEL,
     skip: float = 0.0,
 ) -> BagRecord:
     """Read and align base/payload acceleration (Imu ``linear_acceleration.z``) from a bag.
@@ -164,8 +170,8 @@ def analyse_bags(
     active: str | Path | None,
     out_dir: str | Path,
     *,
-    base_topic: str = 'base/accel',
-    payload_topic: str = 'payload/accel',
+    base_topic: str = topics.BASE_ACCEL,
+    payload_topic: str = topics.PAYLOAD_ACCEL,
     resolution: float = 0.2,
     skip: float = 0.0,
     plots: bool = True,
@@ -283,8 +289,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--passive', type=Path, help='bag recorded with TDC off')
     p.add_argument('--active', type=Path, help='bag recorded with TDC on')
     p.add_argument('--out', type=Path, help='output directory (default runs/analysis-<time>)')
-    p.add_argument('--base-topic', default='base/accel')
-    p.add_argument('--payload-topic', default='payload/accel')
+    p.add_argument('--base-topic', default=topics.BASE_ACCEL)
+    p.add_argument('--payload-topic', default=topics.PAYLOAD_ACCEL)
     p.add_argument('--resolution', type=float, default=0.2, help='[Hz]')
     p.add_argument('--skip', type=float, default=0.0, help='leave out the first seconds [s]')
     p.add_argument('--no-plots', action='store_true')
@@ -355,13 +361,11 @@ def main(args: list[str] | None = None) -> int:
     Declares :data:`TRANSMISSIBILITY_PARAMETERS`, analyses the bags once, logs the band table,
     publishes the figures on /diagnostics, and exits.
     """
-    from rclpy.node import Node
-
     from pneutdc_common.ros.diagnostics import Diagnostics
     from pneutdc_common.ros.parameters import declare
-    from pneutdc_common.ros.spin import run
+    from pneutdc_common.ros.spin import NodeShell, run
 
-    class TransmissibilityNode(Node):
+    class TransmissibilityNode(NodeShell):
         def __init__(self) -> None:
             super().__init__('transmissibility')
             v = declare(self, TRANSMISSIBILITY_PARAMETERS)

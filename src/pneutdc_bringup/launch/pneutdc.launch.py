@@ -4,11 +4,11 @@ Use it in a colcon workspace of a full ROS 2 Jazzy installation (one that has ``
 ``launch`` and ``launch_ros``)::
 
     colcon build && . install/setup.sh
-    ros2 launch pneutdc_analysis pneutdc.launch.py mode:=active duration:=60 record:=runs/bag
+    ros2 launch pneutdc_bringup pneutdc.launch.py mode:=active duration:=60 record:=runs/bag
 
 It starts ``plant_sim`` (or ``sensor_bridge`` with ``rig:=true``), ``state_estimator``,
 ``tdc_controller``, ``actuator_compensator`` and, with ``record:=<bag dir>``, the
-``recorder``. Every node gets ``parameters=[<share>/pneutdc_analysis/config/pneutdc.yaml,
+``recorder``. Every node gets ``parameters=[<share>/pneutdc_bringup/config/pneutdc.yaml,
 <overrides>]``; the overrides come from the launch arguments:
 
 =================  =========================================================================
@@ -59,15 +59,15 @@ ARGUMENTS: dict[str, tuple[str, str, list[str] | None]] = {
     'namespace': ('', "namespace of every node ('' for none)", None),
     'params_file': (
         '',
-        "parameter YAML ('' = <share>/pneutdc_analysis/config/pneutdc.yaml)",
+        "parameter YAML ('' = <share>/pneutdc_bringup/config/pneutdc.yaml)",
         None,
     ),
 }
 
 
 def default_params_file() -> str:
-    """The installed ``share/pneutdc_analysis/config/pneutdc.yaml``."""
-    share = get_package_share_directory('pneutdc_analysis')
+    """The installed ``share/pneutdc_bringup/config/pneutdc.yaml``."""
+    share = get_package_share_directory('pneutdc_bringup')
     return os.path.join(share, 'config', 'pneutdc.yaml')
 
 
@@ -114,7 +114,7 @@ def launch_setup(context, *args, **kwargs) -> list:
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Entry point of ``ros2 launch pneutdc_analysis pneutdc.launch.py``."""
+    """Entry point of ``ros2 launch pneutdc_bringup pneutdc.launch.py``."""
     declared = [
         DeclareLaunchArgument(name, default_value=default, description=text, choices=choices)
         for name, (default, text, choices) in ARGUMENTS.items()

@@ -26,8 +26,10 @@ from typing import Any
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_analysis.report import write_json
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
-from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
+from pneutdc_common import topics
 from pneutdc_common.errors import PneutdcError
+from pneutdc_common.ros.domain import pick_domain_id
 
 __all__ = ['main', 'run_demo']
 
@@ -59,7 +61,7 @@ class _SimClock:
                         if kv.key == 'sim_time_s':
                             self.sim_time = float(kv.value)
 
-        node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         try:

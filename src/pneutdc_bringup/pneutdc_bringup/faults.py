@@ -15,7 +15,7 @@ bad messages on it:
 
 The nodes must reject every one of them at their boundary (NaN, inf, out of range, stale or
 jumping stamps) and count it on /diagnostics; none may reach the valve. Used by
-``tests/test_faults.py`` and ``benchmarks/bench_faults.py``; labs can point it at their own
+``tests/graph/test_faults.py`` and ``benchmarks/bench_faults.py``; labs can point it at their own
 rig to check the same.
 """
 
@@ -28,7 +28,7 @@ import sys
 import time
 from typing import Any
 
-from pneutdc_common import cdr
+from pneutdc_common import cdr, topics
 from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.topics import DEMAND_NAMES, STATE_NAMES
 
@@ -41,15 +41,15 @@ _STATIC = 3.51e5
 #: Loop topic -> (message type name, decoder returning (stamp, value), encoder(stamp, value),
 #: an out-of-range value).
 TOPIC_CODECS: dict[str, tuple[str, Any, Any, float]] = {
-    'payload/accel': ('Imu', cdr.decode_imu_z, cdr.ImuCodec('payload', 0.0).encode, 100.0),
-    'base/accel': ('Imu', cdr.decode_imu_z, cdr.ImuCodec('base', 0.0).encode, 100.0),
-    'chamber/pressure': (
+    topics.PAYLOAD_ACCEL: ('Imu', cdr.decode_imu_z, cdr.ImuCodec('payload', 0.0).encode, 100.0),
+    topics.BASE_ACCEL: ('Imu', cdr.decode_imu_z, cdr.ImuCodec('base', 0.0).encode, 100.0),
+    topics.CHAMBER_PRESSURE: (
         'FluidPressure',
         cdr.decode_fluid_pressure,
         cdr.PressureCodec('chamber', 0.0).encode,
         _STATIC + 1.2e6,
     ),
-    'payload/state_estimate': (
+    topics.STATE_ESTIMATE: (
         'JointState',
         lambda raw: _first(cdr.decode_named(raw, STATE_NAMES)),
         lambda stamp, v: cdr.NamedVectorCodec('payload', STATE_NAMES).encode(
@@ -57,13 +57,13 @@ TOPIC_CODECS: dict[str, tuple[str, Any, Any, float]] = {
         ),
         1e9,
     ),
-    'tdc/pressure_demand': (
+    topics.PRESSURE_DEMAND: (
         'JointState',
         lambda raw: _first(cdr.decode_named(raw, DEMAND_NAMES)),
         lambda stamp, v: cdr.NamedVectorCodec('chamber', DEMAND_NAMES).encode(stamp, (v, 1.0)),
         1.2e6,
     ),
-    'valve/command': ('Float64', None, lambda stamp, v: cdr.FloatCodec.encode(v), 50.0),
+    topics.VALVE_COMMAND: ('Float64', None, lambda stamp, v: cdr.FloatCodec.encode(v), 50.0),
 }
 
 

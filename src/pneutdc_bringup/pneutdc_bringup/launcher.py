@@ -19,7 +19,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
-import random
 import signal
 import subprocess
 import sys
@@ -30,6 +29,7 @@ import yaml
 
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_common.errors import ConfigurationError, PneutdcError
+from pneutdc_common.ros.domain import pick_domain_id
 
 __all__ = [
     'NODES',
@@ -41,11 +41,9 @@ __all__ = [
     'main',
     'node_command',
     'experiment_overrides',
-    'pick_domain_id',
-    'release_domain_id',
 ]
 
-#: Node name -> Python module of its console script (package order as in the README).
+#: Node name -> Python module of its console script (in package order).
 NODES: dict[str, str] = {
     'plant_sim': 'pneutdc_plant.plant_sim_node',
     'sensor_bridge': 'pneutdc_plant.sensor_bridge_node',
@@ -64,7 +62,8 @@ START_ORDER = (
     'plant_sim',
 )
 #: Niceness of the recorder: it uses the CPU the control loop leaves idle and catches up
-#: from its queue (reliable QoS, publishers keep 1000 samples).
+#: from its queue (reliable QoS; the loop publishers keep the last 5000 samples,
+#: :data:`~pneutdc_common.ros.qos.CONTROL_QOS`).
 RECORDER_NICE = 10
 #: Stop order after the plant is done (the recorder last so it writes everything).
 STOP_ORDER = (
@@ -264,50 +263,6 @@ class GraphProcess:
             return ''
         path = self.spec.log_dir / f'{node}.log'
         return path.read_text() if path.exists() else ''
-
-
-_DOMAIN_LOCKS: dict[int, int] = {}
-
-
-def pick_domain_id(first: int = 101, last: int = 200) -> int:
-    """A ROS_DOMAIN_ID in [first, last) that no other pneutdc process on this machine holds.
-
-    Each id is claimed with an exclusive ``flock`` on ``<tmp>/pneutdc-domain-<id>.lock``, held
-    until this process exits or :func:`release_domain_id`; parallel test runs and demos
-    therefore never share a domain (with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
-    graphs in different domains never see each other).
-
-    Raises
-    ------
-    ConfigurationError
-        When every id in the range is taken.
-    """
-    import fcntl
-    import tempfile
-
-    n = last - first
-    start = (os.getpid() + random.randrange(n)) % n
-    for i in range(n):
-        domain = first + (start + i) % n
-        if domain in _DOMAIN_LOCKS:
-            continue
-        path = os.path.join(tempfile.gettempdir(), f'pneutdc-domain-{domain}.lock')
-        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _DOMAIN_LOCKS[domain] = fd
-        return domain
-    raise ConfigurationError(f'every ROS_DOMAIN_ID in {first}..{last - 1} is in use')
-
-
-def release_domain_id(domain: int) -> None:
-    """Give back a domain id claimed by :func:`pick_domain_id`."""
-    fd = _DOMAIN_LOCKS.pop(domain, None)
-    if fd is not None:
-        os.close(fd)
 
 
 def launch(

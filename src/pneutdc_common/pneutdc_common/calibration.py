@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any
 
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.validation import as_finite, as_positive
@@ -96,13 +97,17 @@ class Calibration:
 
 def accelerometer_calibration(**overrides: float) -> Calibration:
     """PCB 393B05 calibration (10 V/g, +/-5 V output: +/-0.49 g)."""
-    values = {'sensitivity': ACCELEROMETER_SENSITIVITY, 'full_scale': 5.0, 'unit': 'm/s^2'}
+    values: dict[str, Any] = {
+        'sensitivity': ACCELEROMETER_SENSITIVITY,
+        'full_scale': 5.0,
+        'unit': 'm/s^2',
+    }
     values.update(overrides)
     return Calibration(**values)
 
 
 def pressure_calibration(**overrides: float) -> Calibration:
     """PCB 106B calibration (43 mV/kPa, +/-5 V output: +/-116 kPa dynamic)."""
-    values = {'sensitivity': PRESSURE_SENSITIVITY, 'full_scale': 5.0, 'unit': 'Pa'}
+    values: dict[str, Any] = {'sensitivity': PRESSURE_SENSITIVITY, 'full_scale': 5.0, 'unit': 'Pa'}
     values.update(overrides)
     return Calibration(**values)

@@ -1,13 +1,13 @@
 """Fast CDR encoding and decoding of the four message types of the 1 kHz loop.
 
 ROS-free (``struct`` only). The nodes publish serialized bytes and subscribe with
-``raw=True``: rclpy then skips building and converting Python message objects, which halves
-the time of a hop between two nodes here (275 us to 150 us per hop measured on a 3-node relay
-chain of sensor_msgs/Imu; see README, "Performance"). rclpy deserialises the bytes to exactly
-the messages :mod:`pneutdc_common.ros.messages` builds (``imu``, ``fluid_pressure``,
-``named_values``)
-(``tests/test_cdr.py``), so any ROS 2 tool (``ros2 topic echo``, ``ros2 bag record``, rqt)
-sees ordinary messages. Alignment padding is written as zeros.
+``raw=True``: rclpy then skips building and converting Python message objects, which makes a
+hop between two node processes cheaper (``benchmarks/bench_relay.py`` measures a relay chain
+of sensor_msgs/Imu both ways; figures in ``docs/benchmarks.md``). rclpy deserialises the bytes
+to exactly the messages :mod:`pneutdc_common.ros.messages` builds (``imu``,
+``fluid_pressure``, ``named_values``; ``tests/pneutdc_common/test_cdr.py``), so any ROS 2
+tool (``ros2 topic echo``, ``ros2 bag record``, rqt) sees ordinary messages. Alignment
+padding is written as zeros.
 
 Layout (plain CDR, little endian, 4-byte encapsulation header ``00 01 00 00``; every field is
 aligned to its size relative to the start of the payload):

@@ -13,6 +13,7 @@ rounding error (the tests check 1e-12).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 
 import numpy as np
@@ -65,6 +66,19 @@ class SecondOrderSections:
         zi = signal.sosfilt_zi(self.sos) * value
         self._state = [[float(a), float(b)] for a, b in zi]
 
+    def get_state(self) -> list[float]:
+        """The two state variables of every section, in order.
+
+        (:class:`~pneutdc_common.state.Stateful`)
+        """
+        return [v for sec in self._state for v in sec]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the section states from :meth:`get_state`'s layout."""
+        if len(values) != 2 * len(self._state):
+            raise ValueError(f'{2 * len(self._state)} state values expected, got {len(values)}')
+        self._state = [[float(values[i]), float(values[i + 1])] for i in range(0, len(values), 2)]
+
     def step(self, x: float) -> float:
         """Filter one sample."""
         for (b0, b1, b2, a1, a2), st in zip(self._coef, self._state, strict=True):
@@ -100,6 +114,14 @@ class FirstOrderSection:
     def reset(self, x: float = 0.0, y: float = 0.0) -> None:
         """Set the previous input and output."""
         self._x, self._y = float(x), float(y)
+
+    def get_state(self) -> list[float]:
+        """[last input, last output] (:class:`~pneutdc_common.state.Stateful`)."""
+        return [self._x, self._y]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set [last input, last output]."""
+        self._x, self._y = (float(v) for v in values)
 
     @property
     def output(self) -> float:

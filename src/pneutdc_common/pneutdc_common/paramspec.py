@@ -192,7 +192,7 @@ def node_parameters(file_values: Mapping[str, Mapping[str, Any]], node: str) -> 
 
 
 def spec_table(specs: Sequence[ParamSpec]) -> str:
-    """Return a Markdown table of the specs (used to write the README's parameter tables)."""
+    """Return a Markdown table of the specs (the parameter tables of the docs)."""
     lines = ['| parameter | default | unit | range | description |', '|---|---|---|---|---|']
     for spec in specs:
         if spec.choices:

@@ -132,7 +132,7 @@ class StampPairer:
         self,
         channels: Sequence[str],
         period_ns: int,
-        limits: Mapping[str, float] | None = None,
+        limits: Mapping[str, float | tuple[float, ...]] | None = None,
         max_fill: int = 20,
         max_pending: int = 50,
         max_ahead: int = 1000,

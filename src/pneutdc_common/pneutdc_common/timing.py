@@ -7,11 +7,9 @@ GIL for ~50 ms and delayed the real-time plant's ticks by as much).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-__all__ = ['LatencyHistogram', 'Watchdog']
+__all__ = ['LatencyHistogram']
 
 
 class LatencyHistogram:
@@ -76,40 +74,3 @@ class LatencyHistogram:
             'max_ms': self.max_ns / 1e6,
             'count': self.count,
         }
-
-
-class Watchdog:
-    """Tells a periodic watchdog check whether its own process ran on time.
-
-    When the check itself comes late (the process, or the whole virtual machine, was paused),
-    the messages that arrived meanwhile may not have been handled yet, so silence measured
-    now would be a false alarm: :meth:`awake` returns False for that one check.
-
-    Parameters
-    ----------
-    period : float
-        Period of the check [s].
-    slack : float
-        A check more than ``slack`` periods after the previous one counts as late.
-
-    Examples
-    --------
-    >>> w = Watchdog(0.01)
-    >>> w.awake()          # the first check is never late
-    True
-    """
-
-    def __init__(self, period: float, slack: float = 3.0) -> None:
-        self.period = float(period)
-        self._limit = slack * self.period
-        self._last: float | None = None
-        self.late_checks = 0
-
-    def awake(self) -> bool:
-        """Call once per check; False when this check came late."""
-        now = time.monotonic()
-        late = self._last is not None and now - self._last > self._limit
-        self._last = now
-        if late:
-            self.late_checks += 1
-        return not late

@@ -6,19 +6,22 @@ Only the payload acceleration is measured. The estimator
    isolation above the band of interest;
 2. integrates the filtered acceleration twice with the modified integrator 1/(s + a) of
    Eq. (12), a = 2 pi 0.5 Hz, which stops an accelerometer DC offset from accumulating;
-3. **Decision (SPEC section 3):** passes the chamber pressure through an identical low-pass, so
-   that the pair (acceleration, pressure) that Eq. (9) subtracts at t - L stays consistent.
+3. **Decision D4** (``docs/design.md``): passes the chamber pressure through an identical
+   low-pass, so that the pair (acceleration, pressure) that Eq. (9) subtracts at t - L stays
+   consistent.
    ``filter_pressure=False`` filters the acceleration only (shown unstable with the 13 ms
    actuator by :mod:`pneutdc_analysis.stability`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.filters import INTEGRATOR_METHODS, butterworth_lowpass, modified_integrator
+from pneutdc_common.state import Stateful, concat_state, split_state
 from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
 
 __all__ = ['EstimatorConfig', 'StateEstimate', 'StateEstimator']
@@ -93,11 +96,20 @@ class EstimatorConfig:
 
 
 class _Identity:
+    """A filter that passes its input through (no state)."""
+
     def step(self, x: float) -> float:
         return x
 
     def reset(self, value: float = 0.0) -> None:
         pass
+
+    def get_state(self) -> list[float]:
+        return []
+
+    def set_state(self, values: Sequence[float]) -> None:
+        if len(values):
+            raise ValueError('a pass-through filter has no state')
 
 
 class StateEstimator:
@@ -137,6 +149,25 @@ class StateEstimator:
         self.pressure_filter.reset(0.0)
         self.velocity_integrator.reset()
         self.displacement_integrator.reset()
+
+    def _parts(self) -> tuple[Stateful, ...]:
+        return (
+            self.accel_filter,
+            self.pressure_filter,
+            self.velocity_integrator,
+            self.displacement_integrator,
+        )
+
+    def get_state(self) -> list[float]:
+        """Low-pass states (acceleration, pressure), then both integrators.
+
+        (:class:`~pneutdc_common.state.Stateful`)
+        """
+        return concat_state(self._parts())
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the state from :meth:`get_state`'s layout."""
+        split_state(self._parts(), values)
 
     def step(self, payload_accel: float, chamber_pressure: float) -> StateEstimate:
         """Estimate the state from one sample.

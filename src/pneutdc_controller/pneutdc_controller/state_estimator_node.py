@@ -9,31 +9,30 @@ rejected and counted, lost ones held over) and publishes ``payload/state_estimat
 
 from __future__ import annotations
 
-import time
+from typing import Any
 
-from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from pneutdc_common import topics
 from pneutdc_common.cdr import NamedVectorCodec, decode_fluid_pressure, decode_imu_z
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS
-from pneutdc_common.ros.spin import run
-from pneutdc_common.samples import StampPairer
+from pneutdc_common.ros.spin import NodeShell, run
+from pneutdc_common.safety import SilenceWatchdog, StaleChannels
+from pneutdc_common.samples import PairedSample, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
-from pneutdc_common.timing import Watchdog
-from pneutdc_common.topics import STATE_NAMES
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, estimator_config
 from pneutdc_controller.estimator import StateEstimator
 
-__all__ = ['STATE_NAMES', 'StateEstimatorNode', 'main']
+__all__ = ['StateEstimatorNode', 'main']
 
 
-class StateEstimatorNode(Node):
+class StateEstimatorNode(NodeShell):
     """State estimator node; see the module docstring."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('state_estimator', **kwargs)
         self.values = declare(self, SHARED_PARAMETERS + ESTIMATOR_PARAMETERS)
         v = self.values
@@ -48,26 +47,28 @@ class StateEstimatorNode(Node):
             max_fill=self.stale_limit,
             max_pending=1000,  # a burst (one topic's backlog before the other's) still pairs
         )
-        self._period_ns = period_ns
-        self._arrival = {'accel': 0.0, 'pressure': 0.0}  # monotonic arrival per channel
+        self.inputs = StaleChannels(self.pairer, self.stale_limit)
+        self.watchdog = SilenceWatchdog(v['input_timeout'], 0.1)
+        self._topics = {'accel': topics.PAYLOAD_ACCEL, 'pressure': topics.CHAMBER_PRESSURE}
         self.stale: str | None = None  # topic that went stale, until it is back
-        self.stale_events = 0
         self.suppressed = 0
-        self._last_rx = None  # monotonic time of the last input message
         self._jumps = 0
-        self._topics = {'accel': 'payload/accel', 'pressure': 'chamber/pressure'}
-        self.pub = self.create_publisher(JointState, 'payload/state_estimate', CONTROL_QOS)
-        self.create_subscription(Imu, 'payload/accel', self._on_accel, CONTROL_QOS, raw=True)
+        self._silent_reported = False
+        self.bad_messages = 0
+        self.pub = self.create_publisher(JointState, topics.STATE_ESTIMATE, CONTROL_QOS)
+        self.create_subscription(Imu, topics.PAYLOAD_ACCEL, self._on_accel, CONTROL_QOS, raw=True)
         self.create_subscription(
-            FluidPressure, 'chamber/pressure', self._on_pressure, CONTROL_QOS, raw=True
+            FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure, CONTROL_QOS, raw=True
         )
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._watchdog = Watchdog(0.1)
-        self.create_timer(self._watchdog.period, self._watch_silence)
-        self._silent_reported = False
-        self._codec = NamedVectorCodec('payload', STATE_NAMES)
-        self.bad_messages = 0
+        self.create_timer(self.watchdog.period, self._watch_silence)
+        self._codec = NamedVectorCodec('payload', topics.STATE_NAMES)
+
+    @property
+    def stale_events(self) -> int:
+        """Times an input went stale."""
+        return self.inputs.events
 
     def _on_accel(self, raw: bytes) -> None:
         try:
@@ -86,28 +87,13 @@ class StateEstimatorNode(Node):
         self._arrived('pressure', stamp, (absolute - self.p0,))
 
     def _arrived(self, channel: str, stamp: int, values: tuple[float, ...]) -> None:
-        now = time.monotonic()
-        self._last_rx = now
-        newest = self.pairer.newest.get(channel)
-        samples = self.pairer.push(channel, stamp, values)
-        if self.pairer.newest.get(channel) != newest:
-            self._arrival[channel] = now  # a new valid message, paired or arriving late
-        # A channel is stale when the other has run more than stale_samples samples ahead of
-        # it and nothing of it arrived for a period (a burst is not staleness): the samples
-        # waiting for it are delivered with its last values, and the estimate is withheld.
-        # Its late messages count as arrivals, so it recovers when they come again.
-        stale = None
-        for ch in self.pairer.behind(self.stale_limit):
-            if now - self._arrival[ch] > self._period_ns / 1e9:
-                stale = self._topics[ch]
-        if stale:
-            samples += self.pairer.flush()
-        self._set_stale(stale)
+        self.watchdog.arrived()
+        samples = self.inputs.push(channel, stamp, values)
+        self._set_stale(self._topics[self.inputs.stale] if self.inputs.stale else None)
         self._emit(samples)
 
     def _set_stale(self, stale: str | None) -> None:
         if stale and not self.stale:
-            self.stale_events += 1
             self.get_logger().error(
                 f'{stale} stale: more than {self.stale_limit} samples behind; the state '
                 'estimate is withheld'
@@ -118,7 +104,7 @@ class StateEstimatorNode(Node):
             self.get_logger().info(f'{self.stale} back: publishing the state estimate again')
         self.stale = stale
 
-    def _emit(self, samples: list) -> None:
+    def _emit(self, samples: list[PairedSample]) -> None:
         if self.pairer.counters.jumps != self._jumps:  # time base broken: restart the filters
             self._jumps = self.pairer.counters.jumps
             self.core.reset()
@@ -130,9 +116,7 @@ class StateEstimatorNode(Node):
             self.pub.publish(self._codec.encode(s.stamp, est))
 
     def _watch_silence(self) -> None:
-        if not self._watchdog.awake() or self._last_rx is None:
-            return
-        silent = time.monotonic() - self._last_rx > self.values['input_timeout']
+        silent = self.watchdog.check() is not None
         if silent and not self._silent_reported:
             self._publish_diagnostics()  # say it now, not at the next 1 Hz report
         self._silent_reported = silent
@@ -142,16 +126,14 @@ class StateEstimatorNode(Node):
         bad = c.rejected() or c.filled or c.jumps or self.bad_messages
         level = Diagnostics.WARN if bad else Diagnostics.OK
         message = 'rejected or lost input samples' if bad else 'running'
-        silent = self._last_rx is not None and (
-            time.monotonic() - self._last_rx > self.values['input_timeout']
-        )
+        silence = self.watchdog.silence()
         if self.stale:
             level, message = Diagnostics.ERROR, f'{self.stale} stale: estimate withheld'
-        elif silent:
+        elif self.watchdog.started and silence > self.watchdog.timeout:
             level = Diagnostics.ERROR
             message = (
-                f'payload/accel and chamber/pressure: no sample for '
-                f'{time.monotonic() - self._last_rx:.2f} s'
+                f'{topics.PAYLOAD_ACCEL} and {topics.CHAMBER_PRESSURE}: no sample for '
+                f'{silence:.2f} s'
             )
         values = {
             'bad_messages': self.bad_messages,

@@ -8,11 +8,11 @@ u is the dynamic chamber pressure to supply [Pa]; b is the second element of Bc+
 tuning gain, paper's b_c+); wm = 2 pi fm and zeta define the reference model
 x'' = -wm^2 x - 2 zeta wm x' + Bm r (Eq. 5); L is a whole number of samples >= 1.
 
-**Decision (SPEC section 2):** with ``delayed_input='measured'`` (default) u(t-L) is the chamber
-pressure *measured* at t-L, paired with the acceleration measured at the same instant; with
-``'commanded'`` it is the controller's own output L samples ago (the textbook form). With the
-13 ms residual actuator delay only ``'measured'`` is stable at b = 35 000 (see
-:mod:`pneutdc_analysis.stability` and the README).
+**Decision D3** (``docs/design.md``): with ``delayed_input='measured'`` (default) u(t-L) is
+the chamber pressure *measured* at t-L, paired with the acceleration measured at the same
+instant; with ``'commanded'`` it is the controller's own output L samples ago (the textbook
+form). With the 13 ms residual actuator delay only ``'measured'`` is stable at b = 35 000
+(see :mod:`pneutdc_analysis.stability` and ``docs/design.md``).
 
 Enable/disable is bumpless: the output is ``alpha * u`` with ``alpha`` ramped linearly between 0
 and 1 over ``ramp_time``, so switching on while the table runs starts from the passive
@@ -21,10 +21,13 @@ operating point (zero dynamic pressure) and switching off returns to it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import math
+import time
 
 from pneutdc_common.errors import ParameterError
+from pneutdc_common.safety import Clock, FaultLatch
 from pneutdc_common.validation import as_finite, as_int_at_least, as_nonnegative, as_positive
 
 __all__ = ['DELAYED_INPUTS', 'TdcConfig', 'TimeDelayController']
@@ -151,7 +154,7 @@ class TimeDelayController:
     -0.3454...
     """
 
-    def __init__(self, config: TdcConfig | None = None) -> None:
+    def __init__(self, config: TdcConfig | None = None, clock: Clock = time.monotonic) -> None:
         self.config = config or TdcConfig()
         self._apply_config(self.config)
         n = self.config.delay_samples
@@ -162,7 +165,9 @@ class TimeDelayController:
         self._target = 0.0
         self.limited = 0
         self.output = 0.0
-        self.fault: str | None = None
+        #: The one trip path: divergence found here, stale or silent input found by the
+        #: node, every trip is latched and recorded here until :meth:`enable`.
+        self.latch = FaultLatch(clock)
         self._div_ms = 0.0
         self._refill = False
 
@@ -210,23 +215,26 @@ class TimeDelayController:
         """Current ramp factor alpha in [0, 1]."""
         return self._alpha
 
+    @property
+    def fault(self) -> str | None:
+        """Why the controller tripped off (None when it did not, or since :meth:`enable`)."""
+        return self.latch.fault
+
     def enable(self, immediately: bool = False) -> None:
         """Switch on (clearing a fault); the output ramps in over ``ramp_time`` or at once."""
-        if self.fault is not None:
+        if self.latch.clear() is not None:
             self._refill = True  # the delay line holds samples from before: start afresh
-        self.fault = None
         self._div_ms = 0.0
         self._target = 1.0
         if immediately:
             self._alpha = 1.0
 
-    def trip(self, reason: str, immediately: bool = False) -> None:
+    def trip(self, reason: str, immediately: bool = False, stamp_ns: int | None = None) -> None:
         """Switch off because of a fault; it stays off until :meth:`enable`.
 
         The output ramps to zero (at once when ``immediately``, as for divergence).
         """
-        if self.fault is None:
-            self.fault = reason
+        self.latch.trip(reason, stamp_ns)
         self.disable(immediately)
 
     def disable(self, immediately: bool = False) -> None:
@@ -244,6 +252,24 @@ class TimeDelayController:
         self._alpha = 0.0
         self._target = 0.0
         self.output = 0.0
+
+    def get_state(self) -> list[float]:
+        """The delay line, oldest first: L accelerations [m/s^2], then L inputs [Pa].
+
+        (:class:`~pneutdc_common.state.Stateful`)
+        """
+        n = len(self._accel_hist)
+        order = [(self._slot + i) % n for i in range(n)]
+        return [self._accel_hist[i] for i in order] + [self._input_hist[i] for i in order]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the delay line from :meth:`get_state`'s layout."""
+        n = len(self._accel_hist)
+        if len(values) != 2 * n:
+            raise ValueError(f'{2 * n} state values expected, got {len(values)}')
+        self._accel_hist = [float(v) for v in values[:n]]
+        self._input_hist = [float(v) for v in values[n:]]
+        self._slot = 0
 
     def step(
         self,

@@ -11,38 +11,37 @@ value answers with the reason (e.g. b outside (0, 2 m/Ap)).
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
 from typing import Any
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
+from pneutdc_common import topics
 from pneutdc_common.cdr import NamedVectorCodec, decode_named
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.parameters import LiveParameters, declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import NodeShell, run
+from pneutdc_common.safety import SilenceWatchdog
 from pneutdc_common.samples import StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
-from pneutdc_common.timing import Watchdog
-from pneutdc_common.topics import DEMAND_NAMES, STATE_NAMES
 from pneutdc_controller.config import TDC_PARAMETERS, tdc_config
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
 
-__all__ = ['DEMAND_NAMES', 'TdcControllerNode', 'main']
+__all__ = ['TdcControllerNode', 'main']
 
 #: Largest plausible |value| of each entry of the state estimate (m, m/s, m/s^2, Pa): an
 #: estimate beyond these is rejected at the boundary.
 STATE_LIMITS = (0.1, 1.0, 50.0, 1e6)
 
 
-class TdcControllerNode(Node):
+class TdcControllerNode(NodeShell):
     """TDC node; see the module docstring."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('tdc_controller', **kwargs)
         specs = SHARED_PARAMETERS + TDC_PARAMETERS
         self.values = declare(self, specs)
@@ -63,24 +62,23 @@ class TdcControllerNode(Node):
             max_fill=self.stale_limit,
         )
         self._jumps = 0
-        self._last_rx: float | None = None
-        self.trips = 0
-        self.pub = self.create_publisher(JointState, 'tdc/pressure_demand', CONTROL_QOS)
-        self.pub_active = self.create_publisher(Bool, 'tdc/active', LATCHED_QOS)
+        self.watchdog = SilenceWatchdog(self.values['input_timeout'], 0.02)
+        self._reported_trips = 0
+        self.bad_messages = 0
+        self.pub = self.create_publisher(JointState, topics.PRESSURE_DEMAND, CONTROL_QOS)
+        self.pub_active = self.create_publisher(Bool, topics.TDC_ACTIVE, LATCHED_QOS)
         self.create_subscription(
-            JointState, 'payload/state_estimate', self._on_state, CONTROL_QOS, raw=True
+            JointState, topics.STATE_ESTIMATE, self._on_state, CONTROL_QOS, raw=True
         )
-        self._codec = NamedVectorCodec('chamber', DEMAND_NAMES)
+        self._codec = NamedVectorCodec('chamber', topics.DEMAND_NAMES)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._watchdog = Watchdog(0.02)
-        self.create_timer(self._watchdog.period, self._watch_silence)
-        self.bad_messages = 0
-        self._active = None
+        self.create_timer(self.watchdog.period, self._watch_silence)
+        self._active: bool | None = None
         self._publish_active()
 
-    def _build(self, values: dict[str, Any]) -> TdcConfig:
+    def _build(self, values: Mapping[str, Any]) -> TdcConfig:
         return tdc_config(values)
 
     def _apply(self, config: TdcConfig) -> None:
@@ -88,35 +86,37 @@ class TdcControllerNode(Node):
         for warning in config.warnings:
             self.get_logger().warning(warning)
         if self.values['enabled'] and not self.core.enabled:
-            self.core.enable()
-            if self._last_rx is not None:
-                self._last_rx = time.monotonic()
+            self._enable()
         elif not self.values['enabled'] and self.core.enabled:
             self.core.disable()
 
-    def _trip(self, reason: str, immediately: bool = False) -> None:
-        if self.core.fault is None:
-            self.trips += 1
-            self.get_logger().error(f'TDC tripped off: {reason}; re-arm with ~/enable')
-        self.core.trip(reason, immediately)
-        self.values['enabled'] = False
+    def _enable(self) -> None:
+        fault = self.core.fault
+        if fault is not None:
+            self.get_logger().info(f're-armed after: {fault}')
+        self.core.enable()
+        self.watchdog.restart()  # the input gets a fresh timeout
+
+    def _report_trips(self) -> None:
+        """Log and report every trip of the core once: the one trip path of the node."""
+        trips = self.core.latch.trips
+        if len(trips) != self._reported_trips:
+            for trip in trips[self._reported_trips :]:
+                self.get_logger().error(f'TDC tripped off: {trip.reason}; re-arm with ~/enable')
+            self._reported_trips = len(trips)
+            self.values['enabled'] = False
+            self._publish_diagnostics()
         self._publish_active()
-        self._publish_diagnostics()
 
     def _watch_silence(self) -> None:
-        if not self._watchdog.awake() or self._last_rx is None or not self.core.enabled:
-            return
-        silent = time.monotonic() - self._last_rx
-        if silent > self.values['input_timeout']:
-            self._trip(f'payload/state_estimate: no sample for {silent:.3f} s')
+        silent = self.watchdog.check()
+        if silent is not None and self.core.enabled:
+            self.core.trip(f'{topics.STATE_ESTIMATE}: no sample for {silent:.3f} s')
+            self._report_trips()
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if request.data:
-            if self.core.fault is not None:
-                self.get_logger().info(f're-armed after: {self.core.fault}')
-            self.core.enable()
-            if self._last_rx is not None:
-                self._last_rx = time.monotonic()  # the input gets a fresh timeout
+            self._enable()
         else:
             self.core.disable()
         self.values['enabled'] = bool(request.data)
@@ -132,32 +132,29 @@ class TdcControllerNode(Node):
             self.pub_active.publish(Bool(data=active))
 
     def _on_state(self, raw: bytes) -> None:
-        self._last_rx = time.monotonic()
         try:
-            decoded = decode_named(raw, STATE_NAMES)
+            decoded = decode_named(raw, topics.STATE_NAMES)
         except RecordError:
             decoded = None
         if decoded is None:
             self.bad_messages += 1
             return
-        samples = self.pairer.push('state', *decoded)
+        self.watchdog.arrived()
+        stamp, values = decoded
+        samples = self.pairer.push('state', stamp, values)
         if self.pairer.counters.jumps != self._jumps:
             self._jumps = self.pairer.counters.jumps
             if self.core.enabled:
-                self._trip(
-                    f'payload/state_estimate stale: a gap of more than {self.stale_limit} samples'
+                self.core.trip(
+                    f'{topics.STATE_ESTIMATE} stale: a gap of more than {self.stale_limit} '
+                    'samples',
+                    stamp_ns=stamp,
                 )
-        fault = self.core.fault
         for s in samples:
             x, v, a, p = s.values['state']
             u = self.core.step(x, v, a, p)
             self.pub.publish(self._codec.encode(s.stamp, (u, self.core.blend)))
-        if fault is None and self.core.fault is not None:  # the divergence detector
-            self.trips += 1
-            self.values['enabled'] = False
-            self.get_logger().error(f'TDC tripped off: {self.core.fault}; re-arm with ~/enable')
-            self._publish_diagnostics()
-        self._publish_active()
+        self._report_trips()
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters
@@ -176,7 +173,7 @@ class TdcControllerNode(Node):
         message = 'TDC on' if self.core.enabled else 'TDC off (passive)'
         if self.core.fault is not None:
             level, message = Diagnostics.ERROR, f'TRIPPED OFF: {self.core.fault}'
-        values.update(trips=self.trips, fault=self.core.fault)
+        values.update(trips=len(self.core.latch.trips), fault=self.core.fault)
         self.diagnostics.publish([(level, 'tdc', message, values)])
 
 

@@ -1,7 +1,7 @@
 """The "true" valve-tube-chamber pressure actuator of the simulator (paper Section 3.2).
 
 Identified model (Eq. 14): P(jw)/V(jw) = K / (jw + a), K = 2.718e4 Pa/(V s), a = 0.1045 rad/s,
-from valve voltage deviation to dynamic chamber pressure. **Decision (SPEC section 4):** the
+from valve voltage deviation to dynamic chamber pressure. **Decision D7** (``docs/design.md``): the
 simulated actuator is this G(s) *plus* unmodelled dynamics the compensator does not know:
 
 * a transport delay (valve, 0.5 m tube), default 11 ms. The *residual delay* of the
@@ -21,6 +21,7 @@ by its exact zero-order-hold discretisation.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -145,6 +146,22 @@ class ValveActuator:
         self.pressure = 0.0
         self.saturations = 0
 
+    def get_state(self) -> list[float]:
+        """[first-order state, chamber pressure, delay line...] [Pa, Pa, V].
+
+        (:class:`~pneutdc_common.state.Stateful`)
+
+        The running mean square of the amplitude dependence is left out: it is not linear.
+        """
+        return [self._internal, self.pressure, *self._delay]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the state from :meth:`get_state`'s layout."""
+        if len(values) != 2 + len(self._delay):
+            raise ValueError(f'{2 + len(self._delay)} state values expected, got {len(values)}')
+        self._internal, self.pressure = float(values[0]), float(values[1])
+        self._delay = deque(float(v) for v in values[2:])
+
     def advance(self, valve_voltage: float) -> tuple[float, float]:
         """Hold ``valve_voltage`` [V] for one sample; return (p start, p end) [Pa].
 
@@ -204,6 +221,14 @@ class IdealPressureActuator:
     def reset(self) -> None:
         """Zero the pressure."""
         self.pressure = 0.0
+
+    def get_state(self) -> list[float]:
+        """[chamber pressure] [Pa] (:class:`~pneutdc_common.state.Stateful`)."""
+        return [self.pressure]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set [chamber pressure]."""
+        (self.pressure,) = (float(v) for v in values)
 
     def advance(self, pressure_command: float) -> tuple[float, float]:
         """Hold ``pressure_command`` [Pa] over the next interval; return it twice."""

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Any, NamedTuple
 
+from pneutdc_common import topics
 from pneutdc_common.calibration import (
     ACCELEROMETER_SENSITIVITY,
     PRESSURE_SENSITIVITY,
@@ -132,10 +133,15 @@ def _sensor_specs(
 #: Parameters of the ``sensor_bridge`` node (it also reads SHARED_PARAMETERS). Names shared
 #: with ``plant_sim`` (valve range, frame ids, noise, duration) mean the same thing there.
 BRIDGE_PARAMETERS: tuple[ParamSpec, ...] = (
-    S('daq_input_topic', 'daq/analog_in', 'DAQ scans in (Float64MultiArray, V)', read_only=True),
+    S(
+        'daq_input_topic',
+        topics.DAQ_ANALOG_IN,
+        'DAQ scans in (Float64MultiArray, V)',
+        read_only=True,
+    ),
     S(
         'daq_output_topic',
-        'daq/analog_out',
+        topics.DAQ_ANALOG_OUT,
         'valve voltage out to the DAQ (Float64, V)',
         read_only=True,
     ),
@@ -415,7 +421,7 @@ class BridgeSample(NamedTuple):
         Scans lost just before this one (counter skipped that many values).
     """
 
-    index: int
+    index: int  # type: ignore[assignment]  # the sample number (shadows tuple.index)
     counter: int | None
     payload_accel: float
     base_accel: float
@@ -441,7 +447,7 @@ class Rejection(NamedTuple):
 
     reason: str
     channel: str | None
-    index: int | None
+    index: int | None  # type: ignore[assignment]  # shadows tuple.index, by design
     value: float | None
 
     def describe(self) -> str:
@@ -582,24 +588,25 @@ class SensorBridge:
                 return self._reject('short_scan', None, None, float(len(voltages)))
             value = float(voltages[chans.counter]) if counter is None else counter
             try:
-                raw = int(value)
-                valid = math.isfinite(value) and raw == value and raw >= 0
+                number = int(value)
+                valid = math.isfinite(value) and number == value and number >= 0
             except (OverflowError, TypeError, ValueError):
                 valid = False
             if not valid:
                 return self._reject('counter_invalid', 'counter', None, float(value))
             last = self._last_counter
-            if last is not None and raw <= last:
-                reason = 'counter_duplicate' if raw == last else 'counter_backwards'
-                return self._reject(reason, 'counter', raw - self._first_counter, float(raw))
-            if self._first_counter is None:
-                self._first_counter = raw
-            lost = 0 if last is None else raw - last - 1
+            first = self._first_counter if self._first_counter is not None else number
+            if last is not None and number <= last:
+                reason = 'counter_duplicate' if number == last else 'counter_backwards'
+                return self._reject(reason, 'counter', number - first, float(number))
+            self._first_counter = first
+            lost = 0 if last is None else number - last - 1
             if lost:
                 c.counter_gaps += 1
                 c.lost_samples += lost
-            self._last_counter = raw
-            index = raw - self._first_counter
+            self._last_counter = number
+            index = number - first
+            raw = number
         readings = []
         for name in SENSORS:
             volts = float(voltages[getattr(chans, name)])

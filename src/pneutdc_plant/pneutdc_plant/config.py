@@ -17,7 +17,7 @@ from pneutdc_plant.actuator import IdealPressureActuator, ValveActuator, ValvePa
 from pneutdc_plant.ground import GROUND_KINDS, GroundMotion, from_config
 from pneutdc_plant.isolator import BASE_INTERPOLATIONS
 from pneutdc_plant.parameters import IsolatorParameters
-from pneutdc_plant.plant import PlantSimulator, SensorNoise
+from pneutdc_plant.plant import Actuator, PlantSimulator, SensorNoise
 
 __all__ = [
     'PLANT_PARAMETERS',
@@ -437,6 +437,7 @@ def build_ground(values: Mapping[str, Any], duration: float | None = None) -> Gr
 def build_plant(values: Mapping[str, Any], ground: GroundMotion | None = None) -> PlantSimulator:
     """The simulated plant described by ``values`` (see :data:`PLANT_PARAMETERS`)."""
     fs = values['sample_rate']
+    actuator: Actuator
     if values['actuator'] == 'ideal':
         actuator = IdealPressureActuator()
     else:

@@ -39,18 +39,19 @@ import threading
 import time
 from typing import Any
 
-from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
+from pneutdc_common import topics
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, bridge_config
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
+from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
 from pneutdc_plant.plant import PlantSample
 
 __all__ = [
@@ -143,10 +144,10 @@ def fault_at(k: int, skip_every: int, nan_every: int, out_of_range_every: int) -
     return FAULT_NONE
 
 
-class FakeDaqNode(Node):
+class FakeDaqNode(NodeShell):
     """Fake DAQ node; see the module docstring."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('fake_daq', **kwargs)
         self.values = declare(self, fake_daq_parameters())
         v = self.values
@@ -160,7 +161,6 @@ class FakeDaqNode(Node):
                 f'valve voltage), got {v["actuator"]!r}'
             )
         self.idle = v['valve_bias_voltage']
-        self.latency = int(v['command_latency'])
         self.lockstep = v['clock_mode'] == 'lockstep'
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
         self._faults = (v['fault_skip_every'], v['fault_nan_every'], v['fault_out_of_range_every'])
@@ -178,25 +178,37 @@ class FakeDaqNode(Node):
         )
         self._output_topic = self._sub.topic_name
         self.diagnostics = Diagnostics(self, hardware_id='pneutdc-fake-daq')
-        self.done = False
+        self.gate = StartGate(v['start_delay'])
+        self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
+        self.ticks = RealtimeTicks(self.period_ns)
         self.samples = 0  # samples produced (published or lost)
-        self.published = 0  # scans published
-        self.replies = 0
-        self.missing_replies = 0
         self.non_finite_replies = 0
         self.faults = {FAULT_OUT_OF_RANGE: 0, FAULT_NAN: 0, FAULT_LOST: 0}
-        self._latest = self.idle
+        self._latest = self.idle  # the valve voltage held now
         self._finishing = False
-        self._started = False
         self._lock = threading.Lock()
-        self._t_start = time.monotonic()
-        self._progress = time.monotonic()
+        self._t_run = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(0.05, self._try_start)
         if self.lockstep:
             self.create_timer(0.02, self._watchdog)
         else:
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
+
+    @property
+    def published(self) -> int:
+        """Scans published (lost ones are not)."""
+        return self.pacer.sent
+
+    @property
+    def replies(self) -> int:
+        """Replies on the DAQ output (in lockstep, a held missing one counts)."""
+        return self.pacer.received
+
+    @property
+    def missing_replies(self) -> int:
+        """Replies that did not come in time (held: lockstep; missed deadlines: realtime)."""
+        return self.pacer.missing if self.lockstep else self.ticks.missing
 
     # -- start-up -------------------------------------------------------------------------
     def _graph_ready(self) -> bool:
@@ -206,25 +218,21 @@ class FakeDaqNode(Node):
         return (
             self.pub_scan.get_subscription_count() > 0
             and self._sub.get_publisher_count() > 0
-            and self.count_subscribers('payload/accel') > 0
-            and self.count_publishers('valve/command') > 0
+            and self.count_subscribers(topics.PAYLOAD_ACCEL) > 0
+            and self.count_publishers(topics.VALVE_COMMAND) > 0
             and (self.pub_ref is None or self.pub_ref.get_subscription_count() > 0)
         )
 
     def _try_start(self) -> None:
-        if self._started:
+        outcome = self.gate.poll(self._graph_ready())
+        if outcome is None:
             return
-        waited = time.monotonic() - self._t_start
-        ready = self._graph_ready()
-        if not ready and waited < self.values['start_delay']:
-            return
-        if not ready:
+        if outcome == 'timeout':
             self.get_logger().warning(
-                f'no bridge and controller after {waited:.1f} s: starting anyway'
+                f'no bridge and controller after {self.gate.waited:.1f} s: starting anyway'
             )
         else:
             time.sleep(0.5)  # let the remaining endpoint matching settle
-        self._started = True
         self._t_run = time.monotonic()
         self.get_logger().info(
             f'{self.values["clock_mode"]} run, {self.values["sample_rate"]:g} Hz, '
@@ -232,7 +240,7 @@ class FakeDaqNode(Node):
         )
         if self.lockstep:
             with self._lock:
-                self._progress = time.monotonic()
+                self.pacer.restart_wait()
                 self._produce()
                 self._advance_ready()
         else:
@@ -274,7 +282,7 @@ class FakeDaqNode(Node):
             msg = Float64MultiArray(data=scan)
             msg.layout.dim = self._layout
             self.pub_scan.publish(msg)
-            self.published += 1
+            self.pacer.published()
         if self.n_total is not None and self.samples >= self.n_total:
             self._finishing = True
 
@@ -291,58 +299,61 @@ class FakeDaqNode(Node):
     def _on_reply(self, msg: Float64) -> None:
         with self._lock:
             value = msg.data
-            if math.isfinite(value):
-                self._latest = value
-            else:  # the bridge never sends one; hold the last value all the same
+            if not math.isfinite(value):  # the bridge never sends one; hold the last value
                 self.non_finite_replies += 1
-            self.replies += 1
-            if self.lockstep and self._started:
-                self._progress = time.monotonic()
+                value = self._latest
+            self._latest = value
+            if not self.lockstep:
+                self.ticks.arrived()
+                return
+            self.pacer.command(value)
+            if self.gate.started:
                 self._advance_ready()
 
     def _advance_ready(self) -> None:
         """Advance while the replies in hand allow it (caller holds the lock)."""
         while not self.done:
             if self._finishing:
-                if self.replies >= self.published:
+                if self.pacer.received >= self.pacer.sent:
                     self._finish()
                 return
-            if self.published - self.replies > self.latency:
+            command = self.pacer.next_command()
+            if command is None:
                 return
-            self.plant.advance(self._latest)
+            self.plant.advance(command)
             self._produce()
 
     def _watchdog(self) -> None:
         with self._lock:
-            if not self._started or self.done:
+            if not self.gate.started or self.done:
                 return
-            if time.monotonic() - self._progress < self.values['command_timeout']:
+            if self._finishing:
+                if self.pacer.stalled():  # e.g. a bridge with a duration stops first
+                    self.get_logger().info(
+                        f'no reply to the last {self.pacer.sent - self.pacer.received} '
+                        'scan(s): done'
+                    )
+                    self._finish()
                 return
-            if self._finishing:  # e.g. a bridge with a duration stops before the last reply
-                self.get_logger().info(
-                    f'no reply to the last {self.published - self.replies} scan(s): done'
+            if self.pacer.hold_if_late():
+                self.get_logger().warning(
+                    f'no reply on {self._output_topic} within '
+                    f'{self.values["command_timeout"]} s: holding {self.pacer.applied:.4f} V',
+                    throttle_duration_sec=5.0,
                 )
-                self._finish()
-                return
-            self.missing_replies += 1
-            self.replies += 1  # hold the last value in place of the missing reply
-            self.get_logger().warning(
-                f'no reply on {self._output_topic} within {self.values["command_timeout"]} s: '
-                f'holding {self._latest:.4f} V',
-                throttle_duration_sec=5.0,
-            )
-            self._progress = time.monotonic()
-            self._advance_ready()
+                self._advance_ready()
 
     # -- realtime -------------------------------------------------------------------------
     def _realtime_loop(self) -> None:
-        start = time.monotonic_ns()
+        ticks = self.ticks
+        ticks.start()
         k = 0
         while not self.done:
-            delay = start + k * self.period_ns - time.monotonic_ns()
+            delay = ticks.remaining_ns(k)
             if delay > 0:
                 time.sleep(delay / 1e9)
             with self._lock:
+                ticks.tick(k)
                 if k > 0:
                     self.plant.advance(self._latest)
                 self._produce()
@@ -366,7 +377,7 @@ class FakeDaqNode(Node):
             'sim_time_s': self.plant.time,
         }
         level = Diagnostics.WARN if self.missing_replies else Diagnostics.OK
-        message = 'running' if self._started else 'waiting for the bridge and a controller'
+        message = 'running' if self.gate.started else 'waiting for the bridge and a controller'
         self.diagnostics.publish([(level, 'fake_daq', message, values)])
 
 

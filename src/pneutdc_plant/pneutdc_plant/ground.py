@@ -5,7 +5,7 @@ acceleration sampled at the same instants. Random records are built in the frequ
 so the three signals are exact derivatives of each other and the record is periodic (the
 plant wraps around at its end); sines and sweeps are analytic.
 
-**Decision (SPEC section 1):** the default excitation is band-limited random velocity,
+**Decision D2** (``docs/design.md``): the default excitation is band-limited random velocity,
 0.5-100 Hz, flat spectrum, with its rms set exactly (30 um/s, the paper's "VC-C condition"
 of the simulations). The paper's experiment saw 23.0 um/s (VC-C) and 321 um/s (VC-A).
 """
@@ -13,6 +13,7 @@ of the simulations). The paper's experiment saw 23.0 um/s (VC-C) and 321 um/s (V
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ def _check_band(band: tuple[float, float], sample_rate: float) -> tuple[float, f
 
 
 def _from_velocity_spectrum(
-    spectrum: np.ndarray, n: int, sample_rate: float, **kwargs: object
+    spectrum: np.ndarray, n: int, sample_rate: float, **kwargs: Any
 ) -> GroundMotion:
     freq = np.fft.rfftfreq(n, 1.0 / sample_rate)
     omega = 2j * np.pi * freq

@@ -17,7 +17,8 @@ exact solution for them (an augmented matrix exponential computed once):
 The cubic treats the ground as the smooth signal it is: the sampled transmissibility agrees
 with the analytic one to 0.23 % at 100 Hz (0.1 % at 80 Hz), where the straight line is 3.3 %
 low and the held value 1.6 % high with a half-sample (18 degree) lag
-(``tests/test_isolator.py`` measures these from the discrete transfer function).
+(``tests/pneutdc_plant/test_plant_models.py::test_isolator_discretisation_error_to_100hz``
+measures these from the discrete transfer function).
 """
 
 from __future__ import annotations
@@ -174,6 +175,18 @@ class Isolator:
         self._ap_over_m = params.piston_area / params.payload_mass
         self.relative_displacement = 0.0
         self.relative_velocity = 0.0
+
+    def get_state(self) -> list[float]:
+        """[z, z'], relative displacement [m] and velocity [m/s].
+
+        (:class:`~pneutdc_common.state.Stateful`)
+        """
+        return [self.relative_displacement, self.relative_velocity]
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set [z, z']."""
+        z, v = values
+        self.relative_displacement, self.relative_velocity = float(z), float(v)
 
     @property
     def behind(self) -> int:

@@ -14,11 +14,13 @@ chamber pressure for the ideal actuator of the paper's Fig. 3.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from pneutdc_common.state import concat_state, split_state
 from pneutdc_common.validation import as_finite, as_nonnegative
 from pneutdc_plant.ground import GroundMotion
 from pneutdc_plant.isolator import Isolator
@@ -42,11 +44,19 @@ class Actuator(Protocol):
         """Return to the static operating point."""
         ...
 
+    def get_state(self) -> list[float]:
+        """Dynamic state (:class:`~pneutdc_common.state.Stateful`)."""
+        ...
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the dynamic state."""
+        ...
+
 
 class PlantSample(NamedTuple):
     """Sensor readings at one sample (SI units)."""
 
-    index: int
+    index: int  # type: ignore[assignment]  # the sample number (shadows tuple.index)
     base_accel: float
     payload_accel: float
     chamber_pressure: float
@@ -188,6 +198,17 @@ class PlantSimulator:
             iso.payload_accel(pressure),
             pressure,
         )
+
+    def get_state(self) -> list[float]:
+        """Isolator [z, z'] then actuator state (:class:`~pneutdc_common.state.Stateful`).
+
+        The ground record and the sensor noise are inputs, not state.
+        """
+        return concat_state((self.isolator, self.actuator))
+
+    def set_state(self, values: Sequence[float]) -> None:
+        """Set the isolator and actuator state from :meth:`get_state`'s layout."""
+        split_state((self.isolator, self.actuator), values)
 
     def advance(self, command: float) -> None:
         """Hold ``command`` (valve volts or pressure) over one interval; move to t_k+1."""

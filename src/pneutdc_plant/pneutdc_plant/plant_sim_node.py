@@ -27,31 +27,35 @@ from __future__ import annotations
 import math
 import os
 import time
+from typing import Any
 
 import rclpy
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
+from pneutdc_common import topics
 from pneutdc_common.cdr import decode_float64
 from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
+from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
 from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['PlantSimNode', 'main']
 
 
-class PlantSimNode(Node):
+class PlantSimNode(NodeShell):
     """Simulated plant node; see the module docstring for topics and clock modes."""
 
-    def __init__(self, **kwargs: object) -> None:
+    drives_executor = True
+
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('plant_sim', **kwargs)
         self.values = declare(self, SHARED_PARAMETERS + PLANT_PARAMETERS)
         v = self.values
@@ -61,45 +65,56 @@ class PlantSimNode(Node):
             raise ParameterError(f'sample_rate {fs} Hz does not give a whole number of ns')
         self.period_ns = int(round(period_ns))
         self.plant = build_plant(v)
-        self.command_latency = int(v['command_latency'])
         self.idle = v['valve_bias_voltage'] if v['actuator'] == 'valve' else 0.0
         self.p0 = v['static_pressure']
         self.lockstep = v['clock_mode'] == 'lockstep'
-        if not self.lockstep and self.command_latency != 1:
+        if not self.lockstep and int(v['command_latency']) != 1:
             self.get_logger().warning('realtime mode holds the latest command: latency is 1')
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
         self.sensors = SensorPublishers(self, v)
-        self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.lockstep else None
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.lockstep else None
         sub = self.create_subscription(
-            Float64, 'valve/command', self._on_command, CONTROL_QOS, raw=True
+            Float64, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS, raw=True
         )
         self._command_topic = sub.topic_name
         self._recorder_ready = False
         if v['wait_for_recorder']:
-            self.create_subscription(Bool, 'recorder/ready', self._on_recorder_ready, LATCHED_QOS)
+            self.create_subscription(
+                Bool, topics.RECORDER_READY, self._on_recorder_ready, LATCHED_QOS
+            )
         self.diagnostics = Diagnostics(self)
-        self.done = False
+        self.gate = StartGate(v['start_delay'])
+        self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
+        self.ticks = RealtimeTicks(self.period_ns)
         self.published = 0
-        self.commands_received = 0
-        self.missing_commands = 0
-        self.late_commands = 0
         self.non_finite_commands = 0
-        self._applied = self.idle
+        self._received_rt = 0  # realtime: commands received
+        self._applied = self.idle  # realtime: the latest command received
         self.applied_min = self.applied_max = self.idle
         self._publish_wall: dict[int, int] = {}  # lockstep: sample -> publish time
         self._last_publish_ns: int | None = None  # realtime: newest sample's publish time
-        self._arrived = 0  # realtime: commands since the last tick
         self._t0_ns = 0
+        self._t_run = 0.0
         self.loop_latency = LatencyHistogram()
-        self.tick_lateness = LatencyHistogram()
-        self._commands: dict[int, float] = {}
-        self._started = False
-        self._wait_since = time.monotonic()
-        self._t_start = time.monotonic()
         self.create_timer(1.0, self._publish_diagnostics)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         self._start_timer = self.create_timer(0.05, self._try_start)
+
+    @property
+    def commands_received(self) -> int:
+        """Commands received (in lockstep, a held missing command counts as received)."""
+        return self.pacer.received if self.lockstep else self._received_rt
+
+    @property
+    def missing_commands(self) -> int:
+        """Commands that never came in time: held (lockstep) or missed deadlines (realtime)."""
+        return self.pacer.missing if self.lockstep else self.ticks.missing
+
+    @property
+    def late_commands(self) -> int:
+        """Realtime: commands that came after their deadline."""
+        return self.ticks.late
 
     # -- start-up -------------------------------------------------------------------------
     def _on_recorder_ready(self, msg: Bool) -> None:
@@ -118,18 +133,16 @@ class PlantSimNode(Node):
         )
 
     def _try_start(self) -> None:
-        if self._started:
+        outcome = self.gate.poll(self._graph_ready())
+        if outcome is None:
             return
-        waited = time.monotonic() - self._t_start
-        if not self._graph_ready() and waited < self.values['start_delay']:
-            return
-        if not self._graph_ready():
+        if outcome == 'timeout':
             self.get_logger().warning(
-                f'no controller after {waited:.1f} s: starting anyway (commands held at bias)'
+                f'no controller after {self.gate.waited:.1f} s: starting anyway '
+                '(commands held at bias)'
             )
         else:
             time.sleep(0.5)  # let the remaining endpoint matching settle
-        self._started = True
         self._start_timer.cancel()
         self._t_run = time.monotonic()
         self.get_logger().info(
@@ -137,7 +150,7 @@ class PlantSimNode(Node):
             f'ground: {self.plant.ground.description}'
         )
         if self.lockstep:
-            self._wait_since = time.monotonic()
+            self.pacer.restart_wait()
             self._advance_ready()
 
     # -- publishing -----------------------------------------------------------------------
@@ -153,6 +166,7 @@ class PlantSimNode(Node):
         now = time.perf_counter_ns()
         if self.lockstep:
             self._publish_wall[k] = now
+            self.pacer.published()
         else:
             self._last_publish_ns = now
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
@@ -163,7 +177,7 @@ class PlantSimNode(Node):
 
     def stats(self) -> dict[str, object]:
         """Run statistics (also written to ``stats_file`` at the end)."""
-        wall = time.monotonic() - self._t_run if self._started else 0.0
+        wall = time.monotonic() - self._t_run if self.gate.started else 0.0
         out: dict[str, object] = {
             'clock_mode': self.values['clock_mode'],
             'samples_published': self.published,
@@ -179,11 +193,12 @@ class PlantSimNode(Node):
             'applied_command_max': self.applied_max,
             'valve_saturations': self.plant.actuator.saturations,
         }
-        if self.tick_lateness.count:
-            out['tick_lateness_ms'] = self.tick_lateness.summary_ms()
+        lateness = self.ticks.lateness
+        if lateness.count:
+            out['tick_lateness_ms'] = lateness.summary_ms()
             # ticks that began more than a period after their wall-clock time: the machine
             # (or the host of a VM) held the loop off; the samples then come in a burst
-            out['late_ticks'] = self.tick_lateness.count_above(self.period_ns)
+            out['late_ticks'] = lateness.count_above(self.period_ns)
         return out
 
     def _finish(self) -> None:
@@ -202,41 +217,34 @@ class PlantSimNode(Node):
             )
         self.done = True
 
-    # -- lockstep -------------------------------------------------------------------------
+    # -- commands -------------------------------------------------------------------------
     def _on_command(self, raw: bytes) -> None:
         now = time.perf_counter_ns()
         try:
             value = decode_float64(raw)
         except RecordError:
             value = math.nan
-        n = self.commands_received
-        self.commands_received += 1
         if not math.isfinite(value):
             self.non_finite_commands += 1
-            value = self._applied  # never hand NaN to the valve
+            value = self.pacer.applied if self.lockstep else self._applied  # never NaN
         if self.lockstep:
             # Lockstep delivers every command, in order: the n-th answers sample n.
-            sent = self._publish_wall.pop(n, None)
+            sent = self._publish_wall.pop(self.pacer.received, None)
             if sent is not None:
                 self.loop_latency.add(now - sent)
-            self._commands[n] = value
-            if self._started:
-                self._wait_since = time.monotonic()
+            self.pacer.command(value)
+            if self.gate.started:
                 self._advance_ready()
         else:
             # Realtime: a command answers the newest sample published before it arrived
             # (exact while the loop latency is below one period; a lower bound beyond).
             if self._last_publish_ns is not None:
                 self.loop_latency.add(now - self._last_publish_ns)
-            self._arrived += 1
+            self._received_rt += 1
+            self.ticks.arrived()
             self._applied = value
 
-    def _needed(self, j: int) -> int:
-        """Index of the command that acts over the interval ending at sample j."""
-        return j - 1 - self.command_latency
-
-    def _advance(self) -> None:
-        applied = self._applied
+    def _advance(self, applied: float) -> None:
         if applied < self.applied_min:
             self.applied_min = applied
         elif applied > self.applied_max:
@@ -245,38 +253,26 @@ class PlantSimNode(Node):
 
     def _advance_ready(self) -> None:
         while not self.done:
-            j = self.plant.index + 1 if self.published else 0
             if self.published:
-                need = self._needed(j)
-                if need >= 0:
-                    if need not in self._commands:
-                        return
-                    self._applied = self._commands.pop(need)
-                else:
-                    self._applied = self.idle
-                self._advance()
+                command = self.pacer.next_command()
+                if command is None:
+                    return
+                self._advance(command)
             self._publish_sample()
 
     def _lockstep_watchdog(self) -> None:
-        if not self._started or self.done:
+        if not self.gate.started or self.done:
             return
-        if time.monotonic() - self._wait_since < self.values['command_timeout']:
-            return
-        need = self._needed(self.plant.index + 1)
-        if need >= 0 and need not in self._commands:
-            self.missing_commands += 1
-            self._commands[need] = self._applied  # hold the last command
-            self.commands_received += 1
+        if self.pacer.hold_if_late():
             self.get_logger().warning(
-                f'no valve command for sample {need} within '
-                f'{self.values["command_timeout"]} s: holding {self._applied:.4f}',
+                f'no valve command for sample {self.pacer.received - 1} within '
+                f'{self.values["command_timeout"]} s: holding {self.pacer.applied:.4f}',
                 throttle_duration_sec=5.0,
             )
-        self._wait_since = time.monotonic()
-        self._advance_ready()
+            self._advance_ready()
 
     # -- realtime -------------------------------------------------------------------------
-    def spin_with(self, executor: object) -> None:
+    def spin_with(self, executor: Any) -> None:
         """Drive the process's executor (realtime mode): one thread, ticks at 1 kHz.
 
         Between ticks the executor handles incoming commands (``spin_once`` with a timeout up
@@ -284,39 +280,32 @@ class PlantSimNode(Node):
         Python thread competes with the tick for the GIL. In lockstep mode the plant is
         driven by its callbacks and the ordinary spin loop is used.
         """
-        while not self._started and rclpy.ok():
+        while not self.gate.started and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
         if not self.lockstep:
             self._realtime_loop(executor)
         while rclpy.ok() and not self.done:
             executor.spin_once(timeout_sec=0.1)
 
-    def _realtime_loop(self, executor: object) -> None:
-        period = self.period_ns
+    def _realtime_loop(self, executor: Any) -> None:
         self._t0_ns = time.time_ns()
-        start = time.monotonic_ns()
+        ticks = self.ticks
+        ticks.start()
         k = 0
         while rclpy.ok() and (self.n_total is None or k < self.n_total):
-            deadline = start + k * period
             # Let this process's DDS threads run: under SCHED_FIFO they have the loop's own
             # priority, and a loop catching up after a pause (never blocking) would otherwise
             # keep them, and the commands they deliver, off the CPU.
             os.sched_yield()
             executor.spin_once(timeout_sec=0.0)  # a command that is already here, even when late
             while True:
-                remaining = deadline - time.monotonic_ns()
+                remaining = ticks.remaining_ns(k)
                 if remaining <= 0:
                     break
                 executor.spin_once(timeout_sec=remaining / 1e9)
-            self.tick_lateness.add(time.monotonic_ns() - deadline)
+            ticks.tick(k)
             if k > 0:
-                # The command for sample k-1 should have come during the last period.
-                if self._arrived == 0:
-                    self.missing_commands += 1  # missed its deadline: the valve holds
-                elif self._arrived > 1:
-                    self.late_commands += self._arrived - 1  # came after their deadline
-                self._arrived = 0
-                self._advance()
+                self._advance(self._applied)
             self._publish_sample()
             k += 1
         # duration reached: collect the commands still in flight for the last samples, so
@@ -331,8 +320,8 @@ class PlantSimNode(Node):
         """Before the process exits: let every subscriber acknowledge the last samples.
 
         Only after a normal end (``duration`` reached); after Ctrl-C/SIGTERM rclpy has
-        already shut the context down (:func:`~pneutdc_common.ros.spin.run` absorbs the error
-        of a signal that comes while waiting).
+        already shut the context down (:func:`~pneutdc_common.ros.spin.run` absorbs the
+        error of a signal that comes while waiting).
         """
         from rclpy.duration import Duration
 
@@ -348,7 +337,7 @@ class PlantSimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK
-        message = 'running' if self._started else 'waiting for the controller'
+        message = 'running' if self.gate.started else 'waiting for the controller'
         if self.missing_commands or self.non_finite_commands:
             level = Diagnostics.WARN
             message = 'commands missing or non-finite'

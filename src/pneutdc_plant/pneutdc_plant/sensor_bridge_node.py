@@ -21,15 +21,16 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Any
 
-from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray
 
+from pneutdc_common import topics
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.parameters import LiveParameters, declare
 from pneutdc_common.ros.qos import CONTROL_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
 from pneutdc_plant.sensor_topics import SensorPublishers
@@ -40,10 +41,10 @@ __all__ = ['SensorBridgeNode', 'main']
 SCAN_TIMEOUT = 1.0
 
 
-class SensorBridgeNode(Node):
+class SensorBridgeNode(NodeShell):
     """Sensor bridge node; see the module docstring for topics and parameters."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('sensor_bridge', **kwargs)
         specs = SHARED_PARAMETERS + BRIDGE_PARAMETERS
         self.values = declare(self, specs)
@@ -66,10 +67,9 @@ class SensorBridgeNode(Node):
             Float64MultiArray, v['daq_input_topic'], self._on_scan, CONTROL_QOS
         )
         self._input_topic = sub.topic_name
-        self.create_subscription(Float64, 'valve/command', self._on_command, CONTROL_QOS)
+        self.create_subscription(Float64, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
         self.diagnostics = Diagnostics(self, hardware_id='pneutdc-daq')
         self.create_timer(1.0, self._publish_diagnostics)
-        self.done = False
         self.t0_ns: int | None = None
         self.last_index: int | None = None
         self._last_scan: float | None = None

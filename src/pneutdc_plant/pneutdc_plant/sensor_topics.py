@@ -8,6 +8,7 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu
 
+from pneutdc_common import topics
 from pneutdc_common.cdr import ImuCodec, PressureCodec
 from pneutdc_common.ros.qos import CONTROL_QOS
 
@@ -26,9 +27,9 @@ class SensorPublishers:
     """
 
     def __init__(self, node: Node, values: Mapping[str, Any]) -> None:
-        self.base = node.create_publisher(Imu, 'base/accel', CONTROL_QOS)
-        self.payload = node.create_publisher(Imu, 'payload/accel', CONTROL_QOS)
-        self.pressure = node.create_publisher(FluidPressure, 'chamber/pressure', CONTROL_QOS)
+        self.base = node.create_publisher(Imu, topics.BASE_ACCEL, CONTROL_QOS)
+        self.payload = node.create_publisher(Imu, topics.PAYLOAD_ACCEL, CONTROL_QOS)
+        self.pressure = node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, CONTROL_QOS)
         self._base = ImuCodec(values['base_frame_id'], values['base_accel_noise'] ** 2)
         self._payload = ImuCodec(values['payload_frame_id'], values['payload_accel_noise'] ** 2)
         self._pressure = PressureCodec(values['chamber_frame_id'], values['pressure_noise'] ** 2)

@@ -357,6 +357,7 @@ def decode(
     if start.size == 0:
         empty = np.zeros(0, dtype=np.int64)
         return DecodedBatch(empty if sel.has_header else None, np.zeros(0), 0)
+    stamp: np.ndarray | None
     if sel.msgtype == JOINT_STATE:
         ok, stamp, values = _decode_joint(buf, start, length, sel)
     else:

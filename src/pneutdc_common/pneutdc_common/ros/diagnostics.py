@@ -8,6 +8,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from pneutdc_common import topics
+
 __all__ = ['Diagnostics']
 
 
@@ -20,7 +22,7 @@ class Diagnostics:
 
     def __init__(self, node: Node, hardware_id: str = 'pneutdc') -> None:
         self._node = node
-        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._hardware_id = hardware_id
 
     def publish(self, statuses: Iterable[tuple[int, str, str, Mapping[str, Any]]]) -> None:

@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from pneutdc_common.errors import ConfigurationError, ParameterError, PneutdcError
 from pneutdc_common.paramspec import ParamSpec
 
-__all__ = ['LiveParameters', 'declare']
+__all__ = ['LiveParameters', 'declare', 'given_parameters']
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -88,6 +88,17 @@ _ALWAYS_ALLOWED = (
 )
 
 
+def given_parameters(node: Node) -> dict[str, Any]:
+    """Every parameter value given to ``node`` from outside: parameter files and ``-p``.
+
+    What rcl parsed from the command line for this node (wildcards and the node's own
+    sections resolved), through the node handle, as rclpy does when it declares parameters.
+    """
+    with node.handle:
+        overrides = node.handle.get_parameters(Parameter)
+    return {name: param.value for name, param in overrides.items()}
+
+
 def _check_unknown(node: Node, specs: Sequence[ParamSpec]) -> None:
     """Refuse parameters given to the node (file or ``-p``) that it does not declare.
 
@@ -97,8 +108,7 @@ def _check_unknown(node: Node, specs: Sequence[ParamSpec]) -> None:
     import difflib
 
     declared = {s.name for s in specs}
-    given = getattr(node, '_parameter_overrides', {}) or {}
-    for key in given:
+    for key in given_parameters(node):
         if key in declared or key in _ALWAYS_ALLOWED or key.startswith('qos_overrides.'):
             continue
         close = difflib.get_close_matches(key, sorted(declared), n=3)

@@ -12,22 +12,74 @@ import gc
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from pneutdc_common.errors import ParameterError, PneutdcError
 
-__all__ = ['SpinGuard', 'make_executor', 'run', 'spin']
+__all__ = ['NodeShell', 'RunnableNode', 'SpinGuard', 'make_executor', 'run', 'spin']
+
+
+class RunnableNode(Protocol):
+    """What :func:`run` needs of a node.
+
+    ``done`` ends the spin; a node whose ``drives_executor`` is True has a clock of its own
+    (the realtime plant) and spins the process's executor in :meth:`spin_with`; ``close``
+    runs before ``destroy_node`` (close a bag, wait for acknowledgements).
+    """
+
+    done: bool
+
+    @property
+    def drives_executor(self) -> bool:
+        """True for a node with a clock of its own that spins the executor itself."""
+        ...
+
+    @property
+    def context(self) -> Context:
+        """The node's rclpy context."""
+        ...
+
+    def spin_with(self, executor: Any) -> None:
+        """Drive ``executor`` until the node is done (only if ``drives_executor``)."""
+        ...
+
+    def close(self) -> None:
+        """Release what the node holds, before it is destroyed."""
+        ...
+
+    def destroy_node(self) -> None:
+        """Rclpy's own clean-up."""
+        ...
+
+
+class NodeShell(Node):
+    """Base of the pneutdc node shells: an rclpy node with :class:`RunnableNode` defaults."""
+
+    #: Whether this node spins the executor itself (see :meth:`spin_with`).
+    drives_executor: ClassVar[bool] = False
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.done = False
+
+    def spin_with(self, executor: Any) -> None:
+        """Nodes that drive their executor override this (and set ``drives_executor``)."""
+        raise NotImplementedError(f'{self.get_name()} does not drive an executor')
+
+    def close(self) -> None:
+        """Called by :func:`run` before ``destroy_node``; nothing to do by default."""
 
 
 def make_executor(kind: str | None = None) -> Any:
     """One executor for the process: 'events' (default) or 'single'.
 
     ``PNEUTDC_EXECUTOR`` overrides the default. The EventsExecutor costs about a third of the
-    CPU per message of the SingleThreadedExecutor (README, benchmarks).
+    CPU per message of the SingleThreadedExecutor (``docs/benchmarks.md``).
     """
     kind = kind or os.environ.get('PNEUTDC_EXECUTOR', 'events')
     if kind == 'events':
@@ -39,7 +91,7 @@ def make_executor(kind: str | None = None) -> Any:
     raise ParameterError(f'executor must be events or single, got {kind!r}')
 
 
-def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
+def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) -> None:
     """Spin until shutdown, or until a node sets its ``done`` attribute.
 
     ``EventsExecutor.spin()`` of the rclpy 7.1.6 wheels dispatches one callback and then
@@ -51,7 +103,7 @@ def spin(executor: Any, nodes: Sequence[Node] = (), drain: float = 1.0) -> None:
     deadline = None
     guard = SpinGuard()
     while rclpy.ok():
-        if deadline is None and any(getattr(n, 'done', False) for n in nodes):
+        if deadline is None and any(n.done for n in nodes):
             if len(nodes) == 1:
                 return
             deadline = time.monotonic() + drain
@@ -90,7 +142,7 @@ class SpinGuard:
 
 
 def run(
-    factories: Sequence[Callable[[], Node]],
+    factories: Sequence[Callable[[], RunnableNode]],
     args: Sequence[str] | None = None,
     executor: str | None = None,
 ) -> int:
@@ -100,7 +152,7 @@ def run(
     gives exit code 2. Ctrl-C and SIGTERM end the spin and return 0.
     """
     rclpy.init(args=list(args) if args is not None else sys.argv)
-    nodes: list[Node] = []
+    nodes: list[RunnableNode] = []
     code = 0
     try:
         try:
@@ -111,13 +163,14 @@ def run(
             return 2
         ex = make_executor(executor)
         for node in nodes:
+            assert isinstance(node, Node), f'{node!r} is not an rclpy node'
             ex.add_node(node)
         # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
         # lives for the whole run; keep the cyclic garbage collector from scanning it: its
         # full passes otherwise stall a 1 kHz loop by ~50 ms.
         gc.collect()
         gc.freeze()
-        drivers = [n for n in nodes if hasattr(n, 'spin_with')]
+        drivers = [n for n in nodes if n.drives_executor]
         try:
             if drivers:
                 drivers[0].spin_with(ex)  # a node with a clock of its own drives the executor
@@ -131,15 +184,13 @@ def run(
             # realtime loop, so a publish found it invalid: that is the normal end.
     finally:
         for node in nodes:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                try:
-                    close()
-                except RuntimeError:  # rclpy's RCLError
-                    if node.context.ok():
-                        raise
-                    # Ctrl-C/SIGTERM shut the context down while the node was closing
-                    # (e.g. waiting for acknowledgements): nothing is left to send.
+            try:
+                node.close()
+            except RuntimeError:  # rclpy's RCLError
+                if node.context.ok():
+                    raise
+                # Ctrl-C/SIGTERM shut the context down while the node was closing
+                # (e.g. waiting for acknowledgements): nothing is left to send.
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -4,8 +4,8 @@ The ``ros2`` CLI is not on PyPI, so this test does what ``ros2 run <pkg> <exe>``
 step, on a workspace built by the real colcon (``colcon-common-extensions``, from PyPI):
 
 1. A lab workspace: the repository cloned into ``<ws>/src/pneutdc`` (here: a copy of its
-   ``src/``, ``config/`` and ``pyproject.toml``; the parameter file lives in the top-level
-   ``config/``, so a copy of ``src/`` alone is refused by the setup.py files).
+   ``src/``, ``tests/`` and ``pyproject.toml``; the graph's parameter file is installed by
+   ``pneutdc_bringup`` alone, from its own ``config/``).
 2. ``colcon build --base-paths src --build-base build --install-base install`` (isolated
    install, no symlinks), with the venv's Python first on PATH.
 3. ``. install/setup.sh`` in ``sh`` gives the environment a lab shell has after sourcing:
@@ -44,18 +44,26 @@ import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(300)]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: Pin of the colcon meta-package (also in requirements.txt).
 COLCON_REQUIREMENT = 'colcon-common-extensions==0.3.0'
-PACKAGES = ('pneutdc_plant', 'pneutdc_controller', 'pneutdc_actuator', 'pneutdc_analysis')
+PACKAGES = (
+    'pneutdc_common',
+    'pneutdc_plant',
+    'pneutdc_controller',
+    'pneutdc_actuator',
+    'pneutdc_analysis',
+    'pneutdc_bringup',
+)
 EXECUTABLES = {
-    'pneutdc_plant': ('plant_sim', 'sensor_bridge'),
+    'pneutdc_plant': ('plant_sim', 'sensor_bridge', 'fake_daq'),
     'pneutdc_controller': ('state_estimator', 'tdc_controller'),
     'pneutdc_actuator': ('actuator_compensator',),
     'pneutdc_analysis': ('recorder', 'transmissibility', 'pneutdc-sim'),
+    'pneutdc_bringup': ('pneutdc-launch', 'pneutdc-demo'),
 }
+BRINGUP = 'pneutdc_bringup'
 PYVER = f'python{sys.version_info.major}.{sys.version_info.minor}'
-DOMAIN_ID = 150 + os.getpid() % 50
 #: Variables of the caller's shell that would leak another install into the workspace's.
 _SCRUB = (
     'AMENT_PREFIX_PATH',
@@ -122,11 +130,11 @@ class Workspace:
         pairs = (item.partition('=') for item in proc.stdout.decode().split('\0') if item)
         return {k: v for k, _, v in pairs}
 
-    def node_env(self) -> dict[str, str]:
+    def node_env(self, domain_id: int) -> dict[str, str]:
         """The sourced environment plus test isolation (own DDS domain, loopback only)."""
         env = dict(self.env)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        env['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+        env['ROS_DOMAIN_ID'] = str(domain_id)
         env['PYTHONUNBUFFERED'] = '1'
         return env
 
@@ -163,7 +171,7 @@ def workspace(tmp_path_factory) -> Workspace:
     clone = root / 'src' / 'pneutdc'
     ignore = shutil.ignore_patterns('*.egg-info', '__pycache__', 'build', 'install', 'log')
     shutil.copytree(REPO / 'src', clone / 'src', ignore=ignore)
-    shutil.copytree(REPO / 'config', clone / 'config', ignore=ignore)
+    shutil.copytree(REPO / 'tests', clone / 'tests', ignore=ignore)
     shutil.copy2(REPO / 'pyproject.toml', clone / 'pyproject.toml')
     colcon = _ensure_colcon()
     ws = Workspace(root, _base_env(tmp))
@@ -224,7 +232,7 @@ def test_colcon_build_installs_each_package_in_its_own_prefix(workspace):
         assert (prefix / 'share' / pkg / 'package.xml').is_file()
         assert (prefix / 'lib' / PYVER / 'site-packages' / pkg / '__init__.py').is_file()
         assert not (prefix / 'bin').exists(), 'setup.cfg install_scripts was not honoured'
-        assert not (workspace.root / 'src/pneutdc/src' / pkg / f'{pkg}.egg-info').exists()
+        assert not (workspace.root / 'src' / 'pneutdc' / 'src' / pkg / f'{pkg}.egg-info').exists()
 
 
 def test_sourced_setup_sh_lists_every_install_prefix(workspace):
@@ -248,16 +256,13 @@ def test_ros2_run_resolves_executable_and_share_files(workspace, pkg, exe):
     assert f"'console_scripts','{exe}'" in path.read_text(), 'not a console-script wrapper'
     share = prefix / 'share' / pkg
     installed = share / 'config' / 'pneutdc.yaml'
-    source = workspace.root / 'src/pneutdc/config/pneutdc.yaml'
-    assert installed.read_bytes() == source.read_bytes()
-    if pkg == 'pneutdc_analysis':
-        launch = share / 'launch' / 'pneutdc.launch.py'
-        assert (
-            launch.read_bytes()
-            == (
-                workspace.root / 'src/pneutdc/src/pneutdc_analysis/launch/pneutdc.launch.py'
-            ).read_bytes()
-        )
+    if pkg != BRINGUP:
+        assert not installed.exists(), f'{pkg} installs the graph config: only {BRINGUP} does'
+        return
+    source = workspace.root / 'src' / 'pneutdc' / 'src' / BRINGUP
+    assert installed.read_bytes() == (source / 'config/pneutdc.yaml').read_bytes()
+    launch = share / 'launch' / 'pneutdc.launch.py'
+    assert launch.read_bytes() == (source / 'launch/pneutdc.launch.py').read_bytes()
 
 
 def _shebang(path: Path) -> str:
@@ -277,7 +282,7 @@ def test_shebang_interpreter_imports_rclpy_in_the_sourced_environment(workspace)
     assert Path(*interpreters).parent == Path(sys.executable).parent, interpreters
     proc = subprocess.run(
         [*interpreters, '-c', 'import rclpy, sensor_msgs.msg; print(rclpy.__file__)'],
-        env=workspace.node_env(),
+        env=workspace.node_env(0),  # no node starts here: the domain is not used
         capture_output=True,
         text=True,
         timeout=60,
@@ -304,7 +309,7 @@ def test_installed_copy_shadows_the_editable_install(workspace):
     interpreter = _shebang(ros2_run_resolve(workspace.env, 'pneutdc_plant', 'plant_sim')[1])
     proc = subprocess.run(
         [interpreter, '-c', PROBE, *PACKAGES],
-        env=workspace.node_env(),
+        env=workspace.node_env(0),  # no node starts here: the domain is not used
         capture_output=True,
         text=True,
         timeout=60,
@@ -324,10 +329,10 @@ def test_installed_copy_shadows_the_editable_install(workspace):
 def test_installed_launch_file_points_at_installed_config_and_executables(workspace, monkeypatch):
     from test_packaging import evaluate_launch_file
 
-    launch = workspace.install / 'pneutdc_analysis/share/pneutdc_analysis/launch'
+    launch = workspace.install / f'{BRINGUP}/share/{BRINGUP}/launch'
     monkeypatch.setenv('AMENT_PREFIX_PATH', workspace.env['AMENT_PREFIX_PATH'])
     _, nodes = evaluate_launch_file(launch / 'pneutdc.launch.py', monkeypatch, record='bag')
-    config = workspace.install / 'pneutdc_analysis/share/pneutdc_analysis/config/pneutdc.yaml'
+    config = workspace.install / f'{BRINGUP}/share/{BRINGUP}/config/pneutdc.yaml'
     assert len(nodes) == 5
     for node in nodes:
         assert node.kwargs['parameters'][0] == str(config)
@@ -352,8 +357,11 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu, JointState
 
-    env = workspace.node_env()
-    plant_prefix, plant_exe = ros2_run_resolve(env, 'pneutdc_plant', 'plant_sim')
+    from pneutdc_common.ros.domain import pick_domain_id, release_domain_id
+
+    domain_id = pick_domain_id()
+    env = workspace.node_env(domain_id)
+    _, plant_exe = ros2_run_resolve(env, 'pneutdc_plant', 'plant_sim')
     _, estimator_exe = ros2_run_resolve(env, 'pneutdc_controller', 'state_estimator')
     pycs = [
         _node_pyc(workspace, 'pneutdc_plant', 'plant_sim_node'),
@@ -361,7 +369,7 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
     ]
     for pyc in pycs:
         pyc.unlink(missing_ok=True)
-    params = plant_prefix / 'share/pneutdc_plant/config/pneutdc.yaml'
+    params = workspace.install / f'{BRINGUP}/share/{BRINGUP}/config/pneutdc.yaml'
     commands = {
         'state_estimator': [str(estimator_exe), '--ros-args', '--params-file', str(params)],
         # realtime: publishes at 1 kHz by itself; start_delay 0: no waiting for the rest of
@@ -382,7 +390,7 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
     }
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    rclpy.init(context=ctx, domain_id=domain_id)
     counts = {'imu': 0, 'estimate': 0}
     frames: set[str] = set()
     procs: dict[str, subprocess.Popen] = {}
@@ -431,6 +439,7 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
                 proc.kill()
                 codes[name] = proc.wait()
         rclpy.try_shutdown(context=ctx)
+        release_domain_id(domain_id)
     output = {name: _tail(path.read_text(), 15) for name, path in logs.items()}
     assert counts['imu'] >= 100, (counts, output)
     assert counts['estimate'] >= 100, (counts, output)
@@ -439,3 +448,48 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
         assert pyc.is_file(), f'the node did not import the installed copy ({pyc} missing)'
     # ros2 run forwards Ctrl-C as SIGINT; a node must stop cleanly on it.
     assert codes == {'plant_sim': 0, 'state_estimator': 0}, (codes, output)
+
+
+def test_the_controller_builds_alone_and_colcon_test_runs_its_tests(tmp_path):
+    """``colcon build --packages-up-to pneutdc_controller`` builds the foundation and the
+    controller only; ``colcon test`` then runs both packages' tests against that install."""
+    root = tmp_path / 'ws'
+    clone = root / 'src' / 'pneutdc'
+    ignore = shutil.ignore_patterns('*.egg-info', '__pycache__', 'build', 'install', 'log')
+    shutil.copytree(REPO / 'src', clone / 'src', ignore=ignore)
+    shutil.copytree(REPO / 'tests', clone / 'tests', ignore=ignore)
+    colcon = _ensure_colcon()
+    env = _base_env(tmp_path)
+    wanted = ['pneutdc_common', 'pneutdc_controller']
+    build = subprocess.run(
+        [*colcon, 'build', '--base-paths', 'src', '--packages-up-to', 'pneutdc_controller'],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert build.returncode == 0, _tail(build.stdout + build.stderr)
+    installed = sorted(p.name for p in (root / 'install').iterdir() if p.is_dir())
+    assert installed == wanted
+    test = subprocess.run(
+        [*colcon, 'test', '--base-paths', 'src', '--packages-select', *wanted],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert test.returncode == 0, _tail(test.stdout + test.stderr)
+    result = subprocess.run(
+        [*colcon, 'test-result', '--all'],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    summary = result.stdout.strip().splitlines()[-1]
+    tests = int(summary.split()[1])
+    assert result.returncode == 0 and ' 0 errors, 0 failures' in summary, result.stdout
+    assert tests >= 80, summary  # the foundation's and the controller's own tests ran

@@ -1,7 +1,7 @@
 """The paper's simulation results (Fig. 3, 10, 12, 17, 18; Eq. 10, 14, 17, 18) from the simulator.
 
-Each test names the figure or SPEC section it checks. Runs are shorter than the defaults of
-``pneutdc-sim`` (130 s) to keep the suite fast; tolerances allow for that.
+Each test names the figure or the decision of docs/design.md it checks. Runs are shorter
+than the defaults of ``pneutdc-sim`` (130 s) to keep the suite fast; tolerances allow for that.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def all_factors(values, passive):
 
 
 def test_passive_matches_analytic_transmissibility_fig3(values):
-    # Must show 1 (Fig. 3, SPEC section 1): |(cs+k)/(ms^2+cs+k)| within 3 % over 1-100 Hz
+    # Must show 1 (Fig. 3, Table 1): |(cs+k)/(ms^2+cs+k)| within 3 % over 1-100 Hz
     # wherever coherence > 0.99; 0.05 Hz resolution keeps the Hann bias at the peak small.
     run = simulate(values, 'passive', 400.0, 10.0)
     frf = transmissibility(run['base_accel'], run['payload_accel'], 1000.0, resolution=0.05)

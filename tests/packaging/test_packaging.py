@@ -1,11 +1,12 @@
-"""Packaging of the four ament_python packages, checked without building anything.
+"""Packaging of the six ament_python packages, checked without building anything.
 
 What ``colcon build`` / ``ros2 run`` / ``rosdep`` rely on: well-formed format-3 package.xml
 files whose exec_depends cover what the code imports, setup.cfg sections spelled with
 underscores (ros2/ros2cli#730), the ament index marker, data_files that install package.xml,
 the parameter file and the launch file, console scripts that point to real functions, and the
 launch file ``pneutdc.launch.py`` evaluated against stub ``launch``/``launch_ros`` modules
-(neither is on PyPI).
+(neither is on PyPI). Only ``pneutdc_bringup`` installs the graph's parameter file and the
+launch file, so every other package builds and installs on its own.
 """
 
 from __future__ import annotations
@@ -23,25 +24,21 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / 'src'
-PACKAGES = ('pneutdc_plant', 'pneutdc_controller', 'pneutdc_actuator', 'pneutdc_analysis')
-LAUNCH_FILE = SRC / 'pneutdc_analysis' / 'launch' / 'pneutdc.launch.py'
+PACKAGES = (
+    'pneutdc_common',
+    'pneutdc_plant',
+    'pneutdc_controller',
+    'pneutdc_actuator',
+    'pneutdc_analysis',
+    'pneutdc_bringup',
+)
+LAUNCH_FILE = SRC / 'pneutdc_bringup' / 'launch' / 'pneutdc.launch.py'
 
-#: exec_depends every package must declare (the message packages the node shells use).
-BASE_DEPENDS = {
-    'rclpy',
-    'std_msgs',
-    'sensor_msgs',
-    'std_srvs',
-    'diagnostic_msgs',
-    'rosgraph_msgs',
-    'rcl_interfaces',
-    'python3-numpy',
-    'python3-scipy',
-    'python3-yaml',
-}
-EXTRA_DEPENDS = {'pneutdc_analysis': {'python3-matplotlib'}}
+#: exec_depends every package must declare (what its node shells use).
+BASE_DEPENDS = {'rclpy'}
+EXTRA_DEPENDS = {'pneutdc_analysis': {'python3-matplotlib'}, 'pneutdc_bringup': set()}
 #: Third-party Python imports -> their rosdep keys.
 ROSDEP_KEYS = {
     'numpy': 'python3-numpy',
@@ -55,12 +52,6 @@ ROSDEP_KEYS = {
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'ament_index_python', 'std_srvs'}
 #: Imports without a rosdep key: package.xml must at least name them (pip install).
 PIP_ONLY = {'rosbags'}
-#: Console-script modules being written right now: skipped (not failed) while absent.
-PENDING_MODULES = {
-    'pneutdc_analysis.recorder_node',
-    'pneutdc_analysis.transmissibility',
-    'pneutdc_bringup.demo',
-}
 #: Node executables the launch file may start, per package.
 LAUNCH_EXECUTABLES = {
     'pneutdc_plant': {'plant_sim', 'sensor_bridge'},
@@ -68,6 +59,8 @@ LAUNCH_EXECUTABLES = {
     'pneutdc_actuator': {'actuator_compensator'},
     'pneutdc_analysis': {'recorder'},
 }
+#: Only this package installs the graph's parameter file and its launch file.
+BRINGUP = 'pneutdc_bringup'
 
 
 def _manifest(pkg: str) -> ET.Element:
@@ -172,25 +165,51 @@ def test_data_files_install_index_marker_manifest_and_config(pkg, monkeypatch):
     data = {dest: [Path(f) for f in files] for dest, files in kw['data_files']}
     assert Path('resource', pkg) in data['share/ament_index/resource_index/packages']
     assert Path('package.xml') in data[f'share/{pkg}']
-    config = data[f'share/{pkg}/config']
-    assert [p.name for p in config] == ['pneutdc.yaml']
-    assert (SRC / pkg / config[0]).resolve() == ROOT / 'config' / 'pneutdc.yaml'
-    if pkg == 'pneutdc_analysis':
+    if pkg == BRINGUP:
+        config = data[f'share/{pkg}/config']
+        assert [p.name for p in config] == ['pneutdc.yaml']
+        assert (SRC / pkg / config[0]).resolve() == (ROOT / 'config' / 'pneutdc.yaml').resolve()
         assert data[f'share/{pkg}/launch'] == [Path('launch', 'pneutdc.launch.py')]
-    assert kw['packages'] == [pkg]
+    else:
+        assert not any('config' in dest or 'launch' in dest for dest in data), (
+            f'{pkg} installs the graph configuration: only {BRINGUP} does'
+        )
+    for files in data.values():  # nothing reaches outside the package directory
+        assert all(not str(f).startswith('..') for f in files)
+    assert sorted(kw['packages'])[0] == pkg
 
 
-def test_setup_py_refuses_to_build_without_the_config_directory(tmp_path, monkeypatch):
-    # A copy of src/ alone (no config/ beside it) must not build a package without its YAML.
+def test_the_top_level_config_is_the_bringup_config():
+    """The user edits config/ at the top of the repository; bringup installs the same file."""
+    assert (ROOT / 'config').resolve() == (SRC / BRINGUP / 'config').resolve()
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_a_copy_of_one_package_alone_still_builds(pkg, tmp_path, monkeypatch):
+    """No setup.py reaches outside its own directory (a package can be released alone)."""
     import shutil
 
-    shutil.copytree(SRC / 'pneutdc_plant', tmp_path / 'src' / 'pneutdc_plant')
+    shutil.copytree(SRC / pkg, tmp_path / pkg, symlinks=False)
     import setuptools
 
-    monkeypatch.setattr(setuptools, 'setup', lambda **kw: None)
-    monkeypatch.chdir(tmp_path / 'src' / 'pneutdc_plant')
-    with pytest.raises(SystemExit, match='no parameter files'):
-        runpy.run_path('setup.py', run_name='__main__')
+    captured: dict = {}
+    monkeypatch.setattr(setuptools, 'setup', lambda **kw: captured.update(kw))
+    monkeypatch.chdir(tmp_path / pkg)
+    runpy.run_path('setup.py', run_name='__main__')
+    for _, files in captured['data_files']:
+        for f in files:
+            assert (tmp_path / pkg / f).is_file(), f'{pkg}: {f} is not in the package'
+
+
+def test_the_controller_does_not_pull_in_the_simulator_or_plotting(monkeypatch):
+    for pkg in ('pneutdc_common', 'pneutdc_controller', 'pneutdc_actuator', 'pneutdc_plant'):
+        requires = {
+            r.split('>')[0].split('<')[0]
+            for r in setup_kwargs(pkg, monkeypatch)['install_requires']
+        }
+        assert not requires & {'matplotlib', 'tqdm', 'rosbags', 'pneutdc_analysis'}, pkg
+        depends = {e.text for e in _manifest(pkg).findall('exec_depend')}
+        assert not depends & {'python3-matplotlib', 'python3-tqdm', 'pneutdc_analysis'}, pkg
 
 
 # -- console scripts ------------------------------------------------------------------------
@@ -209,8 +228,6 @@ def test_console_script_points_to_an_existing_function(pkg, script, target):
     module, _, func = target.partition(':')
     assert module.split('.')[0] == pkg, f'{script} = {target} lives outside {pkg}'
     path = SRC / pkg / (module.replace('.', '/') + '.py')
-    if not path.is_file() and module in PENDING_MODULES:
-        pytest.skip(f'{module} is not written yet ({script} = {target})')
     assert path.is_file(), f'{script} = {target}: {path.relative_to(ROOT)} does not exist'
     tree = ast.parse(path.read_text())
     defined = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
@@ -220,17 +237,16 @@ def test_console_script_points_to_an_existing_function(pkg, script, target):
 
 def test_the_expected_executables_are_console_scripts(monkeypatch):
     expected = {
-        'pneutdc_plant': {'plant_sim', 'sensor_bridge'},
+        'pneutdc_plant': {'plant_sim', 'sensor_bridge', 'fake_daq'},
         'pneutdc_controller': {'state_estimator', 'tdc_controller'},
         'pneutdc_actuator': {'actuator_compensator'},
         'pneutdc_analysis': {
             'recorder',
             'transmissibility',
             'pneutdc-sim',
-            'pneutdc-launch',
-            'pneutdc-demo',
             'pneutdc-transmissibility',
         },
+        'pneutdc_bringup': {'pneutdc-launch', 'pneutdc-demo'},
     }
     for pkg, names in expected.items():
         missing = names - set(console_scripts(pkg, monkeypatch))
@@ -329,12 +345,12 @@ def evaluate_launch_file(
 
 @pytest.fixture
 def ament_prefix(tmp_path, monkeypatch):
-    """An install prefix holding pneutdc_analysis' ament index entry and its config."""
+    """An install prefix holding pneutdc_bringup's ament index entry and its config."""
     prefix = tmp_path / 'prefix'
     (prefix / 'share/ament_index/resource_index/packages').mkdir(parents=True)
-    (prefix / 'share/ament_index/resource_index/packages/pneutdc_analysis').touch()
-    (prefix / 'share/pneutdc_analysis/config').mkdir(parents=True)
-    (prefix / 'share/pneutdc_analysis/config/pneutdc.yaml').write_text('{}\n')
+    (prefix / 'share/ament_index/resource_index/packages/pneutdc_bringup').touch()
+    (prefix / 'share/pneutdc_bringup/config').mkdir(parents=True)
+    (prefix / 'share/pneutdc_bringup/config/pneutdc.yaml').write_text('{}\n')
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
     return prefix
 
@@ -356,7 +372,7 @@ def test_launch_file_default_graph(ament_prefix, monkeypatch):
     assert {d.name for d in declared} >= {'duration'}
     by = _by_executable(nodes)
     assert set(by) == {'plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator'}
-    yaml_path = str(ament_prefix / 'share/pneutdc_analysis/config/pneutdc.yaml')
+    yaml_path = str(ament_prefix / 'share/pneutdc_bringup/config/pneutdc.yaml')
     for exe, node in by.items():
         pkg = node.kwargs['package']
         assert exe in LAUNCH_EXECUTABLES[pkg], f'{pkg} has no executable {exe}'

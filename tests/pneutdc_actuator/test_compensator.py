@@ -1,4 +1,4 @@
-"""Pressure compensator (Section 3.2, Eq. 14-15, Table 2; SPEC section 4 decision)."""
+"""Pressure compensator (Section 3.2, Eq. 14-15, Table 2; decision D6)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def test_feedforward_is_inverse_eq14():
 
 
 def test_pd_acts_on_sensor_volts_table2():
-    # SPEC section 4: e in pressure-sensor volts (43 mV/kPa), Kp = 15, Kd = 0.1.
+    # Decision D6: e in pressure-sensor volts (43 mV/kPa), Kp = 15, Kd = 0.1.
     comp = PressureCompensator(CompensatorConfig(feedforward=False))
     comp.step(0.0, 0.0)
     v = comp.step(0.0, -10.0)  # 10 Pa below desired -> e = 0.43 mV

@@ -39,7 +39,7 @@ from pneutdc_analysis import bags
 from pneutdc_analysis.bags import storage_mcap as bag_mcap
 from pneutdc_analysis.bags.writer import jazzy_typestore
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_bringup.launcher import release_domain_id
+from pneutdc_common.ros.domain import release_domain_id
 
 pytestmark = pytest.mark.ros
 

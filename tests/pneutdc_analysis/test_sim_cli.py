@@ -1,4 +1,4 @@
-"""``pneutdc-sim`` end to end: run directories, summary.json keys (as listed in the README)."""
+"""``pneutdc-sim`` end to end: run directories, summary.json keys (docs/reproduction.md)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _sim(*args, cwd=None):
@@ -61,13 +61,13 @@ def test_scenario_run_writes_summary_plots_and_timeseries(all_run):
     assert 'rms 1.6-10 Hz' in stdout and 'paper, experiment' in stdout
 
 
-def test_every_summary_key_is_documented_in_the_readme(all_run):
+def test_every_summary_key_is_documented(all_run):
     out, _ = all_run
     summary = json.loads((out / 'all' / 'summary.json').read_text())
-    readme = (ROOT / 'README.md').read_text()
+    readme = (ROOT / 'docs' / 'reproduction.md').read_text()
     documented = set(re.findall(r'`([A-Za-z0-9_.\-<>]+)`', readme))
     missing = sorted(k for k in _keys(summary) if k not in documented)
-    assert not missing, f'summary.json keys missing from the README: {missing}'
+    assert not missing, f'summary.json keys missing from docs/reproduction.md: {missing}'
 
 
 def test_bad_option_gives_a_clear_error_and_exit_2(tmp_path):

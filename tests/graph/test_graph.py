@@ -21,7 +21,8 @@ from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path, graph_values
 from pneutdc_analysis.runs import simulate
 from pneutdc_analysis.transmissibility import analyse_bags
-from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch, pick_domain_id
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
+from pneutdc_common.ros.domain import pick_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -1,4 +1,4 @@
-"""Controller cores: filters and estimator (Section 3.1, Eq. 12), TDC (Eqs. 8-10)."""
+"""Controller cores: the estimator (Section 3.1, Eq. 12) and TDC (Eqs. 8-10)."""
 
 from __future__ import annotations
 
@@ -6,49 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from scipy import signal
 
 from pneutdc_common.errors import ParameterError
-from pneutdc_common.filters import butterworth_lowpass, modified_integrator, realisable_derivative
 from pneutdc_controller.estimator import EstimatorConfig, StateEstimator
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
 
 FS = 1000.0
-
-
-def test_butterworth_is_minus_3db_at_40hz_and_stepping_equals_process():
-    # Section 3.1: 2nd-order Butterworth, 40 Hz cut-off.
-    filt = butterworth_lowpass(40.0, FS)
-    _, h = signal.sosfreqz(filt.sos, worN=[40.0, 5.0], fs=FS)
-    assert 20 * np.log10(abs(h[0])) == pytest.approx(-3.0103, abs=1e-3)
-    assert abs(h[1]) == pytest.approx(1.0, abs=1e-3)
-    x = np.random.default_rng(0).standard_normal(3000)
-    stepped = np.array([filt.step(v) for v in x[:1500]])
-    batch = filt.process(x[1500:])
-    ref = signal.sosfilt(filt.sos, x)
-    assert np.allclose(np.concatenate([stepped, batch]), ref, rtol=0, atol=1e-12)
-
-
-def test_cutoff_above_nyquist_is_refused():
-    with pytest.raises(ParameterError, match='below the Nyquist frequency 500 Hz'):
-        butterworth_lowpass(600.0, FS)
-    with pytest.raises(ParameterError, match='Nyquist'):
-        EstimatorConfig(lowpass_cutoff=500.0)
-
-
-def test_modified_integrator_is_1_over_s_plus_a():
-    # Eq. (12): 1/s -> 1/(s + a), a = 2 pi 0.5 Hz; bilinear discretisation.
-    mi = modified_integrator(0.5, FS)
-    a = 2 * math.pi * 0.5
-    b, den = [mi.b0, mi.b1], [1.0, mi.a1]
-    # bilinear frequency warping: relative error ~ (w T)^2 / 12 (0.13 % at 20 Hz)
-    for f in (1.0, 5.0, 20.0):
-        _, h = signal.freqz(b, den, worN=[f], fs=FS)
-        warp = (2 * math.pi * f / FS) ** 2 / 12
-        assert abs(h[0]) == pytest.approx(abs(1 / (2j * math.pi * f + a)), rel=1.2 * warp + 1e-6)
-    x = np.random.default_rng(1).standard_normal(500)
-    stepped = [mi.step(v) for v in x[:250]]
-    assert np.allclose(np.r_[stepped, mi.process(x[250:])], signal.lfilter(b, den, x), atol=1e-14)
 
 
 def test_accelerometer_offset_bounded_by_modified_integration_but_drifts_ideal():
@@ -68,8 +31,13 @@ def test_accelerometer_offset_bounded_by_modified_integration_but_drifts_ideal()
     assert results[0.0][-1] > 1000 * results[0.5][-1]
 
 
+def test_estimator_cutoff_at_nyquist_is_refused():
+    with pytest.raises(ParameterError, match='Nyquist'):
+        EstimatorConfig(lowpass_cutoff=500.0)
+
+
 def test_estimator_filters_pressure_like_acceleration_by_default():
-    # SPEC section 3 decision: the (acceleration, pressure) pair gets the same filter.
+    # Decision D4: the (acceleration, pressure) pair gets the same filter.
     est = StateEstimator(EstimatorConfig())
     raw = StateEstimator(EstimatorConfig(filter_pressure=False))
     x = np.sin(2 * np.pi * 30 * np.arange(200) / FS)
@@ -80,16 +48,8 @@ def test_estimator_filters_pressure_like_acceleration_by_default():
     assert r.pressure == x[-1] and r.accel != x[-1]
 
 
-def test_realisable_derivative():
-    d = realisable_derivative(0.0, FS)
-    assert [d.step(k * 1e-3) for k in range(3)] == [0.0, 1.0, 1.0]
-    filt = realisable_derivative(100.0, FS)
-    ramp = [filt.step(k * 1e-3) for k in range(200)]
-    assert ramp[-1] == pytest.approx(1.0, rel=1e-6)
-
-
 def test_tdc_config_validation_names_the_bound():
-    # Issue 4/SPEC: b in (0, 2 m/Ap), warning above m/Ap, L >= 1, fm > 0, zeta >= 0.
+    # Eq. (10) and decision D1: b in (0, 2 m/Ap), warning above m/Ap, L >= 1, fm > 0, zeta >= 0.
     with pytest.raises(ParameterError, match=r'\(0, 69102\) Pa s\^2/m .* got 70000'):
         TdcConfig(gain=70000.0)
     with pytest.raises(ParameterError, match='got 0'):
@@ -145,3 +105,22 @@ def test_tdc_bumpless_ramp_and_output_limit():
     assert offs[-1] == 0.0 and not tdc.active
     tdc.enable(immediately=True)
     assert tdc.step(-1.0, 0.0, 0.0, 0.0) == 50.0 and tdc.limited == 1
+
+
+def test_every_trip_goes_through_one_latch_until_enable():
+    """Divergence found by the core and a stale input found by the node share one record."""
+    t = [0.0]
+    tdc = TimeDelayController(TdcConfig(ramp_time=0.0, divergence_time=0.01), clock=lambda: t[0])
+    tdc.enable()
+    for k in range(20):  # the payload shaking at 10x divergence_accel
+        t[0] = k * 1e-3
+        tdc.step(0.0, 0.0, 1.0, 0.0)
+    assert tdc.fault.startswith('divergence') and not tdc.enabled and tdc.blend == 0.0
+    first = tdc.latch.last
+    tdc.trip('payload/state_estimate stale', stamp_ns=5)
+    assert tdc.fault == first.reason and len(tdc.latch.trips) == 1  # the first cause stays
+    tdc.enable()
+    assert tdc.fault is None and tdc.enabled
+    tdc.trip('payload/state_estimate stale', stamp_ns=5)
+    assert [x.reason for x in tdc.latch.trips][-1] == 'payload/state_estimate stale'
+    assert tdc.latch.last.stamp_ns == 5 and not tdc.enabled

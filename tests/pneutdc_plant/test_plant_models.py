@@ -1,4 +1,4 @@
-"""Plant cores: Table 1 (SPEC section 1), the isolator (Eq. 2/3), valve (Eq. 14), sensors."""
+"""Plant cores: Table 1, the isolator (Eq. 2/3), valve (Eq. 14), sensors."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ from pneutdc_plant.parameters import PAPER_GAIN_BOUND, IsolatorParameters
 from pneutdc_plant.sensors import SensorModel
 
 
-def test_table1_derived_values_match_spec_section1(table1):
-    # SPEC section 1: k_s = kappa P0 Ap^2 / V = 10 462 N/m, f_n = 2.51 Hz, zeta = 0.10
+def test_table1_derived_values_match_eq1_and_table1(table1):
+    # Table 1 and Eq. (1): k_s = kappa P0 Ap^2 / V = 10 462 N/m, f_n = 2.51 Hz, zeta = 0.10
     assert table1.chamber_stiffness == pytest.approx(10462.17, rel=1e-5)
     assert table1.stiffness == pytest.approx(10462.17 + 11200.0, rel=1e-6)
     assert table1.natural_frequency == pytest.approx(2.511, abs=5e-4)
@@ -28,7 +28,7 @@ def test_table1_derived_values_match_spec_section1(table1):
 
 
 def test_gain_bound_is_computed_not_the_papers_39714(table1):
-    # SPEC section 1 decision: m/Ap from Table 1 is 34 551, the paper prints 39 714.
+    # Decision D1: m/Ap from Table 1 is 34 551, the paper prints 39 714.
     assert table1.mass_per_area == pytest.approx(87.0 / 2.518e-3, rel=1e-12)
     assert round(table1.mass_per_area) == 34551
     assert abs(table1.mass_per_area - PAPER_GAIN_BOUND) > 5000

@@ -29,8 +29,9 @@ import pytest
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides, pick_domain_id
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
 from pneutdc_bringup.stress import start_load
+from pneutdc_common.ros.domain import pick_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

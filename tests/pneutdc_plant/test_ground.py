@@ -1,4 +1,4 @@
-"""Ground generators (SPEC section 1 decision: band-limited random, exact rms, seeded)."""
+"""Ground generators (decision D2: band-limited random, exact rms, seeded)."""
 
 from __future__ import annotations
 

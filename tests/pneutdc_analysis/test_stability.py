@@ -25,7 +25,7 @@ def _covers(intervals, b):
 
 
 def test_measured_delayed_input_is_stable_at_35000_with_13ms(sweep):
-    # Must show 7, SPEC section 2 decision: measured u(t-L) keeps b = 35 000 stable at 13 ms.
+    # Must show 7, decision D3: measured u(t-L) keeps b = 35 000 stable at 13 ms.
     i13 = 1
     measured = sweep.intervals('measured', i13)
     assert _covers(measured, 35000.0)
@@ -50,7 +50,7 @@ def test_commanded_delayed_input_is_only_stable_for_tiny_b(sweep):
 
 
 def test_filtering_the_acceleration_only_is_unstable(values):
-    # SPEC section 3 decision: an inconsistent (filtered a, raw p) pair breaks the loop.
+    # Decision D4: an inconsistent (filtered a, raw p) pair breaks the loop.
     v = {n: dict(x) for n, x in values.items()}
     v['state_estimator']['filter_pressure'] = False
     poles = closed_loop_poles(apply_scenario(v, SCENARIOS['all']), SCENARIOS['all'])
@@ -58,7 +58,7 @@ def test_filtering_the_acceleration_only_is_unstable(values):
 
 
 def test_pd_error_in_pascal_is_unstable(values):
-    # SPEC section 4 decision: Table 2 gains on an error in Pa give an unstable pressure loop.
+    # Decision D6: Table 2 gains on an error in Pa give an unstable pressure loop.
     for units, stable in (('sensor_volts', True), ('kilopascal', False), ('pascal', False)):
         v = {n: dict(x) for n, x in values.items()}
         v['actuator_compensator']['error_units'] = units

@@ -7,12 +7,16 @@ from pathlib import Path
 import pytest
 
 from pneutdc_analysis.graphvalues import NODE_PARAMETERS, graph_values
-from pneutdc_bringup.graphconfig import render_parameter_file, render_parameter_tables
+from pneutdc_bringup.graphconfig import (
+    TABLES_FILE,
+    render_parameter_file,
+    render_parameter_tables,
+)
 from pneutdc_common.errors import ConfigurationError, ParameterError
 from pneutdc_common.paramspec import ParamSpec, load_parameter_file, spec_table
 from pneutdc_common.shared import SHARED_PARAMETERS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / 'config' / 'pneutdc.yaml'
 
 
@@ -21,9 +25,9 @@ def test_shipped_yaml_is_exactly_the_declarations():
     assert CONFIG.read_text() == render_parameter_file()
 
 
-def test_readme_parameter_tables_are_the_declarations():
-    # README lists every parameter of every node (generated from the same declarations).
-    assert render_parameter_tables() in (ROOT / 'README.md').read_text()
+def test_the_parameter_tables_of_the_docs_are_the_declarations():
+    # docs/parameters.md lists every parameter of every node (from the same declarations).
+    assert render_parameter_tables() in (ROOT / TABLES_FILE).read_text()
 
 
 def test_yaml_keys_and_values_match_declarations():

@@ -1,0 +1,283 @@
+"""When the valve may be driven: the compensator's safety state machine (ROS-free).
+
+The compensator of Fig. 9 turns the TDC's desired chamber pressure into a valve voltage.
+:class:`ValveSupervisor` decides, sample by sample, whether it may: it is the only way the
+``actuator_compensator`` node and the offline simulator drive the valve, so both switch,
+trip and re-arm at the same sample.
+
+States (:attr:`ValveSupervisor.state`):
+
+``passive``
+    The TDC is off (``blend`` = 0): the valve holds its bias voltage, the passive table.
+``warming``
+    The TDC is on but its demand has not been established yet (fewer than ``warm_up``
+    demands since start or re-arm, e.g. while the graph starts up): a demand that is missing
+    or stale holds the valve at bias *without* latching a fault.
+``driving``
+    Feedforward + PD feedback drive the valve (:class:`~pneutdc_actuator.compensator.\
+PressureCompensator`).
+``tripped``
+    A fault latched: the valve is at bias on every pressure sample until the TDC has been
+    seen off (a demand with ``blend`` = 0), that is until an explicit re-arm.
+
+Faults, each with its reason on ``/diagnostics``:
+
+* the demand is stale: the newest demand is more than ``stale_samples`` samples (by
+  stamp) behind the measured pressure and none arrived for a sample period (a burst after
+  a pause is not staleness): the estimator or the TDC stopped;
+* no chamber pressure for ``input_timeout`` seconds (the plant or the sensor stopped);
+* the valve was clamped in more than half of the samples over ``saturation_time``
+  (the loop no longer controls the pressure).
+
+Time is an injected clock (seconds): ``time.monotonic`` in the node, the table time in the
+simulator and in the unit tests, which therefore check every rule exactly, in sample time,
+without sleeping.
+"""
+
+from __future__ import annotations
+
+import time
+
+from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+from pneutdc_common.safety import Clock, FaultLatch, SilenceWatchdog
+from pneutdc_common.validation import as_int_at_least, as_positive
+
+__all__ = ['STATES', 'WARM_UP', 'ValveSupervisor']
+
+#: Demands that must have arrived (since start or re-arm) before a stale demand latches a
+#: fault; before that, a missing demand only holds the valve at bias (start-up of the graph).
+WARM_UP = 200
+#: The states of :class:`ValveSupervisor` (see the module docstring).
+STATES = ('passive', 'warming', 'driving', 'tripped')
+#: What to do with an input message: pair it, or answer it with the bias voltage.
+PAIR, BIAS = 'pair', 'bias'
+
+
+class ValveSupervisor:
+    """The compensator's on/off, staleness, saturation and re-arm logic.
+
+    Parameters
+    ----------
+    compensator : PressureCompensator
+        The feedforward + PD law it drives (Fig. 9).
+    period_ns : int
+        Sample period [ns].
+    stale_samples : int
+        A demand more than this many samples behind the measured pressure is stale.
+    input_timeout : float
+        Seconds without a chamber pressure sample that trip the valve to bias.
+    warm_up : int
+        Demands needed after start or re-arm before a stale demand latches a fault.
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+    check_period : float
+        Period of :meth:`check` [s] (the node's silence timer).
+
+    Examples
+    --------
+    >>> from pneutdc_actuator.compensator import CompensatorConfig
+    >>> t = [0.0]
+    >>> sup = ValveSupervisor(PressureCompensator(CompensatorConfig()), 1_000_000, 5, 0.5,
+    ...                       warm_up=2, clock=lambda: t[0])
+    >>> for k in range(4):                      # TDC on, demand and pressure in step
+    ...     t[0] = k * 1e-3
+    ...     v = sup.lockstep_sample(k * 1_000_000, 0.0, 1.0, 0.0)
+    >>> sup.state, v
+    ('driving', 2.5)
+    >>> for k in range(4, 11):                  # the demand stops, the pressure goes on
+    ...     t[0] = k * 1e-3
+    ...     what = sup.pressure(k * 1_000_000)
+    >>> sup.state, what
+    ('tripped', 'bias')
+    >>> sup.fault
+    'tdc/pressure_demand stale: the newest is 6 samples older than chamber/pressure (limit 5)'
+    >>> sup.demand(11 * 1_000_000, 0.0)          # the TDC seen off: re-armed
+    'rearmed'
+    """
+
+    def __init__(
+        self,
+        compensator: PressureCompensator,
+        period_ns: int,
+        stale_samples: int,
+        input_timeout: float,
+        warm_up: int = WARM_UP,
+        clock: Clock = time.monotonic,
+        check_period: float = 0.01,
+    ) -> None:
+        self.core = compensator
+        self.period_ns = as_int_at_least('period_ns', period_ns, 1, 'ns')
+        self.stale_samples = as_int_at_least('stale_samples', stale_samples, 1, 'samples')
+        self.warm_up = as_int_at_least('warm_up', warm_up, 0, 'demands')
+        as_positive('input_timeout', input_timeout, 's')
+        self._clock = clock
+        self._stale_ns = self.stale_samples * self.period_ns
+        self._period_s = self.period_ns / 1e9
+        self.latch = FaultLatch(clock)
+        self.pressure_watchdog = SilenceWatchdog(input_timeout, check_period, clock)
+        self.engaged = False
+        self._sat_level = 0.0
+        self._sat_weight = self._saturation_weight()
+        #: Stamp [ns] and clock time [s] of the newest demand taken (None before the first).
+        self.last_demand: int | None = None
+        self.last_demand_time = 0.0
+        self._first_pressure: int | None = None
+        #: Demands taken since start or the last re-arm.
+        self.demands_seen = 0
+        #: Pressure samples answered with the bias voltage (tripped, or warming up).
+        self.safe_commands = 0
+
+    def _saturation_weight(self) -> float:
+        n = int(round(self.core.config.saturation_time * self.core.config.sample_rate))
+        return 1.0 / n if n > 0 else 0.0
+
+    def reconfigure(self, config: CompensatorConfig) -> None:
+        """Apply new compensator gains or limits (a live parameter change)."""
+        self.core.reconfigure(config)
+        self._sat_weight = self._saturation_weight()
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def fault(self) -> str | None:
+        """The latched fault (None when none holds)."""
+        return self.latch.fault
+
+    @property
+    def state(self) -> str:
+        """One of :data:`STATES`."""
+        if self.latch.tripped:
+            return 'tripped'
+        if self.engaged:
+            return 'driving' if self.demands_seen >= self.warm_up else 'warming'
+        return 'passive'
+
+    def trip(self, reason: str, stamp_ns: int | None = None) -> float:
+        """Latch ``reason``; the valve goes to bias at once. Returns the bias voltage."""
+        self.latch.trip(reason, stamp_ns)
+        self.engaged = False
+        return self.core.hold()
+
+    def _rearm(self) -> None:
+        self.latch.clear()
+        self.engaged = False
+        self._sat_level = 0.0
+        self.demands_seen = 0
+
+    # -- inputs ---------------------------------------------------------------------------
+    def demand(self, stamp: int, blend: float) -> str:
+        """A demand with valid values arrived: ``'pair'`` it, or not (tripped).
+
+        While tripped, a demand with ``blend`` = 0 (the TDC seen off) re-arms: returns
+        ``'rearmed'`` (the caller forgets its pairing state); any other returns ``'hold'``.
+        The caller pairs a ``'pair'`` demand and calls :meth:`demand_taken` once the
+        pairing accepted its stamp (a forged far-ahead stamp is not taken).
+        """
+        if not self.latch.tripped:
+            return PAIR
+        if self.last_demand is None or stamp > self.last_demand:
+            self.last_demand = stamp
+            self.last_demand_time = self._clock()
+        if blend == 0.0:
+            self._rearm()
+            return 'rearmed'
+        return 'hold'
+
+    def demand_taken(self, stamp: int) -> None:
+        """The demand with ``stamp`` was accepted by the pairing: it is the newest real one."""
+        self.last_demand = stamp
+        self.last_demand_time = self._clock()
+        self.demands_seen += 1
+
+    def pressure(self, stamp: int) -> str:
+        """A plausible chamber pressure sample arrived: ``'pair'`` it, or answer with bias.
+
+        Judges the staleness of the demand against it: a stale demand trips the valve to
+        bias (or, while warming up, holds it at bias without a fault).
+        """
+        self.pressure_watchdog.arrived()
+        if self._first_pressure is None:
+            self._first_pressure = stamp
+        if not self.latch.tripped and self._demand_stale(stamp):
+            if self.demands_seen < self.warm_up:
+                self.core.hold()
+                self.safe_commands += 1
+                return BIAS
+            lag = (stamp - (self.last_demand or self._first_pressure)) // self.period_ns
+            self.trip(
+                f'tdc/pressure_demand stale: the newest is {lag} samples older than '
+                f'chamber/pressure (limit {self.stale_samples})',
+                stamp,
+            )
+        if self.latch.tripped:
+            self.safe_commands += 1
+            return BIAS
+        return PAIR
+
+    def _demand_stale(self, stamp: int) -> bool:
+        """True when the demand is more than ``stale_samples`` samples old at ``stamp``.
+
+        In sample time (stamps), so the reaction is the same however the machine schedules
+        the nodes: a demand that stops is found stale at the 6th pressure sample with the
+        default 5. A demand that arrived within the last sample period is fresh, even a few
+        samples behind (a burst of samples after a pause, the controller close behind).
+        """
+        if self.last_demand is None:
+            first = self._first_pressure if self._first_pressure is not None else stamp
+            return stamp - first > self._stale_ns
+        if stamp - self.last_demand <= self._stale_ns:
+            return False
+        return self._clock() - self.last_demand_time > self._period_s
+
+    def check(self) -> bool:
+        """Periodic check (every ``check_period``): True if the pressure silence tripped it."""
+        silent = self.pressure_watchdog.check()
+        if silent is None or self.latch.tripped:
+            return False
+        self.trip(f'chamber/pressure: no sample for {silent:.3f} s')
+        return True
+
+    # -- the valve command ----------------------------------------------------------------
+    def command(self, desired: float, measured: float, active: bool) -> float:
+        """Valve voltage for one paired sample, following the TDC's on/off state.
+
+        While the TDC is off (``active`` False) the valve holds its bias voltage and a fault
+        is cleared (re-armed). When it comes on, the compensator restarts from rest
+        (bumpless) and runs. After a fault the valve stays at bias until the TDC is seen off.
+        """
+        core = self.core
+        if not active:
+            if self.latch.tripped:
+                self._rearm()
+            self.engaged = False
+            self._sat_level = 0.0
+            return core.hold()
+        if self.latch.tripped:
+            return core.hold()
+        if not self.engaged:
+            core.reset()
+            self.engaged = True
+        volts = core.step(desired, measured)
+        w = self._sat_weight
+        if w:
+            self._sat_level = (1.0 - w) * self._sat_level + (w if core.saturated else 0.0)
+            if self._sat_level > 0.5:
+                return self.trip(
+                    f'valve clamped at {core.config.min_voltage:g}-'
+                    f'{core.config.max_voltage:g} V in more than half of the last '
+                    f'{core.config.saturation_time:g} s'
+                )
+        return volts
+
+    def lockstep_sample(self, stamp: int, desired: float, blend: float, measured: float) -> float:
+        """One sample of a loop whose inputs arrive in step (the offline simulator).
+
+        The pressure of sample ``stamp`` first, then its demand, then the command: the order
+        in which they reach the node in a lockstep graph.
+        """
+        answer = self.pressure(stamp)
+        if self.demand(stamp, blend) != PAIR:
+            return self.core.output
+        self.demand_taken(stamp)
+        if answer == BIAS:  # warming up: this sample was answered with the bias
+            return self.core.output
+        return self.command(desired, measured, blend > 0.0)

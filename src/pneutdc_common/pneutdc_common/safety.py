@@ -1,0 +1,245 @@
+"""Safety building blocks of the loop nodes: latched faults, input silence, stale channels.
+
+ROS-free, each with an injected clock (a callable returning seconds; ``time.monotonic`` in
+a node, the table time in the offline simulator and in unit tests), so every safety rule
+is stepped the same way by a node, by the simulator and by a test that runs in table time
+without sleeping.
+
+* :class:`FaultLatch`: a fault that holds until an explicit re-arm, with the record of every
+  trip (reason, sample stamp, clock time). Every trip of a node goes through one latch, so
+  a node reports all of its trips in one place.
+* :class:`SilenceWatchdog`: "no input for ``timeout`` seconds", checked periodically. When
+  the check itself runs late (the process, or the whole virtual machine, was paused), the
+  messages that arrived meanwhile may not have been handled yet, so silence measured then
+  would be a false alarm: that check gives no verdict.
+* :class:`StaleChannels`: which channel of a stamp-paired input has fallen behind the others
+  (the state estimator's payload/accel and chamber/pressure).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+import time
+
+from pneutdc_common.samples import PairedSample, StampPairer
+from pneutdc_common.validation import as_positive
+
+__all__ = ['Clock', 'FaultLatch', 'SilenceWatchdog', 'StaleChannels', 'Trip']
+
+#: A clock: seconds from an arbitrary origin, never going backwards.
+Clock = Callable[[], float]
+
+
+@dataclass(frozen=True)
+class Trip:
+    """One trip of a :class:`FaultLatch`.
+
+    Attributes
+    ----------
+    reason : str
+        What happened, in words an operator can act on.
+    stamp_ns : int or None
+        Sample stamp at which it happened [ns] (None when a timer found it).
+    time : float
+        Clock time of the trip [s].
+    """
+
+    reason: str
+    stamp_ns: int | None
+    time: float
+
+
+class FaultLatch:
+    """A fault that latches: once tripped, it holds until :meth:`clear` (an explicit re-arm).
+
+    Parameters
+    ----------
+    clock : callable, optional
+        Time source of the trip records [s] (default ``time.monotonic``).
+
+    Examples
+    --------
+    >>> latch = FaultLatch(clock=lambda: 2.0)
+    >>> latch.trip('demand stale', stamp_ns=5), latch.trip('again')
+    (True, False)
+    >>> latch.fault, latch.tripped, len(latch.trips)
+    ('demand stale', True, 1)
+    >>> latch.clear(), latch.tripped
+    ('demand stale', False)
+    """
+
+    def __init__(self, clock: Clock = time.monotonic) -> None:
+        self._clock = clock
+        self.fault: str | None = None
+        #: Every trip since the start, oldest first (a re-arm does not erase them).
+        self.trips: list[Trip] = []
+
+    @property
+    def tripped(self) -> bool:
+        """True while a fault holds."""
+        return self.fault is not None
+
+    @property
+    def last(self) -> Trip | None:
+        """The most recent trip (None before the first)."""
+        return self.trips[-1] if self.trips else None
+
+    def trip(self, reason: str, stamp_ns: int | None = None) -> bool:
+        """Latch ``reason``; True if this tripped the latch, False if it was already tripped.
+
+        A second fault while tripped is not recorded: the first cause is the one to act on.
+        """
+        if self.fault is not None:
+            return False
+        self.fault = reason
+        self.trips.append(Trip(reason, stamp_ns, self._clock()))
+        return True
+
+    def clear(self) -> str | None:
+        """Re-arm; return the fault that was cleared (None if none held)."""
+        fault, self.fault = self.fault, None
+        return fault
+
+
+class SilenceWatchdog:
+    """Input silence, judged by a periodic check that knows when it ran late itself.
+
+    Parameters
+    ----------
+    timeout : float
+        Silence that counts as a fault [s].
+    period : float
+        Period of the check [s].
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+    slack : float
+        A check more than ``slack`` periods after the previous one is late and gives no
+        verdict (the process was paused: what arrived meanwhile is still queued).
+
+    Examples
+    --------
+    >>> t = [0.0]
+    >>> w = SilenceWatchdog(0.5, 0.1, clock=lambda: t[0])
+    >>> w.check()                   # nothing has arrived yet: no verdict
+    >>> w.arrived(); t[0] = 0.3; w.check()
+    >>> t[0] = 0.4; w.check(); t[0] = 0.5; w.check(); t[0] = 0.6; round(w.check(), 3)
+    0.6
+    >>> t[0] = 5.0; w.check()       # this check itself is late: no verdict
+    >>> w.late_checks
+    1
+    """
+
+    def __init__(
+        self, timeout: float, period: float, clock: Clock = time.monotonic, slack: float = 3.0
+    ) -> None:
+        self.timeout = as_positive('timeout', timeout, 's')
+        self.period = as_positive('period', period, 's')
+        self._clock = clock
+        self._limit = slack * self.period
+        self._last_check: float | None = None
+        self._last_input: float | None = None
+        self.late_checks = 0
+
+    @property
+    def started(self) -> bool:
+        """True once an input has arrived (silence is only judged after that)."""
+        return self._last_input is not None
+
+    def arrived(self) -> None:
+        """An input arrived now."""
+        self._last_input = self._clock()
+
+    def restart(self) -> None:
+        """Give the input a fresh timeout from now (after a re-arm), if it ever arrived."""
+        if self._last_input is not None:
+            self._last_input = self._clock()
+
+    def silence(self) -> float:
+        """Seconds since the last input (0 before the first)."""
+        if self._last_input is None:
+            return 0.0
+        return self._clock() - self._last_input
+
+    def check(self) -> float | None:
+        """Call once per period: the silence [s] if it exceeds ``timeout``, else None.
+
+        None also when no input ever arrived, and for a check that came late.
+        """
+        now = self._clock()
+        late = self._last_check is not None and now - self._last_check > self._limit
+        self._last_check = now
+        if late:
+            self.late_checks += 1
+            return None
+        if self._last_input is None:
+            return None
+        silent = now - self._last_input
+        return silent if silent > self.timeout else None
+
+
+class StaleChannels:
+    """Pair stamped inputs and say which channel went stale (the estimator's boundary).
+
+    A channel is stale when another has run more than ``limit`` sample periods ahead of it
+    (by stamp, :meth:`StampPairer.behind`) and nothing of it arrived for one sample period
+    (a burst after a pause is not staleness). The samples waiting for a stale channel are
+    delivered at once with its values held. It recovers by itself: a late message of a
+    stale channel counts as a sign of life.
+
+    Parameters
+    ----------
+    pairer : StampPairer
+        The validation and pairing of the inputs.
+    limit : int
+        Samples a channel may trail the newest before it can be stale.
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+
+    Examples
+    --------
+    >>> t = [0.0]
+    >>> s = StaleChannels(StampPairer(('accel', 'pressure'), 1_000_000), 5, lambda: t[0])
+    >>> for k in range(3):
+    ...     _ = s.push('accel', k * 1_000_000, (0.0,)), s.push('pressure', k * 1_000_000, (0.0,))
+    >>> for k in range(3, 10):
+    ...     t[0] += 0.001
+    ...     held = s.push('accel', k * 1_000_000, (0.0,))
+    >>> s.stale, s.events, [x.held for x in held]
+    ('pressure', 1, [('pressure',)])
+    """
+
+    def __init__(self, pairer: StampPairer, limit: int, clock: Clock = time.monotonic) -> None:
+        self.pairer = pairer
+        self.limit = int(limit)
+        self._clock = clock
+        self._period_s = pairer.period / 1e9
+        self._arrival = dict.fromkeys(pairer.channels, 0.0)
+        #: The stale channel now (None when none is).
+        self.stale: str | None = None
+        #: Times a channel went stale.
+        self.events = 0
+
+    @property
+    def channels(self) -> Sequence[str]:
+        """The paired channels."""
+        return self.pairer.channels
+
+    def push(self, channel: str, stamp: int, values: tuple[float, ...]) -> list[PairedSample]:
+        """Add one message (see :meth:`StampPairer.push`); return the samples now complete."""
+        now = self._clock()
+        pairer = self.pairer
+        before = pairer.newest.get(channel)
+        samples = pairer.push(channel, stamp, values)
+        if pairer.newest.get(channel) != before:
+            self._arrival[channel] = now  # a new valid message, paired or arriving late
+        stale = None
+        for ch in pairer.behind(self.limit):
+            if now - self._arrival[ch] > self._period_s:
+                stale = ch
+        if stale is not None:
+            samples += pairer.flush()
+            if self.stale is None:
+                self.events += 1
+        self.stale = stale
+        return samples

@@ -1,0 +1,204 @@
+"""The sample clock of a simulated sample source: ``plant_sim`` and the fake DAQ (ROS-free).
+
+Both nodes produce one sample per period and take one valve command per sample. They share
+how that is paced:
+
+* :class:`StartGate`: the run starts once the graph around the source is ready, or after
+  ``start_delay`` seconds in any case (then with the valve at its bias);
+* :class:`LockstepPacer`: in lockstep, sample k + 1 is produced only once the command it
+  depends on has arrived. The command computed from sample j acts over the interval that
+  starts at sample j + ``latency``, so ``latency`` + 1 samples are in flight. A command that
+  does not come within ``timeout`` seconds is replaced by the last one and counted missing;
+* :class:`RealtimeTicks`: in realtime, samples are due every period on the clock; the
+  commands that arrived in each period are counted (none: missed its deadline; more than
+  one: the extra ones came late) and the lateness of every tick is measured.
+
+Each takes an injected clock, so the rules are tested without a graph and without sleeping.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+import time
+
+from pneutdc_common.safety import Clock
+from pneutdc_common.timing import LatencyHistogram
+from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
+
+__all__ = ['LockstepPacer', 'RealtimeTicks', 'StartGate']
+
+
+class StartGate:
+    """Start when ready, or after ``start_delay`` seconds anyway.
+
+    Examples
+    --------
+    >>> t = [0.0]
+    >>> gate = StartGate(20.0, clock=lambda: t[0])
+    >>> gate.poll(False), gate.started
+    (None, False)
+    >>> t[0] = 20.5; gate.poll(False), gate.started
+    ('timeout', True)
+    """
+
+    def __init__(self, start_delay: float, clock: Clock = time.monotonic) -> None:
+        self.start_delay = as_nonnegative('start_delay', start_delay, 's')
+        self._clock = clock
+        self._t0 = clock()
+        self.started = False
+
+    @property
+    def waited(self) -> float:
+        """Seconds since the gate was made."""
+        return self._clock() - self._t0
+
+    def poll(self, ready: bool) -> str | None:
+        """None while waiting; ``'ready'`` or ``'timeout'`` once (then it has started)."""
+        if self.started:
+            return None
+        if not ready and self.waited < self.start_delay:
+            return None
+        self.started = True
+        return 'ready' if ready else 'timeout'
+
+
+class LockstepPacer:
+    """Lockstep pacing: which command acts over the next interval, once it has arrived.
+
+    Parameters
+    ----------
+    latency : int
+        Samples from reading sample j to its command taking effect (>= 0).
+    idle : float
+        Command before the first one has come (the valve's bias voltage).
+    timeout : float
+        Seconds to wait for a command before holding the last one (counted missing).
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+
+    Examples
+    --------
+    >>> p = LockstepPacer(latency=1, idle=2.5, timeout=1.0, clock=lambda: 0.0)
+    >>> p.published(); p.next_command()      # sample 0 out; interval 0-1 uses the idle command
+    2.5
+    >>> p.published(); p.next_command() is None   # interval 1-2 needs the command of sample 0
+    True
+    >>> p.command(2.6); p.next_command()
+    2.6
+    """
+
+    def __init__(
+        self, latency: int, idle: float, timeout: float, clock: Clock = time.monotonic
+    ) -> None:
+        self.latency = as_int_at_least('command_latency', latency, 0, 'samples')
+        self.idle = float(idle)
+        self.timeout = as_positive('command_timeout', timeout, 's')
+        self._clock = clock
+        self._queue: deque[float] = deque()
+        self._progress = clock()
+        #: Samples published, commands received (missing ones included), commands missing.
+        self.sent = 0
+        self.received = 0
+        self.missing = 0
+        #: The command acting now.
+        self.applied = self.idle
+
+    def published(self) -> None:
+        """A sample that expects a command went out."""
+        self.sent += 1
+
+    def command(self, value: float) -> None:
+        """A command arrived (in order: the n-th answers the n-th sample)."""
+        self._queue.append(value)
+        self.received += 1
+        self._progress = self._clock()
+
+    def restart_wait(self) -> None:
+        """Start the command timeout afresh (when the run starts)."""
+        self._progress = self._clock()
+
+    def next_command(self) -> float | None:
+        """The command for the interval after the newest sample; None until it arrived."""
+        if self.sent - 1 - self.latency < 0:
+            return self.idle
+        if not self._queue:
+            return None
+        self.applied = self._queue.popleft()
+        return self.applied
+
+    def stalled(self) -> bool:
+        """True when no command came for ``timeout`` seconds (since the last or the start)."""
+        return self._clock() - self._progress >= self.timeout
+
+    def hold_if_late(self) -> bool:
+        """Call periodically: after ``timeout`` without the command, hold the last one.
+
+        Returns True when it did (the hold counts as a missing command).
+        """
+        if not self.stalled():
+            return False
+        self._progress = self._clock()
+        if self.sent - 1 - self.latency < 0 or self._queue:
+            return False
+        self.missing += 1
+        self.command(self.applied)
+        return True
+
+
+class RealtimeTicks:
+    """Realtime pacing: sample k is due at ``start + k * period``; commands counted per tick.
+
+    Parameters
+    ----------
+    period_ns : int
+        Sample period [ns].
+    clock_ns : callable, optional
+        Time source [ns] (default ``time.monotonic_ns``).
+
+    Examples
+    --------
+    >>> t = [0]
+    >>> ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+    >>> ticks.start(); ticks.tick(0)            # sample 0, on time
+    >>> ticks.arrived(); t[0] = 1_000_000; ticks.tick(1)
+    >>> t[0] = 2_500_000; ticks.tick(2)          # no command in the last period, 0.5 ms late
+    >>> ticks.missing, ticks.late, ticks.lateness.max_ns
+    (1, 0, 500000)
+    """
+
+    def __init__(self, period_ns: int, clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
+        self.period_ns = as_int_at_least('period_ns', period_ns, 1, 'ns')
+        self._clock_ns = clock_ns
+        self._start = 0
+        self._arrived = 0
+        self.missing = 0
+        self.late = 0
+        self.lateness = LatencyHistogram()
+
+    def start(self) -> None:
+        """Sample 0 is due now."""
+        self._start = self._clock_ns()
+
+    def remaining_ns(self, k: int) -> int:
+        """Nanoseconds until sample ``k`` is due (<= 0: it is due)."""
+        return self._start + k * self.period_ns - self._clock_ns()
+
+    def arrived(self) -> None:
+        """A command arrived."""
+        self._arrived += 1
+
+    def tick(self, k: int) -> None:
+        """Sample ``k`` is being produced now: account for the commands of the last period.
+
+        The command for sample k - 1 should have come during the last period: none means it
+        missed its deadline (the valve holds the old one), more than one means the extra
+        ones came after theirs.
+        """
+        self.lateness.add(self._clock_ns() - (self._start + k * self.period_ns))
+        if k > 0:
+            if self._arrived == 0:
+                self.missing += 1
+            elif self._arrived > 1:
+                self.late += self._arrived - 1
+            self._arrived = 0

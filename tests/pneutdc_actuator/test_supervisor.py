@@ -1,0 +1,140 @@
+"""ValveSupervisor: when the valve may be driven, stepped in table time (no ROS, no sleeping).
+
+Every rule of the compensator's safety state machine, with exact sample counts: a stale
+demand trips at the 6th pressure sample with stale_samples = 5, warm-up holds without a
+fault, the fault latches until the TDC is seen off, silence and saturation trip.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+from pneutdc_actuator.supervisor import WARM_UP, ValveSupervisor
+
+MS = 1_000_000
+BIAS = 2.5
+
+
+class TableClock:
+    """Table time: the clock advances one sample period per sample [s]."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def make(warm_up: int = 10, **config: float) -> tuple[ValveSupervisor, TableClock]:
+    clock = TableClock()
+    comp = PressureCompensator(CompensatorConfig(**config))
+    return ValveSupervisor(comp, MS, 5, 0.5, warm_up=warm_up, clock=clock), clock
+
+
+def run_in_step(sup, clock, start, stop, desired=10.0, blend=1.0, measured=0.0):
+    volts = []
+    for k in range(start, stop):
+        clock.t = k * 1e-3
+        volts.append(sup.lockstep_sample(k * MS, desired, blend, measured))
+    return volts
+
+
+def test_passive_while_the_tdc_is_off_and_driving_once_it_is_on():
+    sup, clock = make()
+    assert run_in_step(sup, clock, 0, 20, blend=0.0) == [BIAS] * 20
+    assert sup.state == 'passive' and not sup.latch.trips
+    volts = run_in_step(sup, clock, 20, 40, desired=100.0)
+    assert sup.state == 'driving'
+    assert all(v > BIAS for v in volts)  # 100 Pa wanted: the valve opens
+
+
+def test_a_demand_that_stops_trips_at_the_sixth_pressure_sample_and_stays_at_bias():
+    sup, clock = make()
+    run_in_step(sup, clock, 0, 50, desired=100.0)
+    last_demand = 49
+    verdicts = []
+    for k in range(50, 70):  # pressure samples only: the TDC (or the estimator) died
+        clock.t = k * 1e-3
+        verdicts.append(sup.pressure(k * MS))
+    first_bias = 50 + verdicts.index('bias')
+    # 5 samples of slack, the 6th is stale (a rule off by one, or 10x too lax, fails here)
+    assert first_bias - last_demand == 6
+    assert verdicts[first_bias - 50 :] == ['bias'] * (70 - first_bias)
+    assert sup.state == 'tripped' and sup.core.output == BIAS
+    assert sup.fault.startswith('tdc/pressure_demand stale: the newest is 6 samples')
+    assert sup.latch.last.stamp_ns == first_bias * MS
+
+
+def test_the_fault_latches_until_the_tdc_is_seen_off():
+    sup, clock = make()
+    run_in_step(sup, clock, 0, 50, desired=100.0)
+    for k in range(50, 60):
+        clock.t = k * 1e-3
+        sup.pressure(k * MS)
+    assert sup.state == 'tripped'
+    # the TDC comes back on by itself (or a forger publishes blend 1): not re-armed
+    assert run_in_step(sup, clock, 60, 200, desired=100.0) == [BIAS] * 140
+    assert sup.state == 'tripped'
+    assert sup.demand(200 * MS, 0.0) == 'rearmed'  # the TDC off: an explicit re-arm
+    assert sup.state == 'passive' and sup.fault is None
+    volts = run_in_step(sup, clock, 201, 220, desired=100.0)
+    assert sup.state == 'driving' and volts[-1] > BIAS
+
+
+def test_during_warm_up_a_missing_demand_holds_bias_without_a_fault():
+    sup, clock = make(warm_up=WARM_UP)
+    for k in range(30):  # the graph starting: pressure flows, no demand yet
+        clock.t = k * 1e-3
+        what = sup.pressure(k * MS)
+    assert what == 'bias' and sup.fault is None and sup.safe_commands > 0
+    run_in_step(sup, clock, 30, 30 + WARM_UP - 1)
+    for k in range(500, 520):  # a gap before the demand is established: still no fault
+        clock.t = k * 1e-3
+        sup.pressure(k * MS)
+    assert sup.fault is None and sup.state == 'warming'
+    run_in_step(sup, clock, 520, 521)
+    assert sup.demands_seen == WARM_UP and sup.state == 'driving'
+    for k in range(521, 530):
+        clock.t = k * 1e-3
+        sup.pressure(k * MS)
+    assert sup.state == 'tripped'  # established: now the same gap latches
+
+
+def test_a_burst_of_pressure_samples_is_not_a_stale_demand():
+    """The plant catching up after a pause: 8 pressure samples, the demand a moment behind."""
+    sup, clock = make()
+    run_in_step(sup, clock, 0, 50)
+    clock.t = 0.0495  # within one period of the last demand's arrival
+    assert [sup.pressure(k * MS) for k in range(50, 58)] == ['pair'] * 8
+    assert sup.fault is None
+
+
+def test_chamber_pressure_silence_trips_after_input_timeout():
+    sup, clock = make()
+    run_in_step(sup, clock, 0, 50)
+    t0 = clock.t
+    tripped_at = None
+    while clock.t < t0 + 1.0:
+        clock.t = round(clock.t + 0.01, 9)
+        if sup.check():
+            tripped_at = clock.t - t0
+            break
+    assert tripped_at == pytest.approx(0.51)  # 0.5 s timeout, checked every 10 ms
+    assert sup.fault.startswith('chamber/pressure: no sample for')
+
+
+def test_a_valve_pegged_for_half_the_saturation_time_trips_it_to_bias():
+    sup, clock = make(saturation_time=0.1)
+    volts = run_in_step(sup, clock, 0, 200, desired=1e5)  # asks far more than the valve gives
+    k_trip = next(i for i, v in enumerate(volts) if sup.latch.trips and v == BIAS)
+    assert sup.fault.startswith('valve clamped at 0-5 V')
+    # mean of "clamped" over 0.1 s above 1/2: 69 samples of a pegged valve (1 - 0.99**n > 0.5)
+    assert 60 <= k_trip <= 75
+    assert volts[k_trip:] == [BIAS] * (200 - k_trip)
+
+
+def test_no_saturation_trip_when_the_watchdog_is_off():
+    sup, clock = make(saturation_time=0.0)
+    volts = run_in_step(sup, clock, 0, 500, desired=1e5)
+    assert sup.fault is None and volts[-1] == 5.0

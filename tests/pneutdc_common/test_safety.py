@@ -1,0 +1,165 @@
+"""The safety building blocks, in clock time that the test sets (no rclpy, no sleeping).
+
+FaultLatch (one trip path per node), SilenceWatchdog (input_timeout that ignores checks made
+late by a paused process) and StaleChannels (the estimator's per-channel staleness).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.safety import FaultLatch, SilenceWatchdog, StaleChannels
+from pneutdc_common.samples import StampPairer
+
+MS = 1_000_000
+
+
+class FakeClock:
+    """A clock the test moves by hand [s]."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+# -- FaultLatch ---------------------------------------------------------------------------
+
+
+def test_latch_keeps_the_first_reason_until_cleared_and_records_every_trip():
+    clock = FakeClock()
+    latch = FaultLatch(clock)
+    assert not latch.tripped and latch.last is None
+    clock.t = 1.5
+    assert latch.trip('demand stale', stamp_ns=42)
+    assert not latch.trip('silence')  # the first cause is the one to act on
+    assert latch.fault == 'demand stale'
+    assert [(t.reason, t.stamp_ns, t.time) for t in latch.trips] == [('demand stale', 42, 1.5)]
+    assert latch.clear() == 'demand stale' and not latch.tripped
+    assert latch.clear() is None
+    clock.t = 3.0
+    assert latch.trip('silence')
+    assert [t.reason for t in latch.trips] == ['demand stale', 'silence']  # history kept
+
+
+# -- SilenceWatchdog ----------------------------------------------------------------------
+
+
+def _checks(w: SilenceWatchdog, clock: FakeClock, until: float, period: float) -> list:
+    out = []
+    while clock.t < until - 1e-12:
+        clock.t = round(clock.t + period, 9)
+        out.append(w.check())
+    return out
+
+
+def test_silence_is_reported_only_after_the_timeout_and_only_once_inputs_came():
+    clock = FakeClock()
+    w = SilenceWatchdog(0.5, 0.1, clock)
+    assert _checks(w, clock, 2.0, 0.1) == [None] * 20  # never started: no verdict
+    w.arrived()
+    start = clock.t
+    verdicts = _checks(w, clock, start + 1.0, 0.1)
+    first = next(i for i, v in enumerate(verdicts) if v is not None)
+    # silent for 0.6 s at the 6th check: over 0.5 s (a watchdog 100x too lax never says it)
+    assert first == 5 and verdicts[first] == pytest.approx(0.6)
+    assert all(v is not None for v in verdicts[first:])
+
+
+def test_a_late_check_gives_no_verdict_and_is_counted():
+    clock = FakeClock()
+    w = SilenceWatchdog(0.5, 0.1, clock)
+    w.arrived()
+    clock.t = 0.1
+    assert w.check() is None
+    clock.t = 5.0  # the process was paused for 4.9 s: what came meanwhile is still queued
+    assert w.check() is None and w.late_checks == 1
+    clock.t = 5.1  # the next check is on time again: now the silence counts
+    assert w.check() == pytest.approx(5.1)
+
+
+def test_restart_gives_a_fresh_timeout():
+    clock = FakeClock()
+    w = SilenceWatchdog(0.5, 0.1, clock)
+    w.arrived()
+    _checks(w, clock, 0.5, 0.1)
+    w.restart()
+    assert _checks(w, clock, 1.0, 0.1) == [None] * 5
+    assert w.silence() == pytest.approx(0.5)
+
+
+def test_watchdog_refuses_a_nonpositive_timeout():
+    with pytest.raises(ParameterError, match='timeout'):
+        SilenceWatchdog(0.0, 0.1)
+
+
+# -- StaleChannels ------------------------------------------------------------------------
+
+
+def _estimator_input(clock: FakeClock, limit: int = 5) -> StaleChannels:
+    pairer = StampPairer(('accel', 'pressure'), MS, max_fill=limit, max_pending=1000)
+    return StaleChannels(pairer, limit, clock)
+
+
+def test_a_channel_that_stops_is_stale_after_limit_samples_and_its_samples_are_held():
+    clock = FakeClock()
+    s = _estimator_input(clock)
+    for k in range(20):
+        clock.t = k * 1e-3
+        s.push('accel', k * MS, (0.0,))
+        s.push('pressure', k * MS, (1.0,))
+    assert s.stale is None
+    held = []
+    for k in range(20, 30):  # chamber/pressure stops; the accelerometer goes on in time
+        clock.t = k * 1e-3
+        held += s.push('accel', k * MS, (0.0,))
+        if s.stale:
+            break
+    # stale when the accelerometer is more than 5 samples ahead: at sample 25 exactly
+    assert k == 25 and s.stale == 'pressure' and s.events == 1
+    assert [x.stamp for x in held] == [k * MS for k in range(20, 26)]
+    assert all(x.held == ('pressure',) for x in held)
+
+
+def test_a_burst_is_not_staleness():
+    """After a host pause both topics' backlogs arrive in one instant, interleaved."""
+    clock = FakeClock()
+    s = _estimator_input(clock)
+    for k in range(20):
+        clock.t = k * 1e-3
+        s.push('accel', k * MS, (0.0,))
+        s.push('pressure', k * MS, (1.0,))
+    clock.t = 0.5  # 480 ms of pause, then 30 samples of backlog at once
+    out = []
+    for k in range(20, 50):
+        out += s.push('accel', k * MS, (0.0,))
+        out += s.push('pressure', k * MS, (1.0,))
+    assert s.stale is None and s.events == 0
+    assert [x.stamp for x in out] == [k * MS for k in range(20, 50)]
+    assert all(not x.held for x in out)
+
+
+def test_a_stale_channel_recovers_from_its_late_messages():
+    """The regression of the estimator that stayed latched for the rest of a run."""
+    clock = FakeClock()
+    s = _estimator_input(clock)
+    for k in range(50):
+        clock.t = k * 1e-3
+        s.push('accel', k * MS, (0.0,))
+        s.push('pressure', k * MS, (1.0,))
+    for k in range(50, 60):  # the pressure silent for more than a period
+        clock.t = k * 1e-3
+        s.push('accel', k * MS, (0.0,))
+    assert s.stale == 'pressure'
+    for k in range(50, 60):  # its backlog, late: rejected as already delivered, but alive
+        s.push('pressure', k * MS, (1.0,))
+    delivered = []
+    for k in range(60, 100):
+        clock.t = k * 1e-3
+        delivered += s.push('accel', k * MS, (0.0,))
+        delivered += s.push('pressure', k * MS, (1.0,))
+    assert s.stale is None, 'the input stayed stale on a channel that is back'
+    assert [x.stamp for x in delivered] == [k * MS for k in range(60, 100)]
+    assert all(not x.held for x in delivered) and s.events == 1

@@ -1,0 +1,102 @@
+"""The sample clock shared by plant_sim and the fake DAQ, in a clock the test sets."""
+
+from __future__ import annotations
+
+from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_start_gate_waits_for_the_graph_then_starts_once():
+    clock = FakeClock()
+    gate = StartGate(20.0, clock)
+    clock.t = 5.0
+    assert gate.poll(False) is None and not gate.started
+    assert gate.poll(True) == 'ready' and gate.started
+    assert gate.poll(True) is None  # once
+
+
+def test_start_gate_starts_anyway_after_the_delay():
+    clock = FakeClock()
+    gate = StartGate(20.0, clock)
+    clock.t = 19.99
+    assert gate.poll(False) is None
+    clock.t = 20.0
+    assert gate.poll(False) == 'timeout'
+
+
+def _lockstep(latency: int, commands: int) -> tuple[list[float], LockstepPacer]:
+    """Samples as plant_sim produces them, with command j = 10 + j answering sample j."""
+    pacer = LockstepPacer(latency, 2.5, 1.0, FakeClock())
+    applied = []
+    pacer.published()  # sample 0
+    answered = 0
+    while len(applied) < commands:
+        command = pacer.next_command()
+        if command is None:
+            pacer.command(10.0 + answered)
+            answered += 1
+            continue
+        applied.append(command)
+        pacer.published()
+    return applied, pacer
+
+
+def test_the_command_of_sample_j_acts_from_sample_j_plus_latency():
+    applied, pacer = _lockstep(1, 6)
+    # interval k -> k+1 is driven by the command of sample k - 1 (the idle one at first)
+    assert applied == [2.5, 10.0, 11.0, 12.0, 13.0, 14.0]
+    applied, _ = _lockstep(0, 4)
+    assert applied == [10.0, 11.0, 12.0, 13.0]
+    applied, _ = _lockstep(3, 6)
+    assert applied == [2.5, 2.5, 2.5, 10.0, 11.0, 12.0]
+
+
+def test_at_most_latency_plus_one_samples_are_in_flight():
+    pacer = LockstepPacer(1, 2.5, 1.0, FakeClock())
+    pacer.published()
+    assert pacer.next_command() == 2.5
+    pacer.published()
+    assert pacer.next_command() is None  # two samples out, none answered: wait
+    assert pacer.sent - pacer.received == 2
+
+
+def test_a_missing_command_is_held_after_the_timeout_and_counted():
+    clock = FakeClock()
+    pacer = LockstepPacer(1, 2.5, 1.0, clock)
+    pacer.published()
+    pacer.next_command()
+    pacer.published()
+    pacer.command(3.0)
+    assert pacer.next_command() == 3.0
+    pacer.published()
+    clock.t = 0.99
+    assert not pacer.hold_if_late() and pacer.next_command() is None
+    clock.t = 1.0
+    assert pacer.hold_if_late() and pacer.missing == 1
+    assert pacer.next_command() == 3.0  # the last command, held
+
+
+def test_realtime_ticks_count_missed_and_late_commands_and_lateness():
+    t = [0]
+    ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+    ticks.start()
+    ticks.tick(0)
+    ticks.arrived()
+    t[0] = 1_000_000
+    ticks.tick(1)  # one command in the period: on time
+    t[0] = 2_000_000
+    ticks.tick(2)  # none: missed
+    ticks.arrived()
+    ticks.arrived()
+    t[0] = 3_200_000
+    ticks.tick(3)  # two: one of them late; this tick 0.2 ms late
+    assert (ticks.missing, ticks.late) == (1, 1)
+    assert ticks.lateness.max_ns == 200_000
+    assert ticks.remaining_ns(4) == 800_000
