@@ -29,6 +29,22 @@ def default_values():
     return graph_values()
 
 
+class SettableClock:
+    """A clock [s] that a test sets by hand: time for the ROS-free safety classes."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock() -> SettableClock:
+    """A clock at 0 s that the test moves (``clock.t = ...``)."""
+    return SettableClock()
+
+
 @pytest.fixture
 def ctx():
     """An rclpy context in a domain of its own, for a node driven in process."""

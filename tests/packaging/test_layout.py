@@ -94,9 +94,7 @@ def test_package_xml_declares_exactly_the_allowed_pneutdc_dependencies(pkg):
     assert used <= depends, f'{pkg} imports {sorted(used - depends)} without exec_depend'
 
 
-@pytest.mark.parametrize('pkg', PACKAGES)
-def test_every_module_imports_with_only_its_dependencies_installed(pkg):
-    """Import every module with the other pneutdc packages and heavy extras unimportable."""
+def _import_probe(pkg: str) -> tuple[list[str], subprocess.Popen]:
     blocked = sorted((set(PACKAGES) - closure(pkg)) | (set(HEAVY) - HEAVY_ALLOWED.get(pkg, set())))
     names = [
         '.'.join(p.relative_to(SRC / pkg).with_suffix('').parts).removesuffix('.__init__')
@@ -109,8 +107,24 @@ def test_every_module_imports_with_only_its_dependencies_installed(pkg):
         f'for module in {names!r}:\n'
         '    importlib.import_module(module)\n'
     )
-    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-    assert proc.returncode == 0, f'{pkg} needs one of {blocked}:\n{proc.stderr[-2000:]}'
+    proc = subprocess.Popen(
+        [sys.executable, '-c', code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    return blocked, proc
+
+
+def test_every_module_imports_with_only_its_dependencies_installed():
+    """Import every module with the other pneutdc packages and heavy extras unimportable.
+
+    One process per package, all at once.
+    """
+    probes = {pkg: _import_probe(pkg) for pkg in PACKAGES}
+    failures = []
+    for pkg, (blocked, proc) in probes.items():
+        _, err = proc.communicate(timeout=120)
+        if proc.returncode != 0:
+            failures.append(f'{pkg} needs one of {blocked}:\n{err[-2000:]}')
+    assert not failures, '\n'.join(failures)
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)

@@ -16,20 +16,10 @@ MS = 1_000_000
 BIAS = 2.5
 
 
-class TableClock:
-    """Table time: the clock advances one sample period per sample [s]."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def make(warm_up: int = 10, **config: float) -> tuple[ValveSupervisor, TableClock]:
-    clock = TableClock()
+def make(clock, warm_up: int = 10, **config: float) -> ValveSupervisor:
+    """A supervisor in table time (``clock``, set by the test one period per sample)."""
     comp = PressureCompensator(CompensatorConfig(**config))
-    return ValveSupervisor(comp, MS, 5, 0.5, warm_up=warm_up, clock=clock), clock
+    return ValveSupervisor(comp, MS, 5, 0.5, warm_up=warm_up, clock=clock)
 
 
 def run_in_step(sup, clock, start, stop, desired=10.0, blend=1.0, measured=0.0):
@@ -40,8 +30,8 @@ def run_in_step(sup, clock, start, stop, desired=10.0, blend=1.0, measured=0.0):
     return volts
 
 
-def test_passive_while_the_tdc_is_off_and_driving_once_it_is_on():
-    sup, clock = make()
+def test_passive_while_the_tdc_is_off_and_driving_once_it_is_on(clock):
+    sup = make(clock)
     assert run_in_step(sup, clock, 0, 20, blend=0.0) == [BIAS] * 20
     assert sup.state == 'passive' and not sup.latch.trips
     volts = run_in_step(sup, clock, 20, 40, desired=100.0)
@@ -49,8 +39,8 @@ def test_passive_while_the_tdc_is_off_and_driving_once_it_is_on():
     assert all(v > BIAS for v in volts)  # 100 Pa wanted: the valve opens
 
 
-def test_a_demand_that_stops_trips_at_the_sixth_pressure_sample_and_stays_at_bias():
-    sup, clock = make()
+def test_a_demand_that_stops_trips_at_the_sixth_pressure_sample_and_stays_at_bias(clock):
+    sup = make(clock)
     run_in_step(sup, clock, 0, 50, desired=100.0)
     last_demand = 49
     verdicts = []
@@ -66,8 +56,8 @@ def test_a_demand_that_stops_trips_at_the_sixth_pressure_sample_and_stays_at_bia
     assert sup.latch.last.stamp_ns == first_bias * MS
 
 
-def test_the_fault_latches_until_the_tdc_is_seen_off():
-    sup, clock = make()
+def test_the_fault_latches_until_the_tdc_is_seen_off(clock):
+    sup = make(clock)
     run_in_step(sup, clock, 0, 50, desired=100.0)
     for k in range(50, 60):
         clock.t = k * 1e-3
@@ -82,8 +72,8 @@ def test_the_fault_latches_until_the_tdc_is_seen_off():
     assert sup.state == 'driving' and volts[-1] > BIAS
 
 
-def test_during_warm_up_a_missing_demand_holds_bias_without_a_fault():
-    sup, clock = make(warm_up=WARM_UP)
+def test_during_warm_up_a_missing_demand_holds_bias_without_a_fault(clock):
+    sup = make(clock, warm_up=WARM_UP)
     for k in range(30):  # the graph starting: pressure flows, no demand yet
         clock.t = k * 1e-3
         what = sup.pressure(k * MS)
@@ -101,17 +91,17 @@ def test_during_warm_up_a_missing_demand_holds_bias_without_a_fault():
     assert sup.state == 'tripped'  # established: now the same gap latches
 
 
-def test_a_burst_of_pressure_samples_is_not_a_stale_demand():
+def test_a_burst_of_pressure_samples_is_not_a_stale_demand(clock):
     """The plant catching up after a pause: 8 pressure samples, the demand a moment behind."""
-    sup, clock = make()
+    sup = make(clock)
     run_in_step(sup, clock, 0, 50)
     clock.t = 0.0495  # within one period of the last demand's arrival
     assert [sup.pressure(k * MS) for k in range(50, 58)] == ['pair'] * 8
     assert sup.fault is None
 
 
-def test_chamber_pressure_silence_trips_after_input_timeout():
-    sup, clock = make()
+def test_chamber_pressure_silence_trips_after_input_timeout(clock):
+    sup = make(clock)
     run_in_step(sup, clock, 0, 50)
     t0 = clock.t
     tripped_at = None
@@ -124,8 +114,8 @@ def test_chamber_pressure_silence_trips_after_input_timeout():
     assert sup.fault.startswith('chamber/pressure: no sample for')
 
 
-def test_a_valve_pegged_for_half_the_saturation_time_trips_it_to_bias():
-    sup, clock = make(saturation_time=0.1)
+def test_a_valve_pegged_for_half_the_saturation_time_trips_it_to_bias(clock):
+    sup = make(clock, saturation_time=0.1)
     volts = run_in_step(sup, clock, 0, 200, desired=1e5)  # asks far more than the valve gives
     k_trip = next(i for i, v in enumerate(volts) if sup.latch.trips and v == BIAS)
     assert sup.fault.startswith('valve clamped at 0-5 V')
@@ -134,7 +124,7 @@ def test_a_valve_pegged_for_half_the_saturation_time_trips_it_to_bias():
     assert volts[k_trip:] == [BIAS] * (200 - k_trip)
 
 
-def test_no_saturation_trip_when_the_watchdog_is_off():
-    sup, clock = make(saturation_time=0.0)
+def test_no_saturation_trip_when_the_watchdog_is_off(clock):
+    sup = make(clock, saturation_time=0.0)
     volts = run_in_step(sup, clock, 0, 500, desired=1e5)
     assert sup.fault is None and volts[-1] == 5.0

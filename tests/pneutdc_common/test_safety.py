@@ -15,21 +15,10 @@ from pneutdc_common.samples import StampPairer
 MS = 1_000_000
 
 
-class FakeClock:
-    """A clock the test moves by hand [s]."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 # -- FaultLatch ---------------------------------------------------------------------------
 
 
-def test_latch_keeps_the_first_reason_until_cleared_and_records_every_trip():
-    clock = FakeClock()
+def test_latch_keeps_the_first_reason_until_cleared_and_records_every_trip(clock):
     latch = FaultLatch(clock)
     assert not latch.tripped and latch.last is None
     clock.t = 1.5
@@ -47,7 +36,7 @@ def test_latch_keeps_the_first_reason_until_cleared_and_records_every_trip():
 # -- SilenceWatchdog ----------------------------------------------------------------------
 
 
-def _checks(w: SilenceWatchdog, clock: FakeClock, until: float, period: float) -> list:
+def _checks(w: SilenceWatchdog, clock, until: float, period: float) -> list:
     out = []
     while clock.t < until - 1e-12:
         clock.t = round(clock.t + period, 9)
@@ -55,8 +44,7 @@ def _checks(w: SilenceWatchdog, clock: FakeClock, until: float, period: float) -
     return out
 
 
-def test_silence_is_reported_only_after_the_timeout_and_only_once_inputs_came():
-    clock = FakeClock()
+def test_silence_is_reported_only_after_the_timeout_and_only_once_inputs_came(clock):
     w = SilenceWatchdog(0.5, 0.1, clock)
     assert _checks(w, clock, 2.0, 0.1) == [None] * 20  # never started: no verdict
     w.arrived()
@@ -68,8 +56,7 @@ def test_silence_is_reported_only_after_the_timeout_and_only_once_inputs_came():
     assert all(v is not None for v in verdicts[first:])
 
 
-def test_a_late_check_gives_no_verdict_and_is_counted():
-    clock = FakeClock()
+def test_a_late_check_gives_no_verdict_and_is_counted(clock):
     w = SilenceWatchdog(0.5, 0.1, clock)
     w.arrived()
     clock.t = 0.1
@@ -80,8 +67,7 @@ def test_a_late_check_gives_no_verdict_and_is_counted():
     assert w.check() == pytest.approx(5.1)
 
 
-def test_restart_gives_a_fresh_timeout():
-    clock = FakeClock()
+def test_restart_gives_a_fresh_timeout(clock):
     w = SilenceWatchdog(0.5, 0.1, clock)
     w.arrived()
     _checks(w, clock, 0.5, 0.1)
@@ -98,18 +84,24 @@ def test_watchdog_refuses_a_nonpositive_timeout():
 # -- StaleChannels ------------------------------------------------------------------------
 
 
-def _estimator_input(clock: FakeClock, limit: int = 5) -> StaleChannels:
+def _estimator_input(clock, limit: int = 5) -> StaleChannels:
     pairer = StampPairer(('accel', 'pressure'), MS, max_fill=limit, max_pending=1000)
     return StaleChannels(pairer, limit, clock)
 
 
-def test_a_channel_that_stops_is_stale_after_limit_samples_and_its_samples_are_held():
-    clock = FakeClock()
-    s = _estimator_input(clock)
-    for k in range(20):
+def _in_step(s: StaleChannels, clock, start: int, stop: int) -> list:
+    """Both channels, sample by sample, in time: return what was delivered."""
+    out = []
+    for k in range(start, stop):
         clock.t = k * 1e-3
-        s.push('accel', k * MS, (0.0,))
-        s.push('pressure', k * MS, (1.0,))
+        out += s.push('accel', k * MS, (0.0,))
+        out += s.push('pressure', k * MS, (1.0,))
+    return out
+
+
+def test_a_channel_that_stops_is_stale_after_limit_samples_and_its_samples_are_held(clock):
+    s = _estimator_input(clock)
+    _in_step(s, clock, 0, 20)
     assert s.stale is None
     held = []
     for k in range(20, 30):  # chamber/pressure stops; the accelerometer goes on in time
@@ -123,14 +115,10 @@ def test_a_channel_that_stops_is_stale_after_limit_samples_and_its_samples_are_h
     assert all(x.held == ('pressure',) for x in held)
 
 
-def test_a_burst_is_not_staleness():
+def test_a_burst_is_not_staleness(clock):
     """After a host pause both topics' backlogs arrive in one instant, interleaved."""
-    clock = FakeClock()
     s = _estimator_input(clock)
-    for k in range(20):
-        clock.t = k * 1e-3
-        s.push('accel', k * MS, (0.0,))
-        s.push('pressure', k * MS, (1.0,))
+    _in_step(s, clock, 0, 20)
     clock.t = 0.5  # 480 ms of pause, then 30 samples of backlog at once
     out = []
     for k in range(20, 50):
@@ -141,25 +129,17 @@ def test_a_burst_is_not_staleness():
     assert all(not x.held for x in out)
 
 
-def test_a_stale_channel_recovers_from_its_late_messages():
+def test_a_stale_channel_recovers_from_its_late_messages(clock):
     """The regression of the estimator that stayed latched for the rest of a run."""
-    clock = FakeClock()
     s = _estimator_input(clock)
-    for k in range(50):
-        clock.t = k * 1e-3
-        s.push('accel', k * MS, (0.0,))
-        s.push('pressure', k * MS, (1.0,))
+    _in_step(s, clock, 0, 50)
     for k in range(50, 60):  # the pressure silent for more than a period
         clock.t = k * 1e-3
         s.push('accel', k * MS, (0.0,))
     assert s.stale == 'pressure'
     for k in range(50, 60):  # its backlog, late: rejected as already delivered, but alive
         s.push('pressure', k * MS, (1.0,))
-    delivered = []
-    for k in range(60, 100):
-        clock.t = k * 1e-3
-        delivered += s.push('accel', k * MS, (0.0,))
-        delivered += s.push('pressure', k * MS, (1.0,))
+    delivered = _in_step(s, clock, 60, 100)
     assert s.stale is None, 'the input stayed stale on a channel that is back'
     assert [x.stamp for x in delivered] == [k * MS for k in range(60, 100)]
     assert all(not x.held for x in delivered) and s.events == 1

@@ -5,16 +5,7 @@ from __future__ import annotations
 from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
 
 
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def test_start_gate_waits_for_the_graph_then_starts_once():
-    clock = FakeClock()
+def test_start_gate_waits_for_the_graph_then_starts_once(clock):
     gate = StartGate(20.0, clock)
     clock.t = 5.0
     assert gate.poll(False) is None and not gate.started
@@ -22,8 +13,7 @@ def test_start_gate_waits_for_the_graph_then_starts_once():
     assert gate.poll(True) is None  # once
 
 
-def test_start_gate_starts_anyway_after_the_delay():
-    clock = FakeClock()
+def test_start_gate_starts_anyway_after_the_delay(clock):
     gate = StartGate(20.0, clock)
     clock.t = 19.99
     assert gate.poll(False) is None
@@ -33,7 +23,7 @@ def test_start_gate_starts_anyway_after_the_delay():
 
 def _lockstep(latency: int, commands: int) -> tuple[list[float], LockstepPacer]:
     """Samples as plant_sim produces them, with command j = 10 + j answering sample j."""
-    pacer = LockstepPacer(latency, 2.5, 1.0, FakeClock())
+    pacer = LockstepPacer(latency, 2.5, 1.0, lambda: 0.0)
     applied = []
     pacer.published()  # sample 0
     answered = 0
@@ -59,7 +49,7 @@ def test_the_command_of_sample_j_acts_from_sample_j_plus_latency():
 
 
 def test_at_most_latency_plus_one_samples_are_in_flight():
-    pacer = LockstepPacer(1, 2.5, 1.0, FakeClock())
+    pacer = LockstepPacer(1, 2.5, 1.0, lambda: 0.0)
     pacer.published()
     assert pacer.next_command() == 2.5
     pacer.published()
@@ -67,8 +57,7 @@ def test_at_most_latency_plus_one_samples_are_in_flight():
     assert pacer.sent - pacer.received == 2
 
 
-def test_a_missing_command_is_held_after_the_timeout_and_counted():
-    clock = FakeClock()
+def test_a_missing_command_is_held_after_the_timeout_and_counted(clock):
     pacer = LockstepPacer(1, 2.5, 1.0, clock)
     pacer.published()
     pacer.next_command()
