@@ -162,15 +162,17 @@ def test_estimator_never_integrates_a_sample_twice_and_accounts_for_the_missing(
     assert published - tail <= est.size <= published, (est.size, tail, last)
     # ... on the plant's sample grid (a filled sample carries the stamp of the lost one) ...
     assert np.setdiff1d(est, grid).size == 0
-    # ... and every sample with no estimate is accounted for: withheld (stale input) or
-    # skipped by a jump (a gap too long to fill, where the filters restart).
+    # ... and every sample with no estimate is accounted for: withheld (stale input),
+    # skipped by a jump (a gap too long to fill, where the filters restart), or dropped at
+    # the start because one topic's first samples never reached the estimator.
+    unpaired = int(last['unpaired_at_start'])
     missing = np.setdiff1d(grid, est).size - (published - est.size)
     runs = np.count_nonzero(np.diff(est) > PERIOD_NS) + int(est[0] > grid[0])
-    assert runs <= last['jumps'] + stale_events, (runs, last)
+    assert runs <= last['jumps'] + stale_events + int(unpaired > 0), (runs, last)
     if last['jumps'] == 0:
-        assert missing == withheld, (missing, last)
+        assert missing == withheld + unpaired, (missing, last)
     else:
-        assert missing >= withheld, (missing, last)
+        assert missing >= withheld + unpaired, (missing, last)
     # The TDC downstream never sees a sample twice either.
     demand = bags.read_series(bag, {'/tdc/pressure_demand': 'joint:blend'})
     assert np.all(np.diff(demand['/tdc/pressure_demand'].stamp_ns) > 0)

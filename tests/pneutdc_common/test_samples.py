@@ -105,3 +105,13 @@ def test_a_channel_flushed_by_a_burst_recovers_from_its_late_messages():
     for k in range(11, 20):
         (s,) = _pair(p, k)
         assert not s.held, f'sample {k} still held after the channel came back'
+
+
+def test_first_samples_with_a_channel_that_never_came_are_dropped_and_counted():
+    """One topic's first samples lost (its subscription matched later): nothing to hold."""
+    p = StampPairer(CHANNELS, MS)
+    for k in range(3):
+        assert p.push('accel', k * MS, (0.0,)) == []
+    out = _pair(p, 3)
+    assert [s.stamp for s in out] == [3 * MS]
+    assert p.counters.unpaired == 3 and p.counters.as_dict()['unpaired_at_start'] == 3

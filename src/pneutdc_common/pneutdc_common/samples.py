@@ -69,6 +69,9 @@ class PairerCounters:
     held_channels: int = 0
     filled: int = 0
     jumps: int = 0
+    #: Incomplete samples dropped because a missing channel had no value yet to hold (the
+    #: first samples of a stream whose other channel came up later).
+    unpaired: int = 0
 
     def rejected(self) -> int:
         """Total rejected messages."""
@@ -92,6 +95,7 @@ class PairerCounters:
             'held_channels': self.held_channels,
             'filled_samples': self.filled,
             'jumps': self.jumps,
+            'unpaired_at_start': self.unpaired,
         }
 
 
@@ -213,6 +217,7 @@ class StampPairer:
             slot = self._pending.pop(stamp)
             missing = tuple(ch for ch in self.channels if ch not in slot)
             if any(ch not in self._last_values for ch in missing):
+                self.counters.unpaired += 1
                 continue
             slot = {**{ch: self._last_values[ch] for ch in missing}, **slot}
             out.extend(self._deliver(stamp, slot, missing))
@@ -288,6 +293,7 @@ class StampPairer:
             if not complete:
                 missing = tuple(ch for ch in self.channels if ch not in slot)
                 if any(ch not in self._last_values for ch in missing):
+                    self.counters.unpaired += 1
                     continue  # nothing to hold yet: drop the incomplete first sample
                 held = missing
                 slot = {**{ch: self._last_values[ch] for ch in missing}, **slot}

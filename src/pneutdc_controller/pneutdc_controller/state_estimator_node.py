@@ -123,7 +123,7 @@ class StateEstimatorNode(NodeShell):
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters
-        bad = c.rejected() or c.filled or c.jumps or self.bad_messages
+        bad = c.rejected() or c.filled or c.jumps or c.unpaired or self.bad_messages
         level = Diagnostics.WARN if bad else Diagnostics.OK
         message = 'rejected or lost input samples' if bad else 'running'
         silence = self.watchdog.silence()
