@@ -379,6 +379,10 @@ def test_fake_daq_through_bridge(tmp_path, monkeypatch):
     logs = bridge.log_path.read_text()[-3000:]
     assert bridge_rc == 0, logs
     assert t_run < 30.0
+    # in lockstep the DAQ waited for no reply it did not get: a lost scan expects none
+    # (a pacing that waits for one per simulated sample holds 1 s per lost scan here)
+    finished = [x for x in fake.log_path.read_text().splitlines() if 'finished:' in x]
+    assert finished and finished[-1].endswith(', 0 missing'), finished
 
     # every sample's reference reached the probe
     assert sorted(refs) == [1000 + k for k in range(N_SAMPLES)]

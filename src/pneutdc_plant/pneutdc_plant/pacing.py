@@ -18,7 +18,6 @@ Each takes an injected clock, so the rules are tested without a graph and withou
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 import time
 
@@ -64,7 +63,7 @@ class StartGate:
 
 
 class LockstepPacer:
-    """Lockstep pacing: which command acts over the next interval, once it has arrived.
+    """Lockstep pacing: at most ``latency`` + 1 samples in flight; the latest command acts.
 
     Parameters
     ----------
@@ -76,6 +75,15 @@ class LockstepPacer:
         Seconds to wait for a command before holding the last one (counted missing).
     clock : callable, optional
         Time source [s] (default ``time.monotonic``).
+
+    Notes
+    -----
+    Commands answer the published samples in order. The next interval may be simulated once
+    no more than ``latency`` published samples wait for their command; the command then
+    acting is the latest received, which is the one computed from the sample ``latency``
+    before the newest (the source advances the moment a command makes it ready). A sample
+    that is lost on the way out (a fake DAQ's lost scan) expects no command: it is not
+    :meth:`published`.
 
     Examples
     --------
@@ -92,25 +100,23 @@ class LockstepPacer:
         self, latency: int, idle: float, timeout: float, clock: Clock = time.monotonic
     ) -> None:
         self.latency = as_int_at_least('command_latency', latency, 0, 'samples')
-        self.idle = float(idle)
         self.timeout = as_positive('command_timeout', timeout, 's')
         self._clock = clock
-        self._queue: deque[float] = deque()
         self._progress = clock()
-        #: Samples published, commands received (missing ones included), commands missing.
+        #: Samples published, commands received (held ones included), commands held.
         self.sent = 0
         self.received = 0
         self.missing = 0
-        #: The command acting now.
-        self.applied = self.idle
+        #: The command acting now (the latest received, or the idle one).
+        self.applied = float(idle)
 
     def published(self) -> None:
         """A sample that expects a command went out."""
         self.sent += 1
 
     def command(self, value: float) -> None:
-        """A command arrived (in order: the n-th answers the n-th sample)."""
-        self._queue.append(value)
+        """A command arrived (the n-th answers the n-th published sample)."""
+        self.applied = value
         self.received += 1
         self._progress = self._clock()
 
@@ -118,14 +124,14 @@ class LockstepPacer:
         """Start the command timeout afresh (when the run starts)."""
         self._progress = self._clock()
 
+    @property
+    def ready(self) -> bool:
+        """True when the next interval may be simulated."""
+        return self.sent - self.received <= self.latency
+
     def next_command(self) -> float | None:
         """The command for the interval after the newest sample; None until it arrived."""
-        if self.sent - 1 - self.latency < 0:
-            return self.idle
-        if not self._queue:
-            return None
-        self.applied = self._queue.popleft()
-        return self.applied
+        return self.applied if self.ready else None
 
     def stalled(self) -> bool:
         """True when no command came for ``timeout`` seconds (since the last or the start)."""
@@ -139,7 +145,7 @@ class LockstepPacer:
         if not self.stalled():
             return False
         self._progress = self._clock()
-        if self.sent - 1 - self.latency < 0 or self._queue:
+        if self.ready:
             return False
         self.missing += 1
         self.command(self.applied)
