@@ -116,6 +116,7 @@ class Workspace:
         self.list_output = ''
         self.build_seconds = 0.0
         self.env: dict[str, str] = {}
+        self.controller_alone: list[str] = []
 
     def source_setup(self) -> dict[str, str]:
         """Environment after ``. install/setup.sh`` in sh."""
@@ -186,6 +187,17 @@ def workspace(tmp_path_factory) -> Workspace:
     assert listed.returncode == 0, listed.stderr
     ws.list_output = listed.stdout
     t0 = time.monotonic()
+    # the controller alone first: it must build with only the foundation beside it
+    alone = subprocess.run(
+        [*colcon, 'build', '--base-paths', 'src', '--packages-up-to', 'pneutdc_controller'],
+        cwd=root,
+        env=ws.base_env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert alone.returncode == 0, _tail(alone.stdout + alone.stderr)
+    ws.controller_alone = sorted(p.name for p in (root / 'install').iterdir() if p.is_dir())
     build = subprocess.run(
         [
             *colcon,
@@ -450,32 +462,16 @@ def test_ros2_run_plant_sim_and_state_estimator_publish_and_stop_on_sigint(
     assert codes == {'plant_sim': 0, 'state_estimator': 0}, (codes, output)
 
 
-def test_the_controller_builds_alone_and_colcon_test_runs_its_tests(tmp_path):
-    """``colcon build --packages-up-to pneutdc_controller`` builds the foundation and the
-    controller only; ``colcon test`` then runs both packages' tests against that install."""
-    root = tmp_path / 'ws'
-    clone = root / 'src' / 'pneutdc'
-    ignore = shutil.ignore_patterns('*.egg-info', '__pycache__', 'build', 'install', 'log')
-    shutil.copytree(REPO / 'src', clone / 'src', ignore=ignore)
-    shutil.copytree(REPO / 'tests', clone / 'tests', ignore=ignore)
+def test_the_controller_builds_alone_and_colcon_test_runs_its_tests(workspace):
+    """``colcon build --packages-up-to pneutdc_controller`` built the foundation and the
+    controller only (the first step of the workspace fixture); ``colcon test`` runs the
+    controller's own tests against the install."""
+    assert workspace.controller_alone == ['pneutdc_common', 'pneutdc_controller']
     colcon = _ensure_colcon()
-    env = _base_env(tmp_path)
-    wanted = ['pneutdc_common', 'pneutdc_controller']
-    build = subprocess.run(
-        [*colcon, 'build', '--base-paths', 'src', '--packages-up-to', 'pneutdc_controller'],
-        cwd=root,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert build.returncode == 0, _tail(build.stdout + build.stderr)
-    installed = sorted(p.name for p in (root / 'install').iterdir() if p.is_dir())
-    assert installed == wanted
     test = subprocess.run(
-        [*colcon, 'test', '--base-paths', 'src', '--packages-select', *wanted],
-        cwd=root,
-        env=env,
+        [*colcon, 'test', '--base-paths', 'src', '--packages-select', 'pneutdc_controller'],
+        cwd=workspace.root,
+        env=workspace.base_env,
         capture_output=True,
         text=True,
         timeout=600,
@@ -483,8 +479,8 @@ def test_the_controller_builds_alone_and_colcon_test_runs_its_tests(tmp_path):
     assert test.returncode == 0, _tail(test.stdout + test.stderr)
     result = subprocess.run(
         [*colcon, 'test-result', '--all'],
-        cwd=root,
-        env=env,
+        cwd=workspace.root,
+        env=workspace.base_env,
         capture_output=True,
         text=True,
         timeout=120,
@@ -492,4 +488,12 @@ def test_the_controller_builds_alone_and_colcon_test_runs_its_tests(tmp_path):
     summary = result.stdout.strip().splitlines()[-1]
     tests = int(summary.split()[1])
     assert result.returncode == 0 and ' 0 errors, 0 failures' in summary, result.stdout
-    assert tests >= 80, summary  # the foundation's and the controller's own tests ran
+    collected = subprocess.run(
+        [sys.executable, '-m', 'pytest', '--collect-only', '-q', 'tests/pneutdc_controller'],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    expected = int(collected.stdout.strip().splitlines()[-1].split()[0])
+    assert tests == expected, (summary, expected)  # every one of the controller's tests ran
