@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from pneutdc_common.errors import ParameterError
@@ -115,3 +116,69 @@ def test_first_samples_with_a_channel_that_never_came_are_dropped_and_counted():
     out = _pair(p, 3)
     assert [s.stamp for s in out] == [3 * MS]
     assert p.counters.unpaired == 3 and p.counters.as_dict()['unpaired_at_start'] == 3
+
+
+def test_stamps_a_fraction_of_a_period_apart_pair_as_one_sample():
+    """Two drivers: the pressure stamped 0.3 ms after the accelerometer, jitter 0.05 ms."""
+    p = StampPairer(CHANNELS, MS, tolerance_ns=400_000)
+    out = []
+    for k in range(200):
+        jitter = 50_000 if k % 3 else -50_000
+        out += p.push('accel', k * MS + jitter // 2, (0.0,))
+        out += p.push('pressure', k * MS + 300_000 + jitter, (1.0,))
+    stamps = np.array([s.stamp for s in out])
+    assert len(stamps) == 200 and np.all(np.abs(stamps - MS * np.arange(200)) <= 25_000)
+    assert np.all(np.abs(np.diff(stamps) - MS) <= 2_500)  # a clean grid, not the jitter
+    assert all(not s.held for s in out) and p.counters.rejected() == 0
+    assert p.skew('pressure') == pytest.approx(0.3e-3, abs=0.03e-3)
+
+
+def test_a_skew_beyond_the_tolerance_is_rejected_and_measured_and_an_offset_fixes_it():
+    p = StampPairer(CHANNELS, MS, tolerance_ns=250_000)
+    out = []
+    for k in range(100):
+        out += p.push('accel', k * MS, (0.0,))
+        out += p.push('pressure', k * MS + 450_000, (1.0,))
+    assert out == [] and p.counters.off_grid == {'pressure': 100}
+    assert p.skew('pressure') == pytest.approx(0.45e-3, rel=0.2)  # still measured
+    fixed = StampPairer(CHANNELS, MS, tolerance_ns=250_000, offsets_ns={'pressure': 450_000})
+    out = []
+    for k in range(100):
+        out += fixed.push('accel', k * MS, (0.0,))
+        out += fixed.push('pressure', k * MS + 450_000, (1.0,))
+    assert len(out) == 100 and fixed.counters.rejected() == 0
+
+
+def test_a_drifting_reference_clock_starts_the_grid_afresh_and_keeps_pairing():
+    """A free-running DAQ 50 ppm slow: its stamps drift 0.4 ms off the nominal grid in 8 s."""
+    p = StampPairer(CHANNELS, MS, tolerance_ns=400_000)
+    out = []
+    for k in range(10_000):
+        t = k * (MS + 50)
+        out += p.push('accel', t, (0.0,))
+        out += p.push('pressure', t + 100_000, (1.0,))
+    # the grid follows (no re-anchoring needed), every sample pairs
+    assert p.counters.off_grid == {} and p.counters.regrids == 0
+    assert len(out) == 10_000 and all(not s.held for s in out)
+    assert abs(out[-1].stamp - 9_999 * (MS + 50)) < 5_000  # the grid drifted with the clock
+
+
+def test_a_jump_of_the_reference_clock_starts_the_grid_afresh():
+    p = StampPairer(CHANNELS, MS, tolerance_ns=400_000)
+    for k in range(10):
+        _pair(p, k)
+    out = []
+    for k in range(10, 20):  # the DAQ restarted its clock half a period later
+        out += p.push('accel', k * MS + 500_000, (0.0,))
+        out += p.push('pressure', k * MS + 500_000, (1.0,))
+    real = [s for s in out if not s.fill]
+    assert p.counters.regrids == 1 and len(real) == 10 and all(not s.held for s in real)
+
+
+def test_exact_stamps_are_untouched_and_a_bad_tolerance_is_refused():
+    p = StampPairer(CHANNELS, MS, tolerance_ns=400_000)
+    assert [s.stamp for s in _pair(p, 7)] == [7 * MS]
+    with pytest.raises(ParameterError, match='half a period'):
+        StampPairer(CHANNELS, MS, tolerance_ns=600_000)
+    with pytest.raises(ParameterError, match='unknown channels'):
+        StampPairer(CHANNELS, MS, offsets_ns={'valve': 1})

@@ -18,7 +18,16 @@ sample period. It enforces what a 1 kHz control loop needs of its inputs:
 * when one channel of a sample never arrives but a later sample is complete, the incomplete
   one is delivered with that channel held (``held`` > 0).
 
-Stamps are integers in nanoseconds, the sample time (not the arrival time).
+Stamps are integers in nanoseconds, the sample time (not the arrival time). Two drivers (or
+a multiplexed ADC) do not stamp the channels of one sample identically: every stamp is
+snapped to the sample grid of the *reference* channel (the first one), and belongs to the
+sample whose grid time is within ``tolerance`` of it, after subtracting the channel's known
+``offset``. A stamp further off the grid is rejected (``off_grid``), and the mean distance of
+every channel from the grid is measured (:meth:`StampPairer.skew`), so the node can say by
+how much two channels disagree. The grid follows the reference channel: a reference stamp
+beyond the tolerance from its grid point starts the grid afresh there (``regrids``), so the
+slow drift of a free-running clock does not accumulate. Stamps exactly on the grid (a
+lockstep run, a DAQ counter) are unchanged.
 """
 
 from __future__ import annotations
@@ -63,6 +72,8 @@ class PairerCounters:
     out_of_range: dict[str, int] = field(default_factory=dict)
     stale_stamp: dict[str, int] = field(default_factory=dict)
     far_ahead: dict[str, int] = field(default_factory=dict)
+    off_grid: dict[str, int] = field(default_factory=dict)
+    regrids: int = 0
     resyncs: int = 0
     misaligned: int = 0
     delivered: int = 0
@@ -79,6 +90,7 @@ class PairerCounters:
             sum(self.non_finite.values())
             + sum(self.out_of_range.values())
             + sum(self.stale_stamp.values())
+            + sum(self.off_grid.values())
         )
 
     def as_dict(self) -> dict[str, object]:
@@ -90,6 +102,8 @@ class PairerCounters:
             'out_of_range': dict(self.out_of_range),
             'stale_stamp': dict(self.stale_stamp),
             'far_ahead': dict(self.far_ahead),
+            'off_grid': dict(self.off_grid),
+            'regrids': self.regrids,
             'resyncs': self.resyncs,
             'misaligned_stamps': self.misaligned,
             'held_channels': self.held_channels,
@@ -120,6 +134,12 @@ class StampPairer:
         ``resync`` messages in a row are that far ahead (the stream restarted).
     resync : int
         See ``max_ahead``.
+    tolerance_ns : int
+        Largest distance [ns] of a stamp (after its offset) from its sample's grid time;
+        0 means exact stamps only. At most half a period.
+    offsets_ns : mapping, optional
+        Channel -> known stamp offset [ns] (how much later than the reference channel the
+        channel stamps the same sample), subtracted before snapping.
 
     Examples
     --------
@@ -132,6 +152,9 @@ class StampPairer:
     ([], {'accel': 1})
     """
 
+    #: How fast the grid follows the reference channel's stamps (fraction per sample).
+    GRID_GAIN = 0.05
+
     def __init__(
         self,
         channels: Sequence[str],
@@ -141,6 +164,8 @@ class StampPairer:
         max_pending: int = 50,
         max_ahead: int = 1000,
         resync: int = 20,
+        tolerance_ns: int = 0,
+        offsets_ns: Mapping[str, int] | None = None,
     ) -> None:
         if not channels:
             raise ParameterError('a StampPairer needs at least one channel')
@@ -153,6 +178,19 @@ class StampPairer:
         self.max_pending = int(max_pending)
         self.max_ahead = int(max_ahead)
         self.resync = int(resync)
+        self.tolerance = int(tolerance_ns)
+        if not 0 <= 2 * self.tolerance <= self.period:
+            raise ParameterError(
+                f'stamp tolerance must be in [0, half a period] = [0, {self.period // 2}] ns, '
+                f'got {tolerance_ns}'
+            )
+        self.offsets = {ch: int(v) for ch, v in (offsets_ns or {}).items()}
+        unknown = set(self.offsets) - set(self.channels)
+        if unknown:
+            raise ParameterError(f'stamp offsets for unknown channels {sorted(unknown)}')
+        self._anchor: int | None = None  # a grid time of the reference channel [ns]
+        self._skew = dict.fromkeys(self.channels, 0.0)  # mean distance from the grid [ns]
+        self._skew_n = dict.fromkeys(self.channels, 0)
         self._ahead_run = 0
         self.counters = PairerCounters()
         self._pending: dict[int, dict[str, tuple[float, ...]]] = {}
@@ -205,6 +243,40 @@ class StampPairer:
         self._last_stamp = None
         self._last_values.clear()
         self.newest.clear()
+        self._anchor = None
+
+    def skew(self, channel: str) -> float:
+        """Mean distance [s] of ``channel``'s stamps (offset removed) from the reference's.
+
+        A running mean over about 100 messages; the reference channel's own jitter about its
+        grid is removed, so this is how much later than the reference the channel stamps.
+        """
+        return (self._skew[channel] - self._skew[self.channels[0]]) / 1e9
+
+    def _snap(self, channel: str, stamp: int) -> int | None:
+        """The grid time of ``stamp``; None if it is off the grid by more than the tolerance."""
+        if not self.tolerance:
+            return stamp  # exact stamps: the stamp is the sample time
+        shifted = stamp - self.offsets.get(channel, 0)
+        if self._anchor is None:
+            self._anchor = shifted
+        steps = (shifted - self._anchor + self.period // 2) // self.period
+        grid = self._anchor + steps * self.period
+        residual = shifted - grid
+        n = self._skew_n[channel] = self._skew_n[channel] + 1
+        self._skew[channel] += max(0.01, 1.0 / n) * (residual - self._skew[channel])
+        if abs(residual) <= self.tolerance:
+            if channel == self.channels[0]:
+                # follow the reference slowly (a clock drifting 50 ppm stays within 1 us):
+                # the grid keeps its period, its phase tracks the mean of the reference
+                grid += round(self.GRID_GAIN * residual)
+                self._anchor = grid
+            return grid
+        if channel == self.channels[0]:  # the reference jumped: a new grid from here
+            self.counters.regrids += 1
+            self._anchor = shifted
+            return shifted
+        return None
 
     def flush(self) -> list[PairedSample]:
         """Deliver every pending sample now, holding the channels that have not arrived.
@@ -255,10 +327,6 @@ class StampPairer:
         reason = self.value_reason(channel, values)
         if reason is not None:
             return self.count_rejected(reason, channel)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            if stamp > self._last_stamp - self.max_ahead * self.period:
-                self._alive(channel, stamp)  # late (its sample went out held), not broken
-            return self._reject(c.stale_stamp, channel)
         if (
             self._last_stamp is not None
             and stamp - self._last_stamp > self.max_ahead * self.period
@@ -268,6 +336,14 @@ class StampPairer:
                 return self._reject(c.far_ahead, channel)
             c.resyncs += 1
             self.reset()
+        snapped = self._snap(channel, stamp)
+        if snapped is None:
+            return self._reject(c.off_grid, channel)
+        stamp = snapped
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            if stamp > self._last_stamp - self.max_ahead * self.period:
+                self._alive(channel, stamp)  # late (its sample went out held), not broken
+            return self._reject(c.stale_stamp, channel)
         self._ahead_run = 0
         slot = self._pending.setdefault(stamp, {})
         if channel in slot:
@@ -307,9 +383,9 @@ class StampPairer:
         out: list[PairedSample] = []
         if self._last_stamp is not None:
             steps, rest = divmod(stamp - self._last_stamp, self.period)
-            if rest:
+            if min(rest, self.period - rest) > self.tolerance:
                 c.misaligned += 1
-                steps += 1 if 2 * rest >= self.period else 0
+            steps += 1 if 2 * rest >= self.period else 0
             missing = steps - 1
             if 0 < missing <= self.max_fill:
                 for i in range(1, missing + 1):
