@@ -60,3 +60,26 @@ def ctx():
     finally:
         rclpy.try_shutdown(context=context)
         release_domain_id(domain)
+
+
+@pytest.fixture
+def activate(ctx):
+    """``activate(node, {topic: msg_type})``: give a managed node's inputs a publisher each (in
+    this context) and drive it to active through its lifecycle; the helper stays alive."""
+    import rclpy
+
+    helpers = []
+
+    def _activate(node, inputs):
+        helper = rclpy.create_node(f'test_inputs_{len(helpers)}', context=ctx)
+        helper.pubs = [helper.create_publisher(t, name, 10) for name, t in inputs.items()]
+        helpers.append(helper)
+        if node.state == 'unconfigured':
+            node.trigger_configure()
+        node.trigger_activate()
+        assert node.state == 'active', node.activation_refused
+        return node
+
+    yield _activate
+    for helper in helpers:
+        helper.destroy_node()

@@ -38,6 +38,10 @@ GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator
 RT_PRIORITY = 50
 CPUS = '1'
 STALE = 5
+#: With the chain at SCHED_FIFO above the plant, a demand that stops for 5 ms while the
+#: pressure flows is a dead estimator or TDC, not scheduling (the default, 50 ms, is for an
+#: ordinary PC without realtime scheduling).
+STALE_TIME = 0.005
 
 
 def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
@@ -52,7 +56,9 @@ def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
             stats_file=tmp / f'{name}_stats.json',
             extra={
                 'plant_sim': plant,
-                'actuator_compensator': {'stale_samples': STALE} if realtime else {},
+                'actuator_compensator': (
+                    {'stale_samples': STALE, 'stale_time': STALE_TIME} if realtime else {}
+                ),
                 'recorder': {'flush_period': 0.2},
             },
         ),

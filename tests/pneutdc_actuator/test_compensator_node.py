@@ -10,27 +10,38 @@ import time
 MS = 1_000_000
 
 
-def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx):
+def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx, activate):
     """Fault 2 at the compensator, in process: a chamber-pressure message stamped 10 s ahead
     is rejected and counted, not taken as "the demand is 10 000 samples old" (which tripped
     the valve to bias in a fault-injection run); an out-of-range demand is counted also while
     the compensator is in its safe state."""
+
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure, JointState
 
     from pneutdc_actuator.compensator_node import CompensatorNode
     from pneutdc_actuator.supervisor import WARM_UP
     from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
     from pneutdc_common.topics import DEMAND_NAMES
 
-    node = CompensatorNode(context=ctx)
+    node = CompensatorNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter('stale_time', value=0.001),
+            Parameter('activation_requires_input', value=False),
+        ],
+    )
+    activate(node, {'tdc/pressure_demand': JointState, 'chamber/pressure': FluidPressure})
+    p0 = node.conventions.static_pressure
     sent: list[bytes] = []
     node.pub.publish = sent.append
     pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
     for k in range(WARM_UP + 50):
-        node._on_pressure(pressure.encode(k * MS, node.p0 + 1.0))
+        node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
         node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
     assert node.supervisor.fault is None and node.supervisor.state == 'driving'
     time.sleep(0.003)  # the last demand is older than a period: a stale check would trip
-    node._on_pressure(pressure.encode((WARM_UP + 10_000) * MS, node.p0 + 1.0))
+    node._on_pressure(pressure.encode((WARM_UP + 10_000) * MS, p0 + 1.0))
     assert node.supervisor.fault is None, node.supervisor.fault
     assert node.pairer.counters.far_ahead == {'pressure': 1}
     node.supervisor.trip('test: safe state')

@@ -30,15 +30,32 @@ def test_the_parameter_tables_of_the_docs_are_the_declarations():
     assert render_parameter_tables() in (ROOT / TABLES_FILE).read_text()
 
 
-def test_yaml_keys_and_values_match_declarations():
+def test_the_shipped_yaml_sets_only_what_differs_and_lists_every_declaration():
+    # A value in the shipped file would beat a -p given before it: only differences belong.
+    from pneutdc_bringup.graphconfig import SHIPPED
+
     loaded = load_parameter_file(CONFIG)
-    assert set(loaded) == {'**', *NODE_PARAMETERS}
-    assert loaded['**'] == {s.name: s.default for s in SHARED_PARAMETERS}
+    assert loaded == {('**' if n == '**' else n): v for n, v in SHIPPED.items()}
+    for node, values in loaded.items():
+        specs = {s.name: s for s in (*SHARED_PARAMETERS, *NODE_PARAMETERS.get(node, ()))}
+        assert all(values[k] != specs[k].default for k in values), node
+    # the commented reference is the whole declaration, as valid YAML once uncommented
+    import yaml
+
+    reference = '\n'.join(
+        line[2:]
+        for line in CONFIG.read_text().splitlines()
+        if line.startswith('# ')
+        and (line.startswith("# '") or line.startswith('#   ') or line.startswith('#     '))
+    )
+    listed = yaml.safe_load(reference)
+    assert set(listed) == {'/**', *(f'/**/{n}' for n in NODE_PARAMETERS)}
+    assert listed['/**']['ros__parameters'] == {s.name: s.default for s in SHARED_PARAMETERS}
     for node, specs in NODE_PARAMETERS.items():
-        assert loaded[node] == {s.name: s.default for s in specs}, node
+        params = listed[f'/**/{node}']['ros__parameters']
+        assert params == {s.name: s.default for s in specs}, node
         for spec in specs:
             assert spec.description, f'{node}.{spec.name} has no description'
-            assert spec.validate(loaded[node][spec.name]) == spec.default
 
 
 def test_unknown_key_in_yaml_is_an_error_with_a_suggestion(tmp_path):

@@ -11,17 +11,27 @@ import time
 MS = 1_000_000
 
 
-def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale(ctx):
+def test_estimator_withholds_the_estimate_only_while_a_channel_is_stale(ctx, activate):
     """The real node, in process: a burst makes chamber/pressure stale (estimate withheld,
     ERROR); the late messages and the next in-step samples bring it back."""
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure, Imu
+
     from pneutdc_common.cdr import ImuCodec, PressureCodec
     from pneutdc_controller.state_estimator_node import StateEstimatorNode
 
-    node = StateEstimatorNode(context=ctx)
+    node = StateEstimatorNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter('stale_time', value=0.001),
+            Parameter('activation_requires_input', value=False),
+        ],
+    )
+    activate(node, {'payload/accel': Imu, 'chamber/pressure': FluidPressure})
     published: list[bytes] = []
     node.pub.publish = published.append  # count what the node would send
     imu, pressure = ImuCodec('payload', 0.0), PressureCodec('chamber', 0.0)
-    p0 = node.p0
+    p0 = node.conventions.static_pressure
 
     def accel(k):
         node._on_accel(imu.encode(k * MS, 0.01))

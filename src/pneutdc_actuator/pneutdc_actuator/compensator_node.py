@@ -1,55 +1,78 @@
-"""``actuator_compensator``: Fig. 9 compensator as a ROS 2 node (thin shell).
+"""``actuator_compensator``: Fig. 9 compensator as a ROS 2 managed node (thin shell).
 
 Subscribes ``tdc/pressure_demand`` (JointState: ``desired_pressure`` [Pa, dynamic],
-``blend``) and ``chamber/pressure`` (FluidPressure, absolute), pairs them by stamp, and
-publishes ``valve/command`` (std_msgs/Float64 [V], clamped to the valve range): the bias
-voltage while the TDC is off, feedforward + PD feedback while it is on. Whether the valve
-may be driven (TDC on, demand fresh, no fault) is decided by
-:class:`~pneutdc_actuator.supervisor.ValveSupervisor`, the same object the offline simulator
-steps. Gains, limits and bias can be set live.
+``blend``) and ``chamber/pressure`` (FluidPressure, converted by the lab's conventions of
+:mod:`pneutdc_common.conventions`), pairs them by stamp within ``pair_tolerance``, and
+publishes, for every pressure sample, the valve command on ``valve/command``
+(std_msgs/Float64 [V], clamped to the valve range) and on ``valve/command_stamped`` (the same
+value stamped with the pressure sample it answers). Whether the valve may be driven (TDC on,
+demand fresh, no fault) is decided by :class:`~pneutdc_actuator.supervisor.ValveSupervisor`,
+the same object the offline simulator steps; while the node is inactive (lifecycle) every
+command is the bias voltage. The state is published, latched, on ``valve/state``
+(diagnostic_msgs/DiagnosticStatus), which the TDC follows. Gains and limits can be set live.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+import math
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import FluidPressure, JointState
 from std_msgs.msg import Float64
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
-from pneutdc_actuator.config import COMPENSATOR_PARAMETERS, compensator_config
+from pneutdc_actuator.config import COMPENSATOR_NODE_PARAMETERS, compensator_config
 from pneutdc_actuator.supervisor import BIAS, PAIR, ValveSupervisor
 from pneutdc_common import topics
-from pneutdc_common.cdr import FloatCodec, decode_fluid_pressure, decode_named
+from pneutdc_common.cdr import (
+    FloatCodec,
+    NamedVectorCodec,
+    decode_fluid_pressure,
+    decode_named,
+    header_frame,
+)
+from pneutdc_common.conventions import input_conventions
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
-from pneutdc_common.ros.parameters import LiveParameters, declare
-from pneutdc_common.ros.qos import CONTROL_QOS
-from pneutdc_common.ros.spin import NodeShell, run
+from pneutdc_common.ros.inputs import InputWatch, OutputWatch
+from pneutdc_common.ros.lifecycle import LoopNode
+from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
+from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
+from pneutdc_common.ros.spin import run
 from pneutdc_common.samples import PairedSample, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 
 __all__ = ['CompensatorNode', 'main']
 
+_LEVELS = {
+    'driving': DiagnosticStatus.OK,
+    'warming': DiagnosticStatus.OK,
+    'passive': DiagnosticStatus.OK,
+    'inactive': DiagnosticStatus.WARN,
+    'unconfigured': DiagnosticStatus.WARN,
+    'tripped': DiagnosticStatus.ERROR,
+}
 
-class CompensatorNode(NodeShell):
+
+class CompensatorNode(LoopNode):
     """Compensator node; see the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('actuator_compensator', **kwargs)
-        specs = SHARED_PARAMETERS + COMPENSATOR_PARAMETERS
-        self.values = declare(self, specs)
+        specs = SHARED_PARAMETERS + COMPENSATOR_NODE_PARAMETERS
+        super().__init__('actuator_compensator', specs, **kwargs)
         v = self.values
         period_ns = int(round(1e9 / v['sample_rate']))
-        self.p0 = v['static_pressure']
         self.period_ns = period_ns
+        self.conventions = input_conventions(v)
         self.supervisor = ValveSupervisor(
             PressureCompensator(compensator_config(v)),
             period_ns,
             int(v['stale_samples']),
             v['input_timeout'],
+            stale_time=v['stale_time'],
         )
         self.core = self.supervisor.core
         self.live = LiveParameters(self, specs, v, self._build, self.supervisor.reconfigure)
@@ -60,27 +83,96 @@ class CompensatorNode(NodeShell):
             limits={'demand': limit, 'pressure': limit},
             max_fill=0,  # a lost sample gets no command (the plant holds the last one)
             max_pending=int(v['stale_samples']) + 1,
+            tolerance_ns=int(round(v['pair_tolerance'] * period_ns)),
+            offsets_ns={'pressure': int(round(v['pressure_stamp_offset'] * 1e9))},
         )
+        self._frame = self.conventions.chamber_frame_id.encode()
+        self.wrong_frame: str | None = None
         self._last_demand_epoch: int | None = None  # system time of the newest demand [ns]
         self._reported_trips = 0
         self.trip_wall_ns: int | None = None  # system time when the last trip was reported
         self.bad_messages = 0
-        self.pub = self.create_publisher(Float64, topics.VALVE_COMMAND, CONTROL_QOS)
-        self.create_subscription(
-            JointState, topics.PRESSURE_DEMAND, self._on_demand, CONTROL_QOS, raw=True
+        self._state_sent: tuple[str, str | None] | None = None
+        self.out = OutputWatch()
+        self.pub = self.create_publisher(
+            Float64, topics.VALVE_COMMAND, CONTROL_QOS, event_callbacks=self.out.events()
         )
-        self.create_subscription(
-            FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure, CONTROL_QOS, raw=True
+        self.pub_stamped = self.create_publisher(
+            JointState, topics.VALVE_COMMAND_STAMPED, CONTROL_QOS
         )
+        self.pub_state = self.create_publisher(DiagnosticStatus, topics.VALVE_STATE, LATCHED_QOS)
+        self._stamped = NamedVectorCodec(self.conventions.chamber_frame_id, topics.VALVE_NAMES)
+        self.demand = InputWatch(
+            self, JointState, topics.PRESSURE_DEMAND, self._on_demand, CONTROL_QOS
+        )
+        self.pressure = InputWatch(
+            self, FluidPressure, topics.CHAMBER_PRESSURE, self._on_pressure, SENSOR_QOS
+        )
+        if math.isnan(self.conventions.static_pressure):
+            self.create_subscription(
+                Float64, topics.STATIC_PRESSURE, self._on_static_pressure, LATCHED_QOS
+            )
+        check_qos_overrides(self)
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(self.supervisor.pressure_watchdog.period, self._check)
+        self._publish_state()
+        self.start()
 
     def _build(self, values: Mapping[str, Any]) -> CompensatorConfig:
         return compensator_config(values)
 
+    # -- lifecycle ------------------------------------------------------------------------
+    @property
+    def valve_state(self) -> str:
+        """'unconfigured', 'inactive', or the supervisor's state while active."""
+        return self.supervisor.state if self.state == 'active' else self.state
+
+    def configure(self) -> None:
+        """Start passive: no fault, no demand, the valve at bias."""
+        self.pairer.reset()
+        self._publish_state()
+
+    def input_problems(self) -> list[str]:
+        """What is wrong with the inputs now (an empty list when nothing is)."""
+        v = self.values
+        flowing = v['input_timeout'] if v['activation_requires_input'] else None
+        out = self.pressure.problems(flowing) + self.demand.problems(flowing)
+        if self.wrong_frame is not None:
+            out.append(
+                self.conventions.frame_problem(
+                    topics.CHAMBER_PRESSURE, self.wrong_frame, self._frame.decode()
+                )
+                or ''
+            )
+        if math.isnan(self.conventions.static_pressure):
+            out.append(f'waiting for the static pressure on {topics.STATIC_PRESSURE}')
+        out += self.out.problems(topics.VALVE_COMMAND)
+        return [p for p in out if p]
+
+    def activation_problems(self) -> list[str]:
+        """The valve may be driven once nothing is wrong with the inputs."""
+        return self.input_problems()
+
+    def activate(self) -> None:
+        """Follow the TDC from now on (passive until its blend is above 0)."""
+        self.pairer.reset()
+        self._publish_state()
+
+    def deactivate(self) -> None:
+        """Back to the bias voltage on every sample."""
+        self.core.hold()
+        self._publish_state()
+
     # -- inputs ---------------------------------------------------------------------------
+    def _on_static_pressure(self, msg: Float64) -> None:
+        if math.isnan(self.conventions.static_pressure) and msg.data > 0:
+            self.conventions = self.conventions.with_static_pressure(msg.data)
+            self.get_logger().info(f'static pressure from the state estimator: {msg.data:.1f} Pa')
+
     def _on_demand(self, raw: bytes) -> None:
+        if self.state != 'active':
+            return
         try:
             decoded = decode_named(raw, topics.DEMAND_NAMES)
         except RecordError:
@@ -97,6 +189,7 @@ class CompensatorNode(NodeShell):
         if verdict == 'rearmed':
             self.pairer.reset()
             self.get_logger().info('re-armed: TDC seen off after the fault')
+            self._publish_state()
         if verdict != PAIR:
             return
         accepted = self.pairer.counters.accepted.get('demand', 0)
@@ -107,27 +200,39 @@ class CompensatorNode(NodeShell):
         self._emit(samples)
 
     def _on_pressure(self, raw: bytes) -> None:
+        if self.state == 'unconfigured':
+            return
         try:
-            stamp, absolute = decode_fluid_pressure(raw)
+            stamp, reading = decode_fluid_pressure(raw)
+            frame = header_frame(raw)
         except RecordError:
             self.bad_messages += 1
             return
-        pressure = absolute - self.p0
+        if self._frame and frame != self._frame:
+            self.wrong_frame = frame.decode(errors='replace')
+            self.pairer.count_rejected('wrong_frame', 'pressure')
+            self._send(stamp, self.core.hold())  # not the chamber: bias
+            return
+        self.wrong_frame = None
+        if self.state != 'active':
+            self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample
+            return
+        pressure = self.conventions.dynamic_pressure(reading)
         if self._plausible(stamp, pressure):
             verdict = self.supervisor.pressure(stamp)
             self._report_trips()
         else:  # rejected and counted by the pairer; it clocks nothing
             verdict = BIAS if self.supervisor.latch.tripped else PAIR
         if verdict == BIAS:
-            self.pub.publish(FloatCodec.encode(self.core.hold()))  # safe: bias, every sample
+            self._send(stamp, self.core.hold())  # safe: bias, every sample
             return
         self._emit(self.pairer.push('pressure', stamp, (pressure,)))
 
     def _plausible(self, stamp: int, pressure: float) -> bool:
         """Whether this pressure sample may clock the staleness test.
 
-        Not if the pairer will reject it: a bad value or a forged stamp far ahead must be
-        counted, not trip the valve.
+        Not if the pairer will reject it: a bad value (a P0 not known yet is NaN) or a
+        forged stamp far ahead must be counted, not trip the valve.
         """
         if self.pairer.value_reason('pressure', (pressure,)) is not None:
             return False
@@ -135,18 +240,51 @@ class CompensatorNode(NodeShell):
         return newest is None or stamp - newest <= self.pairer.max_ahead * self.period_ns
 
     def _check(self) -> None:
-        if self.supervisor.check():
+        if self.state == 'active' and self.supervisor.check():
             self.pub.publish(FloatCodec.encode(self.core.hold()))
             self._report_trips()
+        self._publish_state()
 
     def _emit(self, samples: list[PairedSample]) -> None:
         for s in samples:
             desired, blend = s.values['demand']
             volts = self.supervisor.command(desired, s.values['pressure'][0], blend > 0.0)
-            self.pub.publish(FloatCodec.encode(volts))
+            self._send(s.stamp, volts)
         self._report_trips()
+        self._publish_state()
+
+    def _send(self, stamp: int, volts: float) -> None:
+        self.pub.publish(FloatCodec.encode(volts))
+        self.pub_stamped.publish(self._stamped.encode(stamp, (volts,)))
 
     # -- reporting ------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        """``valve/state`` (latched) whenever the valve state or the fault changes."""
+        state, fault = self.valve_state, self.supervisor.fault
+        if (state, fault) == self._state_sent:
+            return
+        self._state_sent = (state, fault)
+        message = {
+            'driving': 'driving the valve',
+            'warming': 'TDC on; the demand is being established (valve at bias)',
+            'passive': 'valve at bias (TDC off)',
+            'inactive': 'inactive: valve at bias',
+            'unconfigured': 'unconfigured: not commanding the valve',
+            'tripped': f'SAFE STATE, valve at bias: {fault}',
+        }[state]
+        status = DiagnosticStatus(
+            level=_LEVELS[state],
+            name=f'{self.get_fully_qualified_name()}: valve',
+            message=message,
+            hardware_id='pneutdc',
+            values=[
+                KeyValue(key='state', value=state),
+                KeyValue(key='fault', value=fault or ''),
+                KeyValue(key='lifecycle', value=self.state),
+            ],
+        )
+        self.pub_state.publish(status)
+
     def _report_trips(self) -> None:
         """Log and report every trip of the supervisor once (the one trip path)."""
         trips = self.supervisor.latch.trips
@@ -157,6 +295,7 @@ class CompensatorNode(NodeShell):
         self._reported_trips = len(trips)
         self.trip_wall_ns = time.time_ns()
         self.pairer.reset()
+        self._publish_state()
         self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
@@ -164,18 +303,30 @@ class CompensatorNode(NodeShell):
         c = self.pairer.counters
         last = sup.latch.last
         values = {
-            'state': sup.state,
+            'lifecycle': self.state,
+            'activation_refused': self.activation_refused,
+            'state': self.valve_state,
             'engaged': sup.engaged,
             'valve_voltage': self.core.output,
             'saturations': self.core.saturations,
             'rejected_non_finite': self.core.rejected,
             'bad_messages': self.bad_messages,
             'rejected_parameter_sets': self.live.rejected,
+            'static_pressure_pa': self.conventions.static_pressure,
+            'pressure_demand_publishers': ','.join(self.demand.publishers()),
+            'chamber_pressure_publishers': ','.join(self.pressure.publishers()),
             **c.as_dict(),
         }
         warn = c.rejected() or c.filled or self.core.saturations or self.bad_messages
         level = Diagnostics.WARN if warn else Diagnostics.OK
         message = 'driving the valve' if sup.engaged else 'valve at bias (passive)'
+        problems = self.input_problems()
+        if self.state != 'active':
+            level, message = Diagnostics.WARN, f'{self.state}: valve at bias'
+            if problems:
+                message += ' (' + '; '.join(problems) + ')'
+        elif problems:
+            level, message = Diagnostics.ERROR, '; '.join(problems)
         if sup.fault is not None:
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
         values.update(

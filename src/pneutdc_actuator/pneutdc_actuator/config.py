@@ -6,9 +6,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from pneutdc_actuator.compensator import ERROR_UNITS, CompensatorConfig
+from pneutdc_common.conventions import PRESSURE_PARAMETERS, STAMP_PARAMETERS
 from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.shared import MANAGED_PARAMETERS
 
-__all__ = ['COMPENSATOR_PARAMETERS', 'compensator_config']
+__all__ = ['COMPENSATOR_NODE_PARAMETERS', 'COMPENSATOR_PARAMETERS', 'compensator_config']
 
 S = ParamSpec
 _C = CompensatorConfig()
@@ -93,6 +95,17 @@ COMPENSATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     S(
+        'stale_time',
+        0.05,
+        'a desired pressure more than stale_samples behind is stale once pressure samples '
+        'have kept arriving this long without a demand (a pause of the whole machine does '
+        'not count)',
+        's',
+        0.0,
+        10.0,
+        read_only=True,
+    ),
+    S(
         'input_timeout',
         0.5,
         'no chamber pressure for this long (wall clock, once running): trip, valve to bias',
@@ -111,6 +124,12 @@ COMPENSATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         1e7,
         read_only=True,
     ),
+)
+
+
+#: Everything the ``actuator_compensator`` node declares besides the shared parameters.
+COMPENSATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    COMPENSATOR_PARAMETERS + PRESSURE_PARAMETERS + STAMP_PARAMETERS + MANAGED_PARAMETERS
 )
 
 

@@ -23,8 +23,10 @@ PressureCompensator`).
 Faults, each with its reason on ``/diagnostics``:
 
 * the demand is stale: the newest demand is more than ``stale_samples`` samples (by
-  stamp) behind the measured pressure and none arrived for a sample period (a burst after
-  a pause is not staleness): the estimator or the TDC stopped;
+  stamp) behind the measured pressure, and pressure samples have kept arriving for
+  ``stale_time`` without a demand (:class:`~pneutdc_common.safety.Starvation`: a pause of
+  the whole process and the burst after it are not staleness): the estimator or the TDC
+  stopped;
 * no chamber pressure for ``input_timeout`` seconds (the plant or the sensor stopped);
 * the valve was clamped in more than half of the samples over ``saturation_time``
   (the loop no longer controls the pressure).
@@ -39,7 +41,7 @@ from __future__ import annotations
 import time
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
-from pneutdc_common.safety import Clock, FaultLatch, SilenceWatchdog
+from pneutdc_common.safety import Clock, FaultLatch, SilenceWatchdog, Starvation
 from pneutdc_common.validation import as_int_at_least, as_positive
 
 __all__ = ['STATES', 'WARM_UP', 'ValveSupervisor']
@@ -66,6 +68,9 @@ class ValveSupervisor:
         A demand more than this many samples behind the measured pressure is stale.
     input_timeout : float
         Seconds without a chamber pressure sample that trip the valve to bias.
+    stale_time : float, optional
+        Seconds of pressure samples without a demand before a demand that trails is stale
+        (default one sample period).
     warm_up : int
         Demands needed after start or re-arm before a stale demand latches a fault.
     clock : callable, optional
@@ -104,6 +109,7 @@ class ValveSupervisor:
         warm_up: int = WARM_UP,
         clock: Clock = time.monotonic,
         check_period: float = 0.01,
+        stale_time: float | None = None,
     ) -> None:
         self.core = compensator
         self.period_ns = as_int_at_least('period_ns', period_ns, 1, 'ns')
@@ -113,14 +119,15 @@ class ValveSupervisor:
         self._clock = clock
         self._stale_ns = self.stale_samples * self.period_ns
         self._period_s = self.period_ns / 1e9
+        self.stale_time = self._period_s if stale_time is None else float(stale_time)
+        self._starvation = Starvation(5 * self._period_s, clock)
         self.latch = FaultLatch(clock)
         self.pressure_watchdog = SilenceWatchdog(input_timeout, check_period, clock)
         self.engaged = False
         self._sat_level = 0.0
         self._sat_weight = self._saturation_weight()
-        #: Stamp [ns] and clock time [s] of the newest demand taken (None before the first).
+        #: Stamp [ns] of the newest demand taken (None before the first).
         self.last_demand: int | None = None
-        self.last_demand_time = 0.0
         self._first_pressure: int | None = None
         #: Demands taken since start or the last re-arm.
         self.demands_seen = 0
@@ -176,7 +183,7 @@ class ValveSupervisor:
             return PAIR
         if self.last_demand is None or stamp > self.last_demand:
             self.last_demand = stamp
-            self.last_demand_time = self._clock()
+            self._starvation.arrived()
         if blend == 0.0:
             self._rearm()
             return 'rearmed'
@@ -185,7 +192,7 @@ class ValveSupervisor:
     def demand_taken(self, stamp: int) -> None:
         """The demand with ``stamp`` was accepted by the pairing: it is the newest real one."""
         self.last_demand = stamp
-        self.last_demand_time = self._clock()
+        self._starvation.arrived()
         self.demands_seen += 1
 
     def pressure(self, stamp: int) -> str:
@@ -195,6 +202,7 @@ class ValveSupervisor:
         bias (or, while warming up, holds it at bias without a fault).
         """
         self.pressure_watchdog.arrived()
+        self._starvation.other_arrived()
         if self._first_pressure is None:
             self._first_pressure = stamp
         if not self.latch.tripped and self._demand_stale(stamp):
@@ -216,17 +224,17 @@ class ValveSupervisor:
     def _demand_stale(self, stamp: int) -> bool:
         """True when the demand is more than ``stale_samples`` samples old at ``stamp``.
 
-        In sample time (stamps), so the reaction is the same however the machine schedules
-        the nodes: a demand that stops is found stale at the 6th pressure sample with the
-        default 5. A demand that arrived within the last sample period is fresh, even a few
-        samples behind (a burst of samples after a pause, the controller close behind).
+        In sample time (stamps) and in the time the pressure samples kept coming without a
+        demand (``stale_time``): a demand that stops is found stale at the 6th pressure sample
+        with the defaults of 5 samples and one period; a burst of samples after a pause of the
+        process, with the controller close behind, is not stale.
         """
         if self.last_demand is None:
             first = self._first_pressure if self._first_pressure is not None else stamp
             return stamp - first > self._stale_ns
         if stamp - self.last_demand <= self._stale_ns:
             return False
-        return self._clock() - self.last_demand_time > self._period_s
+        return self._starvation.starved >= self.stale_time
 
     def check(self) -> bool:
         """Periodic check (every ``check_period``): True if the pressure silence tripped it."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from pneutdc_actuator.config import COMPENSATOR_PARAMETERS
+from pneutdc_actuator.config import COMPENSATOR_NODE_PARAMETERS
 from pneutdc_analysis.recording import RECORDER_PARAMETERS
 from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.paramspec import (
@@ -23,7 +23,7 @@ from pneutdc_common.paramspec import (
     load_parameter_file,
 )
 from pneutdc_common.shared import SHARED_PARAMETERS
-from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
+from pneutdc_controller.config import ESTIMATOR_NODE_PARAMETERS, TDC_NODE_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS
 from pneutdc_plant.config import PLANT_PARAMETERS
 
@@ -42,9 +42,9 @@ CONFIG_FILE = 'pneutdc.yaml'
 #: Each node's own parameters (the shared ones come on top).
 NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'plant_sim': PLANT_PARAMETERS,
-    'state_estimator': ESTIMATOR_PARAMETERS,
-    'tdc_controller': TDC_PARAMETERS,
-    'actuator_compensator': COMPENSATOR_PARAMETERS,
+    'state_estimator': ESTIMATOR_NODE_PARAMETERS,
+    'tdc_controller': TDC_NODE_PARAMETERS,
+    'actuator_compensator': COMPENSATOR_NODE_PARAMETERS,
     'recorder': RECORDER_PARAMETERS,
     'sensor_bridge': BRIDGE_PARAMETERS,
 }

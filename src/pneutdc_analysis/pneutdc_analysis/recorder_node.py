@@ -14,13 +14,16 @@ and no messages.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime
 import importlib
 from pathlib import Path
 from typing import Any
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 import rclpy.logging
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Bool
 
 from pneutdc_analysis.bags import BagWriter, QosSpec, TopicSpec
@@ -28,7 +31,8 @@ from pneutdc_analysis.recording import RECORDER_PARAMETERS, parse_topic_list
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.ros.diagnostics import Diagnostics
-from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.inputs import policy_name
+from pneutdc_common.ros.parameters import check_qos_overrides, declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
 from pneutdc_common.ros.spin import NodeShell, run
 
@@ -89,15 +93,18 @@ class RecorderNode(NodeShell):
             flush_period=v['flush_period'],
             min_free_bytes=v['min_free_bytes'],
         )
+        # Each topic is subscribed once it has a publisher, with the QoS its publishers offer
+        # (reliable if every publisher is, else best effort, as ros2 bag record does), so
+        # a best-effort driver is recorded too; qos_overrides.<topic>.subscription.* wins.
+        self._waiting: dict[str, tuple[Any, str, QoSProfile]] = {}
+        self.subscribed: dict[str, QoSProfile] = {}
+        self.incompatible: dict[str, str] = {}
         for name, spec in zip(recorded, specs, strict=True):
             self.counts[spec.name] = 0
-            self.create_subscription(
-                classes[name],
-                name,
-                self._make_callback(spec.name),
-                qos_of[name],
-                raw=True,
-            )
+            self._waiting[spec.name] = (classes[name], name, qos_of[name])
+        self._subscribe_ready()
+        check_qos_overrides(self, pending=list(self._waiting))
+        self.create_timer(0.1, self._subscribe_ready)
         self.get_logger().info(f'recording {len(specs)} topics to {path} ({v["storage"]})')
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -109,10 +116,43 @@ class RecorderNode(NodeShell):
         self._ready = False
         self._ready_timer = self.create_timer(0.1, self._check_ready)
 
+    def _subscribe_ready(self) -> None:
+        for full, (cls, name, qos) in list(self._waiting.items()):
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(full)]
+            if not offered:
+                continue
+            if any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered):
+                qos.reliability = ReliabilityPolicy.BEST_EFFORT
+            if any(q.durability == DurabilityPolicy.VOLATILE for q in offered):
+                qos.durability = DurabilityPolicy.VOLATILE
+            events = SubscriptionEventCallbacks(incompatible_qos=self._incompatible_handler(full))
+            sub = self.create_subscription(
+                cls,
+                name,
+                self._make_callback(full),
+                qos,
+                raw=True,
+                event_callbacks=events,
+                qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            )
+            self.subscribed[full] = sub.qos_profile
+            del self._waiting[full]
+
+    def _incompatible_handler(self, topic: str) -> Callable[[Any], None]:
+        def handler(info: Any) -> None:
+            self.incompatible[topic] = policy_name(info)
+            self.get_logger().error(
+                f'{topic}: a publisher with incompatible QoS ({self.incompatible[topic]}) is '
+                'not recorded',
+                throttle_duration_sec=5.0,
+            )
+
+        return handler
+
     def _check_ready(self) -> None:
         if self._ready:
             return
-        if all(self.count_publishers(t) > 0 for t in self._wanted):
+        if all(t in self.subscribed for t in self._wanted):
             self._ready = True
             self._ready_timer.cancel()
             self._ready_pub.publish(Bool(data=True))
@@ -130,8 +170,25 @@ class RecorderNode(NodeShell):
         return callback
 
     def _publish_diagnostics(self) -> None:
-        values = {'path': str(self.path), **{f'messages {k}': n for k, n in self.counts.items()}}
-        self.diagnostics.publish([(Diagnostics.OK, 'recorder', 'recording', values)])
+        values: dict[str, Any] = {
+            'path': str(self.path),
+            **{f'messages {k}': n for k, n in self.counts.items()},
+            **{f'qos {k}': q.reliability.name.lower() for k, q in self.subscribed.items()},
+        }
+        level, message = Diagnostics.OK, 'recording'
+        silent = [t for t, n in self.counts.items() if t in self.subscribed and n == 0]
+        if self.incompatible:
+            level = Diagnostics.ERROR
+            message = 'not recorded (incompatible QoS): ' + ', '.join(
+                f'{t} ({p})' for t, p in sorted(self.incompatible.items())
+            )
+        elif self._waiting and self._ready:
+            level, message = Diagnostics.WARN, 'no publisher yet: ' + ', '.join(self._waiting)
+        elif not any(self.counts.values()):
+            level, message = Diagnostics.WARN, 'recording, but no message has arrived yet'
+        elif silent:
+            level, message = Diagnostics.WARN, 'recording; nothing yet on ' + ', '.join(silent)
+        self.diagnostics.publish([(level, 'recorder', message, values)])
 
     def close(self) -> None:
         """Close the bag (called on shutdown, also after SIGINT/SIGTERM)."""

@@ -29,24 +29,51 @@ def _yaml_scalar(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
 
 
+#: What the shipped parameter file sets: only values that differ from the declared
+#: defaults ({node: {parameter: value}}; '**' for every node). Nothing today.
+SHIPPED: dict[str, dict[str, Any]] = {}
+
+#: The precedence of parameter values (the header of the shipped file), as measured with
+#: rclpy here: of the parameter files and -p given to a node, the one given last wins.
+PRECEDENCE = (
+    'Precedence: the declared defaults, then every --params-file and -p in the order given '
+    'on the command line, the last winning (pneutdc-launch passes this file, then --params, '
+    'then its --set and experiment settings). This file sets only what differs from the '
+    'defaults, so a -p wins wherever it is written.'
+)
+
+
 def render_parameter_file() -> str:
-    """The text of ``config/pneutdc.yaml``: every declaration with its default and description.
+    """The text of ``config/pneutdc.yaml``.
+
+    The values that differ from the defaults (:data:`SHIPPED`), then every declaration as a
+    commented reference.
 
     ``tests/pneutdc_bringup/test_graphconfig.py`` checks that the shipped file is exactly
     this, so the YAML and the declarations cannot drift apart; regenerate it with
     ``python -m pneutdc_bringup.graphconfig``.
     """
+    import textwrap
+
     lines = [
-        '# ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).',
-        '# Generated from the ParamSpec declarations; every value here is the declared default.',
-        '# Units are SI; ranges are inclusive unless a node documents an open bound.',
-        '# /**/<node> matches the node in any namespace (several isolators on one machine).',
+        '# ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).'
+    ]
+    lines += ['# ' + x for x in textwrap.wrap(PRECEDENCE, 88)]
+    lines += [
+        '# Below: what this file sets, then every declared parameter with its default, as',
+        '# comments: uncomment a section header, "ros__parameters:" and the lines you change.',
+        '# Units are SI; ranges are inclusive. /**/<node> matches the node in any namespace.',
         '',
     ]
+    for node, values in SHIPPED.items():
+        lines.append(f"'/**/{node}':" if node != '**' else "'/**':")
+        lines.append('  ros__parameters:')
+        lines += [f'    {k}: {_yaml_scalar(v)}' for k, v in values.items()]
+        lines.append('')
     sections = [('/**', SHARED_PARAMETERS)] + list(NODE_PARAMETERS.items())
     for node, specs in sections:
-        lines.append(f"'/**/{node}':" if node != '/**' else "'/**':")
-        lines.append('  ros__parameters:')
+        lines.append(f"# '/**/{node}':" if node != '/**' else "# '/**':")
+        lines.append('#   ros__parameters:')
         for spec in specs:
             unit = f' [{spec.unit}]' if spec.unit else ''
             if spec.choices:
@@ -55,8 +82,8 @@ def render_parameter_file() -> str:
                 span = f' (range {spec.low:g} .. {spec.high:g})'
             else:
                 span = ''
-            lines.append(f'    # {spec.description}{unit}{span}')
-            lines.append(f'    {spec.name}: {_yaml_scalar(spec.default)}')
+            lines.append(f'#     # {spec.description}{unit}{span}')
+            lines.append(f'#     {spec.name}: {_yaml_scalar(spec.default)}')
         lines.append('')
     return '\n'.join(lines)
 

@@ -28,6 +28,7 @@ from typing import Any
 import yaml
 
 from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import pick_domain_id
 
@@ -52,6 +53,8 @@ NODES: dict[str, str] = {
     'actuator_compensator': 'pneutdc_actuator.compensator_node',
     'recorder': 'pneutdc_analysis.recorder_node',
 }
+#: The managed (lifecycle) nodes of the control chain.
+CHAIN = ('state_estimator', 'tdc_controller', 'actuator_compensator')
 #: Start order (the recorder first so it sees the first sample; the plant last).
 START_ORDER = (
     'recorder',
@@ -85,7 +88,9 @@ class LaunchSpec:
     nodes : sequence of str
         Node names (keys of :data:`NODES`).
     params_file : Path
-        ROS 2 parameter YAML for every node.
+        ROS 2 parameter YAML for every node (the shipped ``config/pneutdc.yaml``).
+    extra_params : sequence of Path
+        A lab's own parameter files, given after ``params_file`` (they win over it).
     overrides : mapping
         ``{node: {param: value}}`` passed as ``-p node:param:=value``.
     domain_id : int, optional
@@ -109,6 +114,7 @@ class LaunchSpec:
 
     nodes: Sequence[str]
     params_file: Path
+    extra_params: Sequence[Path] = ()
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     domain_id: int | None = None
     namespace: str = ''
@@ -123,6 +129,32 @@ def _ros_value(value: Any) -> str:
     return text.removesuffix('...').strip()
 
 
+#: The sensor inputs of the chain nodes: best effort by default (a lab's own driver), made
+#: reliable where pneutdc-launch starts the sample source itself (plant_sim, sensor_bridge:
+#: reliable publishers), so that no sample is dropped when a node falls behind.
+RELIABLE_INPUTS: dict[str, tuple[str, ...]] = {
+    'state_estimator': (topics.PAYLOAD_ACCEL, topics.CHAMBER_PRESSURE),
+    'actuator_compensator': (topics.CHAMBER_PRESSURE,),
+}
+
+
+def reliable_inputs(namespace: str = '') -> dict[str, dict[str, str]]:
+    """``qos_overrides`` parameters that make the chain's sensor inputs reliable.
+
+    Examples
+    --------
+    >>> reliable_inputs('lab1')['actuator_compensator']
+    {'qos_overrides./lab1/chamber/pressure.subscription.reliability': 'reliable'}
+    """
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return {
+        node: {
+            f'qos_overrides.{ns}/{topic}.subscription.reliability': 'reliable' for topic in names
+        }
+        for node, names in RELIABLE_INPUTS.items()
+    }
+
+
 def write_overrides(spec: LaunchSpec, directory: Path) -> Path:
     """Write ``spec.overrides`` as a parameter file with ``/**/<node>`` keys.
 
@@ -130,7 +162,10 @@ def write_overrides(spec: LaunchSpec, directory: Path) -> Path:
     plain ``node:`` section do not.
     """
     data: dict[str, Any] = {}
-    for node, values in spec.overrides.items():
+    overrides = {node: dict(values) for node, values in spec.overrides.items()}
+    for node, values in reliable_inputs(spec.namespace).items():
+        overrides[node] = {**values, **overrides.get(node, {})}
+    for node, values in overrides.items():
         key = '/**' if node == '**' else f'/**/{node}'
         data[key] = {'ros__parameters': dict(values)}
     directory.mkdir(parents=True, exist_ok=True)
@@ -142,6 +177,8 @@ def write_overrides(spec: LaunchSpec, directory: Path) -> Path:
 def ros_args(spec: LaunchSpec, overrides_file: Path | None = None) -> list[str]:
     """``--ros-args``: the parameter file, the overrides file, the namespace."""
     args = ['--ros-args', '--params-file', str(spec.params_file)]
+    for extra in spec.extra_params:
+        args += ['--params-file', str(extra)]
     if overrides_file is not None:
         args += ['--params-file', str(overrides_file)]
     if spec.namespace:
@@ -353,6 +390,10 @@ def experiment_overrides(
     ``stats_file`` is where the plant writes its run statistics. ``extra``
     (``{node: {param: value}}``) is applied last and wins.
 
+    In lockstep the plant starts only once the managed chain is active (``wait_for_active``),
+    and the chain activates without waiting for input (nothing flows before the plant
+    starts): every node handles the first sample, as in the offline simulator.
+
     Examples
     --------
     >>> experiment_overrides('realtime', 5.0, bag='runs/b')['plant_sim']
@@ -367,6 +408,10 @@ def experiment_overrides(
         'plant_sim': plant,
         'tdc_controller': {'enabled': tdc_enabled},
     }
+    if clock_mode == 'lockstep':
+        plant['wait_for_active'] = ','.join(CHAIN)
+        for node in CHAIN:
+            out.setdefault(node, {})['activation_requires_input'] = False
     if bag is not None:
         out['recorder'] = {'path': str(bag)}
         if storage is not None:
@@ -400,7 +445,8 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     domain_id = pick_domain_id() if domain == 'auto' else (int(domain) if domain else None)
     return LaunchSpec(
         nodes=nodes,
-        params_file=args.params or default_config_path(),
+        params_file=default_config_path(),
+        extra_params=[args.params] if args.params else [],
         overrides=overrides,
         domain_id=domain_id,
         namespace=args.namespace,
@@ -429,7 +475,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument('--duration', type=float, help='simulated seconds, then stop (0: forever)')
     p.add_argument('--record', type=Path, help='record the control-loop topics to this bag')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
-    p.add_argument('--params', type=Path, help='parameter YAML (default config/pneutdc.yaml)')
+    p.add_argument(
+        '--params',
+        type=Path,
+        help='a parameter YAML of your own, given after config/pneutdc.yaml (it wins)',
+    )
     p.add_argument(
         '--set',
         action='append',

@@ -40,6 +40,8 @@ __all__ = [
     'decode_fluid_pressure',
     'decode_imu_z',
     'decode_named',
+    'frame_prefix',
+    'header_frame',
 ]
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'
@@ -77,6 +79,38 @@ def _read_header(raw: bytes, body: int) -> tuple[int, int]:
     if len(raw) < 4 + first + body:
         raise RecordError(f'message of {len(raw)} bytes is too short for its fields')
     return sec * _NS + nanosec, first
+
+
+def header_frame(raw: bytes) -> bytes:
+    """The ``header.frame_id`` of a serialized message with a header, as bytes (no NUL).
+
+    Raises RecordError for bytes too short to hold it.
+
+    Examples
+    --------
+    >>> header_frame(ImuCodec('payload', 0.0).encode(0, 0.0))
+    b'payload'
+    """
+    if len(raw) < 16:
+        raise RecordError(f'message of {len(raw)} bytes is shorter than a header')
+    (length,) = _U32.unpack_from(raw, 12)
+    if length < 1 or len(raw) < 16 + length:
+        raise RecordError(f'message of {len(raw)} bytes is too short for its frame_id')
+    return bytes(raw[16 : 15 + length])
+
+
+def frame_prefix(frame_id: str) -> bytes:
+    """The bytes of a header from its frame_id length on, for ``frame_id``.
+
+    ``raw.startswith(prefix, 12)`` checks a message's frame in one call.
+
+    Examples
+    --------
+    >>> ImuCodec('payload', 0.0).encode(0, 0.0).startswith(frame_prefix('payload'), 12)
+    True
+    """
+    name = frame_id.encode() + b'\x00'
+    return _U32.pack(len(name)) + name
 
 
 def _stamp_fields(stamp_ns: int) -> tuple[int, int]:

@@ -168,6 +168,8 @@ def load_parameter_file(path: str | Path) -> dict[str, dict[str, Any]]:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigurationError(f'parameter file {path} is not valid YAML: {exc}') from None
+    if data is None:
+        return {}  # only comments: nothing set
     if not isinstance(data, dict):
         raise ConfigurationError(f'parameter file {path} must map node names to parameters')
     result: dict[str, dict[str, Any]] = {}

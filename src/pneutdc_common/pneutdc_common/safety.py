@@ -12,6 +12,11 @@ without sleeping.
   the check itself runs late (the process, or the whole virtual machine, was paused), the
   messages that arrived meanwhile may not have been handled yet, so silence measured then
   would be a false alarm: that check gives no verdict.
+* :class:`Starvation`: how long one input has been missing *while another kept arriving*.
+  A pause of the whole process (or of the virtual machine, or of the sample source) stops
+  every input at once and is not starvation: only the time between arrivals of the other
+  inputs that are less than ``max_gap`` apart counts. That is what "stale" means below: a
+  stalled estimator or TDC while the plant goes on, not a machine that was paused;
 * :class:`StaleChannels`: which channel of a stamp-paired input has fallen behind the others
   (the state estimator's payload/accel and chamber/pressure).
 """
@@ -25,7 +30,7 @@ import time
 from pneutdc_common.samples import PairedSample, StampPairer
 from pneutdc_common.validation import as_positive
 
-__all__ = ['Clock', 'FaultLatch', 'SilenceWatchdog', 'StaleChannels', 'Trip']
+__all__ = ['Clock', 'FaultLatch', 'SilenceWatchdog', 'StaleChannels', 'Starvation', 'Trip']
 
 #: A clock: seconds from an arbitrary origin, never going backwards.
 Clock = Callable[[], float]
@@ -178,12 +183,59 @@ class SilenceWatchdog:
         return silent if silent > self.timeout else None
 
 
+class Starvation:
+    """Time an input has been missing while another input kept arriving [s].
+
+    Parameters
+    ----------
+    max_gap : float
+        Arrivals of the other inputs further apart than this [s] mean the process (or the
+        source) was paused: that interval does not count.
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+
+    Examples
+    --------
+    >>> t = [0.0]
+    >>> s = Starvation(0.005, clock=lambda: t[0])
+    >>> for k in range(1, 11):            # the other input, every 1 ms: 10 ms of starvation
+    ...     t[0] = k * 1e-3
+    ...     s.other_arrived()
+    >>> round(s.starved, 6)
+    0.009
+    >>> t[0] = 0.5; s.other_arrived(); round(s.starved, 6)   # a 490 ms pause does not count
+    0.009
+    >>> s.arrived(); s.starved
+    0.0
+    """
+
+    def __init__(self, max_gap: float, clock: Clock = time.monotonic) -> None:
+        self.max_gap = as_positive('max_gap', max_gap, 's')
+        self._clock = clock
+        self._last: float | None = None
+        #: Seconds the input has been missing while the others arrived.
+        self.starved = 0.0
+
+    def arrived(self) -> None:
+        """The awaited input arrived: not starved (counting starts again from now)."""
+        self.starved = 0.0
+        self._last = self._clock()
+
+    def other_arrived(self) -> None:
+        """Another input arrived now."""
+        now = self._clock()
+        if self._last is not None and now - self._last <= self.max_gap:
+            self.starved += now - self._last
+        self._last = now
+
+
 class StaleChannels:
     """Pair stamped inputs and say which channel went stale (the estimator's boundary).
 
     A channel is stale when another has run more than ``limit`` sample periods ahead of it
-    (by stamp, :meth:`StampPairer.behind`) and nothing of it arrived for one sample period
-    (a burst after a pause is not staleness). The samples waiting for a stale channel are
+    (by stamp, :meth:`StampPairer.behind`) and it has been starved for ``stale_time``: the
+    others arrived for that long without it (:class:`Starvation`; a pause of the process
+    and the burst after it are not staleness). The samples waiting for a stale channel are
     delivered at once with its values held. It recovers by itself: a late message of a
     stale channel counts as a sign of life.
 
@@ -195,11 +247,14 @@ class StaleChannels:
         Samples a channel may trail the newest before it can be stale.
     clock : callable, optional
         Time source [s] (default ``time.monotonic``).
+    stale_time : float, optional
+        Starvation that makes a trailing channel stale [s] (default one sample period).
 
     Examples
     --------
     >>> t = [0.0]
     >>> s = StaleChannels(StampPairer(('accel', 'pressure'), 1_000_000), 5, lambda: t[0])
+    >>> # both in step for 3 samples, then the pressure stops: stale 5 samples behind
     >>> for k in range(3):
     ...     _ = s.push('accel', k * 1_000_000, (0.0,)), s.push('pressure', k * 1_000_000, (0.0,))
     >>> for k in range(3, 10):
@@ -209,12 +264,25 @@ class StaleChannels:
     ('pressure', 1, [('pressure',)])
     """
 
-    def __init__(self, pairer: StampPairer, limit: int, clock: Clock = time.monotonic) -> None:
+    def __init__(
+        self,
+        pairer: StampPairer,
+        limit: int,
+        clock: Clock = time.monotonic,
+        stale_time: float | None = None,
+    ) -> None:
         self.pairer = pairer
         self.limit = int(limit)
+        period = pairer.period / 1e9
+        self.stale_time = period if stale_time is None else float(stale_time)
         self._clock = clock
-        self._period_s = pairer.period / 1e9
-        self._arrival = dict.fromkeys(pairer.channels, 0.0)
+        # Starvation of every channel (see Starvation), kept inline as it runs per message:
+        # ``_fed`` is the time all inputs together have been arriving (pauses left out), and
+        # a channel's starvation is ``_fed`` minus its value at the channel's last arrival.
+        self._max_gap = 5 * period
+        self._last_any: float | None = None
+        self._fed = 0.0
+        self._fed_at = dict.fromkeys(pairer.channels, 0.0)
         #: The stale channel now (None when none is).
         self.stale: str | None = None
         #: Times a channel went stale.
@@ -227,16 +295,21 @@ class StaleChannels:
 
     def push(self, channel: str, stamp: int, values: tuple[float, ...]) -> list[PairedSample]:
         """Add one message (see :meth:`StampPairer.push`); return the samples now complete."""
-        now = self._clock()
         pairer = self.pairer
         before = pairer.newest.get(channel)
         samples = pairer.push(channel, stamp, values)
-        if pairer.newest.get(channel) != before:
-            self._arrival[channel] = now  # a new valid message, paired or arriving late
+        fed_at = self._fed_at
+        if pairer.newest.get(channel) != before:  # a new valid message, paired or late
+            now = self._clock()
+            last, self._last_any = self._last_any, now
+            if last is not None and now - last <= self._max_gap:
+                self._fed += now - last
+            fed_at[channel] = self._fed
         stale = None
-        for ch in pairer.behind(self.limit):
-            if now - self._arrival[ch] > self._period_s:
-                stale = ch
+        if self._fed - min(fed_at.values()) >= self.stale_time:
+            for ch in pairer.behind(self.limit):
+                if self._fed - fed_at[ch] >= self.stale_time:
+                    stale = ch
         if stale is not None:
             samples += pairer.flush()
             if self.stale is None:

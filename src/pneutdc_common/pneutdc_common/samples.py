@@ -73,6 +73,7 @@ class PairerCounters:
     stale_stamp: dict[str, int] = field(default_factory=dict)
     far_ahead: dict[str, int] = field(default_factory=dict)
     off_grid: dict[str, int] = field(default_factory=dict)
+    wrong_frame: dict[str, int] = field(default_factory=dict)
     regrids: int = 0
     resyncs: int = 0
     misaligned: int = 0
@@ -91,6 +92,7 @@ class PairerCounters:
             + sum(self.out_of_range.values())
             + sum(self.stale_stamp.values())
             + sum(self.off_grid.values())
+            + sum(self.wrong_frame.values())
         )
 
     def as_dict(self) -> dict[str, object]:
@@ -103,6 +105,7 @@ class PairerCounters:
             'stale_stamp': dict(self.stale_stamp),
             'far_ahead': dict(self.far_ahead),
             'off_grid': dict(self.off_grid),
+            'wrong_frame': dict(self.wrong_frame),
             'regrids': self.regrids,
             'resyncs': self.resyncs,
             'misaligned_stamps': self.misaligned,
@@ -178,6 +181,8 @@ class StampPairer:
         self.max_pending = int(max_pending)
         self.max_ahead = int(max_ahead)
         self.resync = int(resync)
+        #: Messages rejected so far, for any reason (a cheap "did anything change").
+        self.rejections = 0
         self.tolerance = int(tolerance_ns)
         if not 0 <= 2 * self.tolerance <= self.period:
             raise ParameterError(
@@ -257,14 +262,18 @@ class StampPairer:
         """The grid time of ``stamp``; None if it is off the grid by more than the tolerance."""
         if not self.tolerance:
             return stamp  # exact stamps: the stamp is the sample time
-        shifted = stamp - self.offsets.get(channel, 0)
+        shifted = stamp - self.offsets.get(channel, 0) if self.offsets else stamp
         if self._anchor is None:
             self._anchor = shifted
-        steps = (shifted - self._anchor + self.period // 2) // self.period
-        grid = self._anchor + steps * self.period
-        residual = shifted - grid
-        n = self._skew_n[channel] = self._skew_n[channel] + 1
-        self._skew[channel] += max(0.01, 1.0 / n) * (residual - self._skew[channel])
+        period = self.period
+        residual = (shifted - self._anchor) % period
+        if 2 * residual > period:
+            residual -= period
+        grid = shifted - residual
+        skew = self._skew[channel]
+        if residual or skew:
+            n = self._skew_n[channel] = self._skew_n[channel] + 1
+            self._skew[channel] = skew + max(0.01, 1.0 / n) * (residual - skew)
         if abs(residual) <= self.tolerance:
             if channel == self.channels[0]:
                 # follow the reference slowly (a clock drifting 50 ppm stays within 1 us):
@@ -297,6 +306,7 @@ class StampPairer:
 
     def _reject(self, table: dict[str, int], channel: str) -> list[PairedSample]:
         table[channel] = table.get(channel, 0) + 1
+        self.rejections += 1
         return []
 
     def value_reason(self, channel: str, values: tuple[float, ...]) -> str | None:
@@ -354,6 +364,13 @@ class StampPairer:
         return self._drain()
 
     def _drain(self) -> list[PairedSample]:
+        pending = self._pending
+        if len(pending) == 1:  # the common case, without sorting
+            ((stamp, slot),) = pending.items()
+            if len(slot) < len(self.channels):
+                return []
+            del pending[stamp]
+            return self._deliver(stamp, slot, ())
         out: list[PairedSample] = []
         while self._pending:
             stamps = sorted(self._pending)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pneutdc_common.paramspec import ParamSpec
 
-__all__ = ['FRAME_ID_PARAMETERS', 'SHARED_PARAMETERS']
+__all__ = ['FRAME_ID_PARAMETERS', 'MANAGED_PARAMETERS', 'SHARED_PARAMETERS']
 
 S = ParamSpec
 
@@ -18,9 +18,10 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'static_pressure',
         3.51e5,
-        'absolute static chamber pressure P0; FluidPressure messages carry P0 + dynamic pressure',
+        'absolute static chamber pressure P0 (the dynamic pressure of Eq. 2 is the absolute '
+        'pressure minus P0); 0: the state estimator measures it over its first second',
         'Pa',
-        1.0e4,
+        0.0,
         2.0e6,
         read_only=True,
     ),
@@ -36,5 +37,23 @@ FRAME_ID_PARAMETERS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         'chamber_frame_id', 'chamber', 'frame_id of the chamber pressure sensor', read_only=True
+    ),
+)
+
+#: Parameters of every managed (lifecycle) loop node (pneutdc_common.ros.lifecycle).
+MANAGED_PARAMETERS: tuple[ParamSpec, ...] = (
+    S(
+        'autostart',
+        True,
+        'configure at start and activate once the inputs allow it (false: wait for a '
+        'lifecycle manager to drive ~/change_state)',
+        read_only=True,
+    ),
+    S(
+        'activation_requires_input',
+        True,
+        'activation needs every input flowing (false for a lockstep plant that starts only '
+        'once the chain is active)',
+        read_only=True,
     ),
 )

@@ -33,8 +33,12 @@ __all__ = [
     'RECORDER_READY',
     'STATE_ESTIMATE',
     'STATE_NAMES',
+    'STATIC_PRESSURE',
     'TDC_ACTIVE',
     'VALVE_COMMAND',
+    'VALVE_COMMAND_STAMPED',
+    'VALVE_NAMES',
+    'VALVE_STATE',
 ]
 
 #: Base (floor) acceleration, sensor_msgs/Imu ``linear_acceleration.z`` [m/s^2].
@@ -49,6 +53,15 @@ STATE_ESTIMATE = 'payload/state_estimate'
 PRESSURE_DEMAND = 'tdc/pressure_demand'
 #: Valve command, std_msgs/Float64 [V] (a pressure [Pa] with the ideal actuator).
 VALVE_COMMAND = 'valve/command'
+#: The same command stamped with the pressure sample it answers, named vector
+#: :data:`VALVE_NAMES` (a rig or a bag can align a command with the pressure it caused).
+VALVE_COMMAND_STAMPED = 'valve/command_stamped'
+#: The compensator's state, diagnostic_msgs/DiagnosticStatus, latched: whether the valve is
+#: driven (``values``: ``state`` passive | warming | driving | tripped | inactive, ``fault``).
+VALVE_STATE = 'valve/state'
+#: The static chamber pressure P0 the state estimator measured, std_msgs/Float64 [Pa],
+#: latched (when ``static_pressure`` is 0: measured at start).
+STATIC_PRESSURE = 'chamber/static_pressure'
 #: TDC on (including the ramp), std_msgs/Bool, latched.
 TDC_ACTIVE = 'tdc/active'
 #: The recorder's "every recorded topic has a publisher", std_msgs/Bool, latched.
@@ -72,6 +85,8 @@ STATE_NAMES: tuple[str, ...] = (
 #: Names in :data:`PRESSURE_DEMAND`: the desired dynamic pressure [Pa] and the bumpless
 #: ramp factor in [0, 1] (the compensator drives the valve only while it is > 0).
 DEMAND_NAMES: tuple[str, ...] = ('desired_pressure', 'blend')
+#: Names in :data:`VALVE_COMMAND_STAMPED`: the valve voltage [V].
+VALVE_NAMES: tuple[str, ...] = ('valve_voltage',)
 
 #: The control-loop topics the recorder records by default, and their message types.
 LOOP_TOPICS: dict[str, str] = {
@@ -81,6 +96,8 @@ LOOP_TOPICS: dict[str, str] = {
     STATE_ESTIMATE: 'sensor_msgs/msg/JointState',
     PRESSURE_DEMAND: 'sensor_msgs/msg/JointState',
     VALVE_COMMAND: 'std_msgs/msg/Float64',
+    VALVE_COMMAND_STAMPED: 'sensor_msgs/msg/JointState',
     TDC_ACTIVE: 'std_msgs/msg/Bool',
+    VALVE_STATE: 'diagnostic_msgs/msg/DiagnosticStatus',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }

@@ -10,12 +10,21 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from pneutdc_common.conventions import ACCEL_PARAMETERS, PRESSURE_PARAMETERS, STAMP_PARAMETERS
 from pneutdc_common.filters import INTEGRATOR_METHODS
 from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.shared import MANAGED_PARAMETERS
 from pneutdc_controller.estimator import EstimatorConfig
 from pneutdc_controller.tdc import DELAYED_INPUTS, TdcConfig
 
-__all__ = ['ESTIMATOR_PARAMETERS', 'TDC_PARAMETERS', 'estimator_config', 'tdc_config']
+__all__ = [
+    'ESTIMATOR_NODE_PARAMETERS',
+    'ESTIMATOR_PARAMETERS',
+    'TDC_NODE_PARAMETERS',
+    'TDC_PARAMETERS',
+    'estimator_config',
+    'tdc_config',
+]
 
 S = ParamSpec
 _E = EstimatorConfig()
@@ -68,12 +77,43 @@ ESTIMATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     S(
+        'stale_time',
+        0.05,
+        'a channel more than stale_samples behind is stale once the other channel has kept '
+        'arriving this long without it (a pause of the whole machine does not count)',
+        's',
+        0.0,
+        10.0,
+        read_only=True,
+    ),
+    S(
         'input_timeout',
         0.5,
         'no input at all for this long (wall clock, once running): diagnostics ERROR',
         's',
         0.001,
         60.0,
+        read_only=True,
+    ),
+    S(
+        'accel_dc_limit',
+        0.5,
+        'largest plausible mean of the payload acceleration over one second; beyond it the '
+        'estimate is withheld with an ERROR (gravity not removed, a large offset)',
+        'm/s^2',
+        1e-3,
+        100.0,
+        read_only=True,
+    ),
+    S(
+        'pressure_dc_limit',
+        20000.0,
+        'largest plausible mean of the dynamic chamber pressure over one second; beyond it '
+        'the estimate is withheld with an ERROR (gauge and absolute pressure swapped, a '
+        'wrong static_pressure)',
+        'Pa',
+        1.0,
+        1e6,
         read_only=True,
     ),
     S(
@@ -230,3 +270,15 @@ def tdc_config(values: Mapping[str, Any]) -> TdcConfig:
         payload_mass=values['payload_mass'],
         piston_area=values['piston_area'],
     )
+
+
+#: Everything the ``state_estimator`` node declares besides the shared parameters.
+ESTIMATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ESTIMATOR_PARAMETERS
+    + ACCEL_PARAMETERS
+    + PRESSURE_PARAMETERS
+    + STAMP_PARAMETERS
+    + MANAGED_PARAMETERS
+)
+#: Everything the ``tdc_controller`` node declares besides the shared parameters.
+TDC_NODE_PARAMETERS: tuple[ParamSpec, ...] = TDC_PARAMETERS + MANAGED_PARAMETERS

@@ -1,19 +1,28 @@
-"""``tdc_controller``: Eq. (9) as a ROS 2 node (thin shell around TimeDelayController).
+"""``tdc_controller``: Eq. (9) as a ROS 2 managed node (thin shell around TimeDelayController).
 
-Subscribes ``payload/state_estimate`` (JointState named vector of the estimator), publishes
-``tdc/pressure_demand`` (JointState named vector: ``desired_pressure`` [Pa, dynamic] and
-``blend``, the bumpless ramp factor in [0, 1]; the compensator drives the valve only while
-``blend`` > 0) and the latched ``tdc/active`` (std_msgs/Bool). ``~/enable``
-(std_srvs/SetBool) switches TDC on and off with the bumpless ramp; so does the ``enabled``
-parameter. Gains, reference model, output limit and ramp time can be set live; a rejected
-value answers with the reason (e.g. b outside (0, 2 m/Ap)).
+Subscribes ``payload/state_estimate`` (JointState named vector of the estimator) and the
+compensator's latched ``valve/state``; publishes ``tdc/pressure_demand`` (JointState named
+vector: ``desired_pressure`` [Pa, dynamic] and ``blend``, the bumpless ramp factor in
+[0, 1]; the compensator drives the valve only while ``blend`` > 0) and the latched
+``tdc/active`` (std_msgs/Bool).
+
+One truth about "the valve is being driven": ``~/enable`` (std_srvs/SetBool) switches TDC on
+only while the node is active, its input flows from one publisher, and the compensator
+reports that it can drive the valve; otherwise it answers failure with the reason. While TDC
+is on, a compensator that goes to its safe state (or stops driving) trips TDC off with that
+reason, so ``tdc/active``, the diagnostics and the valve agree. While inactive (lifecycle)
+the node publishes its demand with ``blend`` = 0. Gains, reference model, output limit and
+ramp time can be set live; a rejected value answers with the reason (e.g. b outside
+(0, 2 m/Ap)).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
@@ -22,13 +31,15 @@ from pneutdc_common import topics
 from pneutdc_common.cdr import NamedVectorCodec, decode_named
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
-from pneutdc_common.ros.parameters import LiveParameters, declare
+from pneutdc_common.ros.inputs import InputWatch, OutputWatch
+from pneutdc_common.ros.lifecycle import LoopNode
+from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import NodeShell, run
+from pneutdc_common.ros.spin import run
 from pneutdc_common.safety import SilenceWatchdog
 from pneutdc_common.samples import StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
-from pneutdc_controller.config import TDC_PARAMETERS, tdc_config
+from pneutdc_controller.config import TDC_NODE_PARAMETERS, tdc_config
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
 
 __all__ = ['TdcControllerNode', 'main']
@@ -36,25 +47,25 @@ __all__ = ['TdcControllerNode', 'main']
 #: Largest plausible |value| of each entry of the state estimate (m, m/s, m/s^2, Pa): an
 #: estimate beyond these is rejected at the boundary.
 STATE_LIMITS = (0.1, 1.0, 50.0, 1e6)
+#: Compensator states in which TDC may drive the valve.
+DRIVABLE = ('passive', 'warming', 'driving')
+#: Seconds the compensator has, after TDC is switched on, to report that it drives the valve.
+ENGAGE_TIME = 1.0
 
 
-class TdcControllerNode(NodeShell):
+class TdcControllerNode(LoopNode):
     """TDC node; see the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__('tdc_controller', **kwargs)
-        specs = SHARED_PARAMETERS + TDC_PARAMETERS
-        self.values = declare(self, specs)
+        specs = SHARED_PARAMETERS + TDC_NODE_PARAMETERS
+        super().__init__('tdc_controller', specs, **kwargs)
         config = tdc_config(self.values)
         for warning in config.warnings:
             self.get_logger().warning(warning)
         self.core = TimeDelayController(config)
-        if self.values['enabled']:
-            self.core.enable(immediately=True)
         self.live = LiveParameters(self, specs, self.values, self._build, self._apply)
         period_ns = int(round(1e9 / self.values['sample_rate']))
         self.stale_limit = int(self.values['stale_samples'])
-        # plausibility bounds of the estimate [m, m/s, m/s^2, Pa]: far beyond any table
         self.pairer = StampPairer(
             ('state',),
             period_ns,
@@ -65,19 +76,57 @@ class TdcControllerNode(NodeShell):
         self.watchdog = SilenceWatchdog(self.values['input_timeout'], 0.02)
         self._reported_trips = 0
         self.bad_messages = 0
-        self.pub = self.create_publisher(JointState, topics.PRESSURE_DEMAND, CONTROL_QOS)
-        self.pub_active = self.create_publisher(Bool, topics.TDC_ACTIVE, LATCHED_QOS)
-        self.create_subscription(
-            JointState, topics.STATE_ESTIMATE, self._on_state, CONTROL_QOS, raw=True
+        self.valve: dict[str, str] = {}  # the compensator's last valve/state values
+        # when the compensator must drive the valve at the latest (set by the first sample
+        # after TDC was switched on)
+        self._engage_by: float | None = None
+        self.out = OutputWatch()
+        self.pub = self.create_publisher(
+            JointState, topics.PRESSURE_DEMAND, CONTROL_QOS, event_callbacks=self.out.events()
         )
+        self.pub_active = self.create_publisher(Bool, topics.TDC_ACTIVE, LATCHED_QOS)
+        self.input = InputWatch(
+            self, JointState, topics.STATE_ESTIMATE, self._on_state, CONTROL_QOS
+        )
+        self.create_subscription(
+            DiagnosticStatus, topics.VALVE_STATE, self._on_valve_state, LATCHED_QOS
+        )
+        check_qos_overrides(self)
         self._codec = NamedVectorCodec('chamber', topics.DEMAND_NAMES)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(self.watchdog.period, self._watch_silence)
+        self.create_timer(self.watchdog.period, self._watch)
+        self.create_timer(0.5, self._check_publishers)
         self._active: bool | None = None
         self._publish_active()
+        self.start()
 
+    # -- lifecycle ------------------------------------------------------------------------
+    def configure(self) -> None:
+        """Start from rest: an empty delay line, TDC off."""
+        self.core.reset()
+        self.pairer.reset()
+
+    def activation_problems(self) -> list[str]:
+        """The input must come from one publisher with a matching QoS (and flow)."""
+        v = self.values
+        flowing = v['input_timeout'] if v['activation_requires_input'] else None
+        return self.input.problems(flowing) + self.out.problems(topics.PRESSURE_DEMAND)
+
+    def activate(self) -> None:
+        """Switch TDC on now if ``enabled`` (at once before the first estimate: a cold start)."""
+        if self.values['enabled']:
+            self.core.enable(immediately=self.input.messages == 0)
+            self._engage_by = None
+        self._publish_active()
+
+    def deactivate(self) -> None:
+        """TDC off at once; the demand goes on with blend 0."""
+        self.core.disable(immediately=True)
+        self._publish_active()
+
+    # -- parameters -----------------------------------------------------------------------
     def _build(self, values: Mapping[str, Any]) -> TdcConfig:
         return tdc_config(values)
 
@@ -86,16 +135,76 @@ class TdcControllerNode(NodeShell):
         for warning in config.warnings:
             self.get_logger().warning(warning)
         if self.values['enabled'] and not self.core.enabled:
-            self._enable()
+            refused = self.enable_problems()
+            if refused:
+                self.values['enabled'] = False
+                self.get_logger().error(f'enabled: true refused: {refused}')
+            else:
+                self._enable()
         elif not self.values['enabled'] and self.core.enabled:
             self.core.disable()
+
+    # -- on/off ---------------------------------------------------------------------------
+    def enable_problems(self) -> str | None:
+        """Why TDC cannot be switched on now (None: it can)."""
+        if self.state != 'active':
+            return f'tdc_controller is {self.state}: activate it first (lifecycle)'
+        problems = self.input.problems(self.values['input_timeout'])
+        if problems:
+            return '; '.join(problems)
+        state = self.valve.get('state')
+        if state is None:
+            return f'no {topics.VALVE_STATE} from actuator_compensator: it cannot drive the valve'
+        if state not in DRIVABLE:
+            return (
+                f'actuator_compensator is {state}: it cannot drive the valve '
+                f'({self.valve.get("message", "")})'
+            )
+        return None
 
     def _enable(self) -> None:
         fault = self.core.fault
         if fault is not None:
             self.get_logger().info(f're-armed after: {fault}')
         self.core.enable()
+        self._engage_by = None
         self.watchdog.restart()  # the input gets a fresh timeout
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if request.data:
+            refused = self.enable_problems()
+            if refused:
+                response.success = False
+                response.message = f'TDC stays off: {refused}'
+                self.get_logger().error(response.message)
+                return response
+            self._enable()
+        else:
+            self.core.disable()
+        self.values['enabled'] = bool(request.data)
+        response.success = True
+        response.message = 'TDC ramping on' if request.data else 'TDC ramping off'
+        self.get_logger().info(response.message)
+        self._publish_active()
+        return response
+
+    def _on_valve_state(self, msg: DiagnosticStatus) -> None:
+        self.valve = {kv.key: kv.value for kv in msg.values}
+        self.valve['message'] = msg.message
+        self._follow_the_valve()
+
+    def _follow_the_valve(self) -> None:
+        """TDC on only while the compensator drives (or is about to drive) the valve."""
+        if not self.core.enabled:
+            return
+        state = self.valve.get('state')
+        if state == 'tripped':
+            self.core.trip(f'actuator_compensator in its safe state: {self.valve.get("fault")}')
+        elif state in ('passive', 'inactive', 'unconfigured'):
+            late = self._engage_by is not None and time.monotonic() > self._engage_by
+            if late:
+                self.core.trip(f'actuator_compensator is {state}: the valve is not driven')
+        self._report_trips()
 
     def _report_trips(self) -> None:
         """Log and report every trip of the core once: the one trip path of the node."""
@@ -108,22 +217,22 @@ class TdcControllerNode(NodeShell):
             self._publish_diagnostics()
         self._publish_active()
 
-    def _watch_silence(self) -> None:
+    def _watch(self) -> None:
         silent = self.watchdog.check()
         if silent is not None and self.core.enabled:
             self.core.trip(f'{topics.STATE_ESTIMATE}: no sample for {silent:.3f} s')
-            self._report_trips()
+        if self.core.enabled and self.state == 'active':
+            self._follow_the_valve()
+        self._report_trips()
 
-    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data:
-            self._enable()
-        else:
-            self.core.disable()
-        self.values['enabled'] = bool(request.data)
-        response.success = True
-        response.message = 'TDC ramping on' if request.data else 'TDC ramping off'
-        self.get_logger().info(response.message)
-        return response
+    def _check_publishers(self) -> None:
+        """Twice a second: exactly one publisher of the state estimate while TDC is on."""
+        if not (self.core.enabled and self.state == 'active'):
+            return
+        problems = [p for p in self.input.problems() if 'publishers' in p]
+        if problems:  # a second graph, or a forger, in the domain
+            self.core.trip('; '.join(problems))
+            self._report_trips()
 
     def _publish_active(self) -> None:
         active = self.core.active
@@ -131,7 +240,10 @@ class TdcControllerNode(NodeShell):
             self._active = active
             self.pub_active.publish(Bool(data=active))
 
+    # -- the loop -------------------------------------------------------------------------
     def _on_state(self, raw: bytes) -> None:
+        if self.state == 'unconfigured':
+            return
         try:
             decoded = decode_named(raw, topics.STATE_NAMES)
         except RecordError:
@@ -154,11 +266,15 @@ class TdcControllerNode(NodeShell):
             x, v, a, p = s.values['state']
             u = self.core.step(x, v, a, p)
             self.pub.publish(self._codec.encode(s.stamp, (u, self.core.blend)))
+        if samples and self.core.enabled and self._engage_by is None:
+            self._engage_by = time.monotonic() + ENGAGE_TIME
         self._report_trips()
 
     def _publish_diagnostics(self) -> None:
         c = self.pairer.counters
         values = {
+            'lifecycle': self.state,
+            'activation_refused': self.activation_refused,
             'enabled': self.core.enabled,
             'blend': self.core.blend,
             'gain': self.core.config.gain,
@@ -166,11 +282,18 @@ class TdcControllerNode(NodeShell):
             'last_demand_pa': self.core.output,
             'bad_messages': self.bad_messages,
             'rejected_parameter_sets': self.live.rejected,
+            'valve_state': self.valve.get('state'),
+            'state_estimate_publishers': ','.join(self.input.publishers()),
             **c.as_dict(),
         }
         warn = c.rejected() or c.filled or self.bad_messages or self.core.config.warnings
         level = Diagnostics.WARN if warn else Diagnostics.OK
         message = 'TDC on' if self.core.enabled else 'TDC off (passive)'
+        if self.state != 'active':
+            level = Diagnostics.WARN
+            message = f'{self.state}: TDC off'
+            if self.activation_refused:
+                message += f' ({self.activation_refused})'
         if self.core.fault is not None:
             level, message = Diagnostics.ERROR, f'TRIPPED OFF: {self.core.fault}'
         values.update(trips=len(self.core.latch.trips), fault=self.core.fault)

@@ -86,6 +86,14 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     S(
+        'wait_for_active',
+        '',
+        'lockstep: comma-separated managed nodes (e.g. state_estimator,tdc_controller,'
+        'actuator_compensator) that must report active on ~/get_state before the first '
+        'sample (pneutdc-launch sets this)',
+        read_only=True,
+    ),
+    S(
         'command_timeout',
         1.0,
         'lockstep: wall time to wait for a valve command before holding the '

@@ -37,6 +37,7 @@ from pneutdc_common import topics
 from pneutdc_common.cdr import decode_float64
 from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.lifecycle import ActiveWatch
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
@@ -82,6 +83,8 @@ class PlantSimNode(NodeShell):
             self.create_subscription(
                 Bool, topics.RECORDER_READY, self._on_recorder_ready, LATCHED_QOS
             )
+        names = [n.strip() for n in v['wait_for_active'].split(',') if n.strip()]
+        self.chain = ActiveWatch(self, names) if names and self.lockstep else None
         self.diagnostics = Diagnostics(self)
         self.gate = StartGate(v['start_delay'])
         self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
@@ -126,6 +129,8 @@ class PlantSimNode(NodeShell):
         # says when every recorded topic has a publisher.
         if self.values['wait_for_recorder'] and not self._recorder_ready:
             return False
+        if self.chain is not None and not self.chain.poll():
+            return False
         return (
             self.count_subscribers(self.sensors.payload.topic_name) > 0
             and self.count_subscribers(self.sensors.pressure.topic_name) > 1
@@ -137,8 +142,15 @@ class PlantSimNode(NodeShell):
         if outcome is None:
             return
         if outcome == 'timeout':
+            waiting = ''
+            if self.chain is not None and not self.chain.all_active:
+                waiting = (
+                    ' (not active: '
+                    + ', '.join(f'{n} {s}' for n, s in self.chain.states.items() if s != 'active')
+                    + ')'
+                )
             self.get_logger().warning(
-                f'no controller after {self.gate.waited:.1f} s: starting anyway '
+                f'no controller after {self.gate.waited:.1f} s{waiting}: starting anyway '
                 '(commands held at bias)'
             )
         else:

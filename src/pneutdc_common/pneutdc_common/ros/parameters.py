@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 from pneutdc_common.errors import ConfigurationError, ParameterError, PneutdcError
 from pneutdc_common.paramspec import ParamSpec
 
-__all__ = ['LiveParameters', 'declare', 'given_parameters']
+__all__ = ['LiveParameters', 'check_qos_overrides', 'declare', 'given_parameters']
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -65,9 +65,17 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         type, naming the node, the parameter and the value.
     """
     values: dict[str, Any] = {}
+    given = given_parameters(node)
     for spec in specs:
+        value = given.get(spec.name)
         try:
-            param = node.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            if spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
+                # a YAML file or -p writes 30000 for 30000.0: take it as the float it means
+                param = node.declare_parameter(
+                    spec.name, float(value), _descriptor(spec), ignore_override=True
+                )
+            else:
+                param = node.declare_parameter(spec.name, spec.default, _descriptor(spec))
         except ParameterException as exc:
             raise ParameterError(f'{node.get_name()}: parameter {spec.name!r}: {exc}') from None
         try:
@@ -75,7 +83,56 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         except ParameterError as exc:
             raise ParameterError(f'{node.get_name()}: {exc}') from None
     _check_unknown(node, specs)
+    node.add_pre_set_parameters_callback(_integers_as_floats(specs))
     return values
+
+
+def _integers_as_floats(
+    specs: Sequence[ParamSpec],
+) -> Callable[[list[Parameter]], list[Parameter]]:
+    """A pre-set callback: an integer set live on a float parameter becomes that float.
+
+    ``ros2 param set /tdc_controller gain 30000`` sends an INTEGER, which rclpy refuses for a
+    DOUBLE parameter; a user means 30000.0.
+    """
+    floats = {s.name for s in specs if s.kind is float}
+
+    def convert(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for p in params:
+            if p.name in floats and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
+
+    return convert
+
+
+def check_qos_overrides(node: Node, pending: Sequence[str] = ()) -> None:
+    """Refuse a ``qos_overrides.*`` parameter that would have no effect.
+
+    No publisher or subscription of the node declared it: a misspelt topic, or a policy
+    that cannot be set. Call once every publisher and subscription has been created; the
+    topics in ``pending`` are subscribed later, their overrides are not judged yet.
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the parameter, its value and the QoS overrides the node has.
+    """
+    for key, value in given_parameters(node).items():
+        later = [t for t in pending if key.startswith(f'qos_overrides.{t}.')]
+        if later:  # that topic is subscribed later (once it has a publisher)
+            policy = key.removeprefix(f'qos_overrides.{later[0]}.')
+            if policy in {f'subscription.{p}' for p in ('history', 'depth', 'reliability')}:
+                continue
+        if key.startswith('qos_overrides.') and not node.has_parameter(key):
+            known = sorted(name for name in node.get_parameters_by_prefix('qos_overrides'))
+            choices = ', '.join(f'qos_overrides.{k}' for k in known) or 'none'
+            raise ConfigurationError(
+                f'{node.get_name()}: QoS override {key} = {value!r} matches no topic of this '
+                f'node (its QoS overrides: {choices})'
+            )
 
 
 #: Parameters a node may be given without declaring them: rclpy's own, and the shared
@@ -155,6 +212,9 @@ class LiveParameters:
         node.add_post_set_parameters_callback(self._commit)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        self._pending = None
+        if not any(p.name in self._specs for p in params):
+            return SetParametersResult(successful=True)  # rclpy's own (e.g. a QoS override)
         trial = dict(self._values)
         try:
             for p in params:

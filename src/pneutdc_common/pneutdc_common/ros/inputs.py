@@ -1,0 +1,179 @@
+"""What a loop node knows about each of its inputs: who publishes it, with which QoS, when.
+
+A node that drives (or feeds) the valve must know that each input comes from exactly one
+publisher with a compatible QoS, and that it is flowing. :class:`InputWatch` subscribes to
+an input with
+
+* the QoS the node chose, overridable the ROS way (``qos_overrides.<topic>.subscription.*``
+  parameters, :class:`rclpy.qos_overriding_options.QoSOverridingOptions`);
+* an incompatible-QoS event handler: a publisher whose QoS cannot match is named on
+  ``/diagnostics`` (ERROR) instead of silence;
+
+and answers :meth:`InputWatch.problems`: no publisher, more than one (naming their nodes: a
+second graph in the domain, or a forger), incompatible QoS, no sample for a while. The
+node refuses to activate, and stops driving the valve, while an input has a problem.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import time
+from typing import Any
+
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.qos_overriding_options import QoSOverridingOptions
+
+from pneutdc_common.safety import Clock
+
+__all__ = ['InputWatch', 'OutputWatch', 'policy_name']
+
+
+def policy_name(info: Any) -> str:
+    """The QoS policy an incompatible-QoS event names, in words ('RELIABILITY')."""
+    kind = getattr(info, 'last_policy_kind', None)
+    name = getattr(kind, 'name', None)
+    if name is None:
+        return str(kind)
+    return str(name).removeprefix('RMW_QOS_POLICY_').removesuffix('_QOS_POLICY')
+
+
+class InputWatch:
+    """One input topic of a loop node: its subscription and what is known about it.
+
+    Parameters
+    ----------
+    node : Node
+        The node.
+    msg_type : type
+        Message class.
+    topic : str
+        Topic (relative names resolve in the node's namespace).
+    callback : callable
+        Called with each message (the raw CDR bytes when ``raw``).
+    qos : QoSProfile
+        Default QoS; the ``qos_overrides`` parameters of the topic can change it.
+    raw : bool
+        Deliver serialized bytes.
+    clock : callable, optional
+        Time source [s] for the flowing check (default ``time.monotonic``).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type: type,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos: QoSProfile,
+        raw: bool = True,
+        clock: Clock = time.monotonic,
+    ) -> None:
+        self.node = node
+        self.name = topic
+        self._clock = clock
+        self.incompatible: dict[str, int] = {}
+        self.last_arrival: float | None = None
+        self.messages = 0
+        self.lost = 0
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=self._on_incompatible, message_lost=self._on_lost
+        )
+        self._callback = callback
+        self.subscription = node.create_subscription(
+            msg_type,
+            topic,
+            self._on_message,
+            qos,
+            raw=raw,
+            event_callbacks=events,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+        )
+        self.topic = self.subscription.topic_name  # fully resolved
+
+    @property
+    def qos(self) -> QoSProfile:
+        """The QoS the subscription was created with (overrides applied)."""
+        return self.subscription.qos_profile
+
+    def _on_message(self, msg: Any) -> None:
+        self.last_arrival = self._clock()
+        self.messages += 1
+        self._callback(msg)
+
+    def _on_incompatible(self, info: Any) -> None:
+        policy = policy_name(info)
+        self.incompatible[policy] = int(getattr(info, 'total_count', 1))
+
+    def _on_lost(self, info: Any) -> None:
+        self.lost = int(getattr(info, 'total_count', self.lost + 1))
+
+    def publishers(self) -> list[str]:
+        """Fully qualified names of the nodes publishing this topic."""
+        out = []
+        for info in self.node.get_publishers_info_by_topic(self.topic):
+            ns = info.node_namespace.rstrip('/')
+            out.append(f'{ns}/{info.node_name}')
+        return sorted(out)
+
+    def silence(self) -> float | None:
+        """Seconds since the last message (None before the first)."""
+        if self.last_arrival is None:
+            return None
+        return self._clock() - self.last_arrival
+
+    def problems(self, flowing_within: float | None = None, single: bool = True) -> list[str]:
+        """What is wrong with this input now (an empty list when nothing is).
+
+        Parameters
+        ----------
+        flowing_within : float, optional
+            The input must have delivered a message within this many seconds.
+        single : bool
+            Exactly one publisher is required.
+        """
+        out = []
+        reliability = self.qos.reliability.name.lower()
+        for policy, count in sorted(self.incompatible.items()):
+            out.append(
+                f'{self.topic}: {count} publisher(s) with incompatible QoS ({policy}; this '
+                f'subscription is {reliability}, depth {self.qos.depth}): set '
+                f'qos_overrides.{self.topic}.subscription.* to match the publisher'
+            )
+        pubs = self.publishers()
+        if not pubs:
+            out.append(f'{self.topic}: no publisher')
+        elif single and len(pubs) > 1:
+            out.append(
+                f'{self.topic}: {len(pubs)} publishers ({", ".join(pubs)}); one graph only may '
+                'drive the loop: is a second graph or a foreign node in this domain?'
+            )
+        if flowing_within is not None:
+            silent = self.silence()
+            if silent is None:
+                out.append(f'{self.topic}: no message yet')
+            elif silent > flowing_within:
+                out.append(f'{self.topic}: no message for {silent:.2f} s')
+        return out
+
+
+class OutputWatch:
+    """Incompatible-QoS events of one of the node's publishers (a subscriber that cannot match)."""
+
+    def __init__(self) -> None:
+        self.incompatible: dict[str, int] = {}
+
+    def events(self) -> PublisherEventCallbacks:
+        """The event callbacks to create the publisher with."""
+        return PublisherEventCallbacks(incompatible_qos=self._on_incompatible)
+
+    def _on_incompatible(self, info: Any) -> None:
+        self.incompatible[policy_name(info)] = int(getattr(info, 'total_count', 1))
+
+    def problems(self, topic: str) -> list[str]:
+        """Subscribers of ``topic`` that cannot receive from this publisher."""
+        return [
+            f'{topic}: {n} subscriber(s) with QoS incompatible with this publisher ({policy})'
+            for policy, n in sorted(self.incompatible.items())
+        ]
