@@ -24,8 +24,9 @@ import random
 import signal
 import subprocess
 import sys
+import time
 
-__all__ = ['ros_env', 'start_node', 'stop', 'unique_domain_id', 'unique_namespace']
+__all__ = ['Client', 'ros_env', 'start_node', 'stop', 'unique_domain_id', 'unique_namespace']
 
 
 def unique_domain_id(offset: int = 0) -> int:
@@ -85,3 +86,57 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     if log is not None:
         log.close()
     return proc.returncode
+
+
+class Client:
+    """rclpy in the test process, on its own context and domain: services, parameters."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(f'test_client_{os.getpid()}', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+
+    def wait(self, client, timeout: float = 30.0) -> None:
+        t_end = time.monotonic() + timeout
+        while not client.service_is_ready():
+            self.ex.spin_once(timeout_sec=0.1)
+            assert time.monotonic() < t_end, f'{client.srv_name} never appeared'
+
+    def call(self, client, request, timeout: float = 10.0):
+        self.wait(client)
+        future = client.call_async(request)
+        t_end = time.monotonic() + timeout
+        while not future.done():
+            self.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end, f'{client.srv_name} did not answer'
+        return future.result()
+
+    def enable(self, on: bool):
+        from std_srvs.srv import SetBool
+
+        cli = self.node.create_client(SetBool, '/tdc_controller/enable')
+        return self.call(cli, SetBool.Request(data=on))
+
+    def set_parameter(self, node: str, name: str, value):
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        pv = ParameterValue()
+        if isinstance(value, bool):
+            pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+        elif isinstance(value, int):
+            pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
+        else:
+            pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
+        cli = self.node.create_client(SetParameters, f'/{node}/set_parameters')
+        return self.call(cli, SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)

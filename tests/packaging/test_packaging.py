@@ -167,8 +167,9 @@ def test_data_files_install_index_marker_manifest_and_config(pkg, monkeypatch):
     assert Path('package.xml') in data[f'share/{pkg}']
     if pkg == BRINGUP:
         config = data[f'share/{pkg}/config']
-        assert [p.name for p in config] == ['pneutdc.yaml']
-        assert (SRC / pkg / config[0]).resolve() == (ROOT / 'config' / 'pneutdc.yaml').resolve()
+        assert sorted(p.name for p in config) == ['own_driver.example.yaml', 'pneutdc.yaml']
+        for path in config:
+            assert (SRC / pkg / path).resolve() == (ROOT / 'config' / path.name).resolve()
         assert data[f'share/{pkg}/launch'] == [Path('launch', 'pneutdc.launch.py')]
     else:
         assert not any('config' in dest or 'launch' in dest for dest in data), (
@@ -381,8 +382,15 @@ def test_launch_file_default_graph(ament_prefix, monkeypatch):
         assert len(params) == 2 and params[0] == yaml_path and isinstance(params[1], dict)
         assert 'namespace' not in node.kwargs
         assert node.kwargs['additional_env']['OPENBLAS_NUM_THREADS'] == '1'
-    assert by['plant_sim'].kwargs['parameters'][1] == {'clock_mode': 'lockstep'}
-    assert by['tdc_controller'].kwargs['parameters'][1] == {'enabled': True}
+    chain = 'state_estimator,tdc_controller,actuator_compensator'
+    assert by['plant_sim'].kwargs['parameters'][1] == {
+        'clock_mode': 'lockstep',
+        'wait_for_active': chain,  # lockstep: the plant waits for the managed chain
+    }
+    tdc = by['tdc_controller'].kwargs['parameters'][1]
+    assert tdc == {'enabled': True, 'activation_requires_input': False}
+    est = by['state_estimator'].kwargs['parameters'][1]
+    assert est['qos_overrides./payload/accel.subscription.reliability'] == 'reliable'
     assert isinstance(by['plant_sim'].kwargs.get('on_exit'), FakeShutdown)
     assert nodes[-1] is by['plant_sim'], 'the plant starts last, after its consumers'
 
@@ -392,7 +400,7 @@ def test_launch_file_passive_realtime_with_duration(ament_prefix, monkeypatch):
         LAUNCH_FILE, monkeypatch, mode='passive', clock_mode='realtime', duration='3.0'
     )
     by = _by_executable(nodes)
-    assert by['tdc_controller'].kwargs['parameters'][1] == {'enabled': False}
+    assert by['tdc_controller'].kwargs['parameters'][1] == {'enabled': False}  # realtime
     assert by['plant_sim'].kwargs['parameters'][1] == {'clock_mode': 'realtime', 'duration': 3.0}
 
 

@@ -34,7 +34,7 @@ from pneutdc_common.cdr import (
     decode_named,
     header_frame,
 )
-from pneutdc_common.conventions import input_conventions
+from pneutdc_common.conventions import input_conventions, pressure_check
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
@@ -42,7 +42,7 @@ from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
 from pneutdc_common.ros.spin import run
-from pneutdc_common.samples import PairedSample, StampPairer
+from pneutdc_common.samples import PairedSample, SkewCheck, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 
 __all__ = ['CompensatorNode', 'main']
@@ -67,6 +67,7 @@ class CompensatorNode(LoopNode):
         period_ns = int(round(1e9 / v['sample_rate']))
         self.period_ns = period_ns
         self.conventions = input_conventions(v)
+        self.pressure_dc = pressure_check(v, v['sample_rate'])
         self.supervisor = ValveSupervisor(
             PressureCompensator(compensator_config(v)),
             period_ns,
@@ -85,6 +86,14 @@ class CompensatorNode(LoopNode):
             max_pending=int(v['stale_samples']) + 1,
             tolerance_ns=int(round(v['pair_tolerance'] * period_ns)),
             offsets_ns={'pressure': int(round(v['pressure_stamp_offset'] * 1e9))},
+        )
+        self.skew = SkewCheck(
+            self.pairer,
+            'pressure',
+            topics.CHAMBER_PRESSURE,
+            topics.PRESSURE_DEMAND,
+            v['pair_tolerance'],
+            self.pressure_dc.window,
         )
         self._frame = self.conventions.chamber_frame_id.encode()
         self.wrong_frame: str | None = None
@@ -114,7 +123,6 @@ class CompensatorNode(LoopNode):
             )
         check_qos_overrides(self)
         self.diagnostics = Diagnostics(self)
-        self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(self.supervisor.pressure_watchdog.period, self._check)
         self._publish_state()
         self.start()
@@ -133,11 +141,9 @@ class CompensatorNode(LoopNode):
         self.pairer.reset()
         self._publish_state()
 
-    def input_problems(self) -> list[str]:
-        """What is wrong with the inputs now (an empty list when nothing is)."""
-        v = self.values
-        flowing = v['input_timeout'] if v['activation_requires_input'] else None
-        out = self.pressure.problems(flowing) + self.demand.problems(flowing)
+    def input_errors(self) -> list[str]:
+        """What is wrong with the inputs now: publishers, QoS, the frame, the convention."""
+        out = self.pressure.errors() + self.demand.errors()
         if self.wrong_frame is not None:
             out.append(
                 self.conventions.frame_problem(
@@ -145,14 +151,18 @@ class CompensatorNode(LoopNode):
                 )
                 or ''
             )
-        if math.isnan(self.conventions.static_pressure):
-            out.append(f'waiting for the static pressure on {topics.STATIC_PRESSURE}')
+        out += [p for p in (self.pressure_dc.problem, self.skew.problem) if p]
         out += self.out.problems(topics.VALVE_COMMAND)
         return [p for p in out if p]
 
-    def activation_problems(self) -> list[str]:
-        """The valve may be driven once nothing is wrong with the inputs."""
-        return self.input_problems()
+    def waiting_for(self) -> list[str]:
+        """Inputs not flowing yet (when activation requires them), P0 not known yet."""
+        v = self.values
+        flowing = v['input_timeout'] if v['activation_requires_input'] else None
+        out = self.pressure.waiting(flowing) + self.demand.waiting(flowing)
+        if math.isnan(self.conventions.static_pressure):
+            out.append(f'waiting for the static pressure on {topics.STATIC_PRESSURE}')
+        return out
 
     def activate(self) -> None:
         """Follow the TDC from now on (passive until its blend is above 0)."""
@@ -218,6 +228,13 @@ class CompensatorNode(LoopNode):
             self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample
             return
         pressure = self.conventions.dynamic_pressure(reading)
+        self.pressure_dc.add(pressure)  # NaN (P0 not known yet) is left out
+        if self.pressure_dc.problem is not None:  # a wrong convention: never drive on it
+            if self.supervisor.engaged:
+                self.supervisor.trip(self.pressure_dc.problem, stamp)
+                self._report_trips()
+            self._send(stamp, self.core.hold())
+            return
         if self._plausible(stamp, pressure):
             verdict = self.supervisor.pressure(stamp)
             self._report_trips()
@@ -227,6 +244,7 @@ class CompensatorNode(LoopNode):
             self._send(stamp, self.core.hold())  # safe: bias, every sample
             return
         self._emit(self.pairer.push('pressure', stamp, (pressure,)))
+        self.skew.update()
 
     def _plausible(self, stamp: int, pressure: float) -> bool:
         """Whether this pressure sample may clock the staleness test.
@@ -296,9 +314,10 @@ class CompensatorNode(LoopNode):
         self.trip_wall_ns = time.time_ns()
         self.pairer.reset()
         self._publish_state()
-        self._publish_diagnostics()
+        self.report()
 
-    def _publish_diagnostics(self) -> None:
+    def report(self) -> None:
+        """The compensator's status on /diagnostics."""
         sup = self.supervisor
         c = self.pairer.counters
         last = sup.latch.last
@@ -313,6 +332,8 @@ class CompensatorNode(LoopNode):
             'bad_messages': self.bad_messages,
             'rejected_parameter_sets': self.live.rejected,
             'static_pressure_pa': self.conventions.static_pressure,
+            'pressure_skew_ms': round(self.pairer.skew('pressure') * 1e3, 4),
+            'pressure_mean_pa': self.pressure_dc.mean,
             'pressure_demand_publishers': ','.join(self.demand.publishers()),
             'chamber_pressure_publishers': ','.join(self.pressure.publishers()),
             **c.as_dict(),
@@ -320,13 +341,16 @@ class CompensatorNode(LoopNode):
         warn = c.rejected() or c.filled or self.core.saturations or self.bad_messages
         level = Diagnostics.WARN if warn else Diagnostics.OK
         message = 'driving the valve' if sup.engaged else 'valve at bias (passive)'
-        problems = self.input_problems()
+        errors, waiting = self.input_errors(), self.waiting_for()
         if self.state != 'active':
             level, message = Diagnostics.WARN, f'{self.state}: valve at bias'
-            if problems:
-                message += ' (' + '; '.join(problems) + ')'
-        elif problems:
-            level, message = Diagnostics.ERROR, '; '.join(problems)
+            if waiting:
+                message += ' (' + '; '.join(waiting) + ')'
+        elif waiting:
+            level, message = Diagnostics.ERROR, '; '.join(waiting)
+        if errors:
+            level, message = Diagnostics.ERROR, '; '.join(errors) + ': valve at bias'
+
         if sup.fault is not None:
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
         values.update(

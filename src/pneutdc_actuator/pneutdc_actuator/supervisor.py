@@ -12,7 +12,9 @@ States (:attr:`ValveSupervisor.state`):
 ``warming``
     The TDC is on but its demand has not been established yet (fewer than ``warm_up``
     demands since start or re-arm, e.g. while the graph starts up): a demand that is missing
-    or stale holds the valve at bias *without* latching a fault.
+    or stale holds the valve at bias *without* latching a fault. So does a stale demand while
+    passive: the valve is at bias anyway, and the TDC itself refuses to switch on while its
+    input is missing.
 ``driving``
     Feedforward + PD feedback drive the valve (:class:`~pneutdc_actuator.compensator.\
 PressureCompensator`).
@@ -198,15 +200,17 @@ class ValveSupervisor:
     def pressure(self, stamp: int) -> str:
         """A plausible chamber pressure sample arrived: ``'pair'`` it, or answer with bias.
 
-        Judges the staleness of the demand against it: a stale demand trips the valve to
-        bias (or, while warming up, holds it at bias without a fault).
+        Judges the staleness of the demand against it: while the valve is driven a stale
+        demand trips it to bias; while passive or warming up it only holds it at bias.
         """
         self.pressure_watchdog.arrived()
         self._starvation.other_arrived()
         if self._first_pressure is None:
             self._first_pressure = stamp
         if not self.latch.tripped and self._demand_stale(stamp):
-            if self.demands_seen < self.warm_up:
+            if not self.engaged or self.demands_seen < self.warm_up:
+                # passive (the valve is at bias anyway), or the demand is not established
+                # yet: answer with the bias, clocked by the pressure, without a fault
                 self.core.hold()
                 self.safe_commands += 1
                 return BIAS

@@ -121,10 +121,6 @@
 #     stale_time: 0.05
 #     # no input at all for this long (wall clock, once running): diagnostics ERROR [s] (range 0.001 .. 60)
 #     input_timeout: 0.5
-#     # largest plausible mean of the payload acceleration over one second; beyond it the estimate is withheld with an ERROR (gravity not removed, a large offset) [m/s^2] (range 0.001 .. 100)
-#     accel_dc_limit: 0.5
-#     # largest plausible mean of the dynamic chamber pressure over one second; beyond it the estimate is withheld with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
-#     pressure_dc_limit: 20000.0
 #     # largest accepted |payload acceleration|; beyond it a sample is rejected (PCB 393B05: +/-0.5 g) [m/s^2] (range 1e-06 .. 10000)
 #     accel_range: 4.9
 #     # largest accepted |dynamic chamber pressure|; beyond it a sample is rejected (PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa) [Pa] (range 0.001 .. 1e+07)
@@ -133,6 +129,8 @@
 #     accel_gravity: 0.0
 #     # DC offset of the payload accelerometer, subtracted [m/s^2] (range -10 .. 10)
 #     accel_offset: 0.0
+#     # largest plausible mean of the payload acceleration over a quarter second; beyond it the input is refused with an ERROR (gravity not removed, a large offset) [m/s^2] (range 0.001 .. 100)
+#     accel_dc_limit: 0.5
 #     # frame_id expected on payload/accel ('' accepts any); others are rejected
 #     payload_frame_id: payload
 #     # what chamber/pressure carries: absolute pressure (sensor_msgs/FluidPressure) or gauge pressure (above the atmosphere) (absolute | gauge)
@@ -141,6 +139,8 @@
 #     atmospheric_pressure: 101325.0
 #     # DC offset of the pressure sensor, subtracted [Pa] (range -100000 .. 100000)
 #     pressure_offset: 0.0
+#     # largest plausible mean of the dynamic chamber pressure over a quarter second; beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
+#     pressure_dc_limit: 20000.0
 #     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
 #     chamber_frame_id: chamber
 #     # largest distance of a stamp from its sample time, in sample periods: inputs stamped this close to one sample pair; further off, they are rejected and reported [periods] (range 0 .. 0.5)
@@ -231,6 +231,8 @@
 #     atmospheric_pressure: 101325.0
 #     # DC offset of the pressure sensor, subtracted [Pa] (range -100000 .. 100000)
 #     pressure_offset: 0.0
+#     # largest plausible mean of the dynamic chamber pressure over a quarter second; beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
+#     pressure_dc_limit: 20000.0
 #     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
 #     chamber_frame_id: chamber
 #     # largest distance of a stamp from its sample time, in sample periods: inputs stamped this close to one sample pair; further off, they are rejected and reported [periods] (range 0 .. 0.5)

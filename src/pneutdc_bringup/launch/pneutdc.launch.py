@@ -38,7 +38,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch_ros.actions import Node
 
-from pneutdc_bringup.launcher import NODE_ENVIRONMENT
+from pneutdc_bringup.launcher import CHAIN, NODE_ENVIRONMENT, reliable_inputs
 
 #: Launch arguments: name -> (default, description, choices or None).
 ARGUMENTS: dict[str, tuple[str, str, list[str] | None]] = {
@@ -92,18 +92,29 @@ def launch_setup(context, *args, **kwargs) -> list:
     ns = cfg.get('namespace', '').strip('/')
     params = cfg.get('params_file', '') or default_params_file()
     shutdown = Shutdown(reason='the plant finished')
-    if cfg.get('rig', 'false').lower() == 'true':
+    rig = cfg.get('rig', 'false').lower() == 'true'
+    lockstep = not rig and cfg.get('clock_mode', 'lockstep') == 'lockstep'
+    # the plant side is ours (plant_sim, sensor_bridge: reliable), so the chain's sensor
+    # inputs are reliable too; in lockstep the plant waits for the chain to be active
+    chain = {node: dict(values) for node, values in reliable_inputs(ns).items()}
+    chain.setdefault('tdc_controller', {})['enabled'] = cfg.get('mode', 'active') == 'active'
+    if rig:
         source = _node('pneutdc_plant', 'sensor_bridge', params, {}, ns, on_exit=shutdown)
     else:
-        plant = {'clock_mode': cfg.get('clock_mode', 'lockstep')}
+        plant: dict = {'clock_mode': cfg.get('clock_mode', 'lockstep')}
         if cfg.get('duration', ''):
             plant['duration'] = float(cfg['duration'])
+        if lockstep:
+            plant['wait_for_active'] = ','.join(CHAIN)
+            for node in CHAIN:
+                chain.setdefault(node, {})['activation_requires_input'] = False
         source = _node('pneutdc_plant', 'plant_sim', params, plant, ns, on_exit=shutdown)
-    tdc = {'enabled': cfg.get('mode', 'active') == 'active'}
     actions = [
-        _node('pneutdc_controller', 'state_estimator', params, {}, ns),
-        _node('pneutdc_controller', 'tdc_controller', params, tdc, ns),
-        _node('pneutdc_actuator', 'actuator_compensator', params, {}, ns),
+        _node('pneutdc_controller', 'state_estimator', params, chain['state_estimator'], ns),
+        _node('pneutdc_controller', 'tdc_controller', params, chain['tdc_controller'], ns),
+        _node(
+            'pneutdc_actuator', 'actuator_compensator', params, chain['actuator_compensator'], ns
+        ),
     ]
     record = cfg.get('record', '')
     if record:

@@ -40,10 +40,17 @@ __all__ = [
     'PRESSURE_PARAMETERS',
     'PRESSURE_REFERENCES',
     'STAMP_PARAMETERS',
+    'DC_WINDOW_S',
     'DcCheck',
     'InputConventions',
+    'accel_check',
     'input_conventions',
+    'pressure_check',
 ]
+
+#: Seconds over which the mean of an input is judged: long against the table's resonance
+#: (1.6 Hz), short enough that a wrong convention is on /diagnostics within a second.
+DC_WINDOW_S = 0.25
 
 #: What a pressure driver reports: absolute (sensor_msgs/FluidPressure) or gauge pressure.
 PRESSURE_REFERENCES = ('absolute', 'gauge')
@@ -69,6 +76,16 @@ ACCEL_PARAMETERS: tuple[ParamSpec, ...] = (
         'm/s^2',
         -10.0,
         10.0,
+        read_only=True,
+    ),
+    S(
+        'accel_dc_limit',
+        0.5,
+        'largest plausible mean of the payload acceleration over a quarter second; beyond '
+        'it the input is refused with an ERROR (gravity not removed, a large offset)',
+        'm/s^2',
+        1e-3,
+        100.0,
         read_only=True,
     ),
     S(
@@ -105,6 +122,17 @@ PRESSURE_PARAMETERS: tuple[ParamSpec, ...] = (
         'Pa',
         -1e5,
         1e5,
+        read_only=True,
+    ),
+    S(
+        'pressure_dc_limit',
+        20000.0,
+        'largest plausible mean of the dynamic chamber pressure over a quarter second; '
+        'beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, '
+        'a wrong static_pressure)',
+        'Pa',
+        1.0,
+        1e6,
         read_only=True,
     ),
     S(
@@ -295,3 +323,45 @@ class DcCheck:
             f'{self.topic}: mean {self.mean:+.4g} over the last {self.window} samples '
             f'(limit {self.limit:g})' + (f': {advice}' if advice else '')
         )
+
+
+def _window(sample_rate: float) -> int:
+    return max(1, int(round(DC_WINDOW_S * sample_rate)))
+
+
+def accel_check(values: dict, sample_rate: float) -> DcCheck:
+    """The :class:`DcCheck` of ``payload/accel`` (``accel_dc_limit``), with gravity hints."""
+    return DcCheck(
+        'payload/accel',
+        values['accel_dc_limit'],
+        _window(sample_rate),
+        [
+            (
+                STANDARD_GRAVITY,
+                1.0,
+                f'the driver reports gravity on z (REP-145): set accel_gravity {STANDARD_GRAVITY}',
+            ),
+            (
+                -STANDARD_GRAVITY,
+                1.0,
+                'accel_gravity is subtracted but the driver does not report gravity '
+                '(or reports it with the other sign): check accel_gravity',
+            ),
+            (2 * STANDARD_GRAVITY, 1.0, 'accel_gravity has the wrong sign'),
+            (-2 * STANDARD_GRAVITY, 1.0, 'accel_gravity has the wrong sign'),
+        ],
+    )
+
+
+def pressure_check(values: dict, sample_rate: float) -> DcCheck:
+    """The :class:`DcCheck` of ``chamber/pressure`` (``pressure_dc_limit``), gauge hints."""
+    atm = values['atmospheric_pressure']
+    return DcCheck(
+        'chamber/pressure',
+        values['pressure_dc_limit'],
+        _window(sample_rate),
+        [
+            (-atm, 0.2 * atm, 'a gauge pressure read as absolute: set pressure_reference'),
+            (atm, 0.2 * atm, 'an absolute pressure read as gauge: set pressure_reference'),
+        ],
+    )

@@ -38,7 +38,7 @@ import math
 
 from pneutdc_common.errors import ParameterError
 
-__all__ = ['PairedSample', 'PairerCounters', 'StampPairer']
+__all__ = ['PairedSample', 'PairerCounters', 'SkewCheck', 'StampPairer']
 
 
 @dataclass(frozen=True)
@@ -424,3 +424,75 @@ class StampPairer:
         self._last_stamp = stamp
         self._last_values = ordered
         return out
+
+
+class SkewCheck:
+    """Whether a channel's stamps land off the reference's grid: an ERROR that names the skew.
+
+    A node calls :meth:`update` after each push of ``channel``. An off-grid stamp (further
+    than the pairer's tolerance from every sample time, after the channel's offset) sets
+    :attr:`problem`; ``clear_after`` accepted stamps in a row clear it.
+
+    Parameters
+    ----------
+    pairer : StampPairer
+        The pairing of the node's inputs.
+    channel : str
+        The channel checked against the reference (the pairer's first channel).
+    topic, reference : str
+        The channel's and the reference's topic names (named in the message).
+    tolerance : float
+        The tolerance in sample periods (named in the message).
+    clear_after : int
+        Accepted stamps in a row that clear the problem.
+
+    Examples
+    --------
+    >>> p = StampPairer(('accel', 'pressure'), 1_000_000, tolerance_ns=400_000)
+    >>> check = SkewCheck(p, 'pressure', 'chamber/pressure', 'payload/accel', 0.4, 3)
+    >>> _ = p.push('accel', 0, (0.0,)), p.push('pressure', 500_000, (0.0,))
+    >>> check.update(); check.problem.split(',')[0]
+    'chamber/pressure is stamped +0.500 ms from payload/accel'
+    >>> for k in range(1, 4):  # three stamps that pair again clear it
+    ...     _ = p.push('accel', k * 1_000_000, (0.0,)), p.push('pressure', k * 1_000_000, (0.0,))
+    ...     check.update()
+    >>> check.problem is None
+    True
+    """
+
+    def __init__(
+        self,
+        pairer: StampPairer,
+        channel: str,
+        topic: str,
+        reference: str,
+        tolerance: float,
+        clear_after: int,
+    ) -> None:
+        self.pairer = pairer
+        self.channel = channel
+        self.topic = topic
+        self.reference = reference
+        self.tolerance = float(tolerance)
+        self.clear_after = int(clear_after)
+        self._off = 0
+        self._accepted_at_off = 0
+        #: What is wrong (None while the stamps pair).
+        self.problem: str | None = None
+
+    def update(self) -> None:
+        """Look at the pairer's counters after a push of the channel."""
+        c = self.pairer.counters
+        off = c.off_grid.get(self.channel, 0)
+        accepted = c.accepted.get(self.channel, 0)
+        if off != self._off:
+            self._off = off
+            self._accepted_at_off = accepted
+            skew = self.pairer.skew(self.channel) * 1e3
+            self.problem = (
+                f'{self.topic} is stamped {skew:+.3f} ms from {self.reference}, beyond '
+                f'pair_tolerance ({self.tolerance:g} periods): set pressure_stamp_offset to '
+                "the skew, or check the drivers' clocks"
+            )
+        elif self.problem is not None and accepted - self._accepted_at_off >= self.clear_after:
+            self.problem = None

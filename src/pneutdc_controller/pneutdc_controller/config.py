@@ -96,27 +96,6 @@ ESTIMATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     S(
-        'accel_dc_limit',
-        0.5,
-        'largest plausible mean of the payload acceleration over one second; beyond it the '
-        'estimate is withheld with an ERROR (gravity not removed, a large offset)',
-        'm/s^2',
-        1e-3,
-        100.0,
-        read_only=True,
-    ),
-    S(
-        'pressure_dc_limit',
-        20000.0,
-        'largest plausible mean of the dynamic chamber pressure over one second; beyond it '
-        'the estimate is withheld with an ERROR (gauge and absolute pressure swapped, a '
-        'wrong static_pressure)',
-        'Pa',
-        1.0,
-        1e6,
-        read_only=True,
-    ),
-    S(
         'accel_range',
         4.9,
         'largest accepted |payload acceleration|; beyond it a sample is rejected '

@@ -28,7 +28,6 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Float64
 
 from pneutdc_common import topics
-from pneutdc_common.calibration import STANDARD_GRAVITY
 from pneutdc_common.cdr import (
     NamedVectorCodec,
     decode_fluid_pressure,
@@ -36,10 +35,7 @@ from pneutdc_common.cdr import (
     frame_prefix,
     header_frame,
 )
-from pneutdc_common.conventions import (
-    DcCheck,
-    input_conventions,
-)
+from pneutdc_common.conventions import accel_check, input_conventions, pressure_check
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
@@ -48,15 +44,15 @@ from pneutdc_common.ros.parameters import check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
 from pneutdc_common.ros.spin import run
 from pneutdc_common.safety import SilenceWatchdog, StaleChannels
-from pneutdc_common.samples import PairedSample, StampPairer
+from pneutdc_common.samples import PairedSample, SkewCheck, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_controller.config import ESTIMATOR_NODE_PARAMETERS, estimator_config
 from pneutdc_controller.estimator import StateEstimator
 
 __all__ = ['StateEstimatorNode', 'main']
 
-#: Samples over which the plausibility of the inputs' means is judged (one second at 1 kHz).
-DC_WINDOW_S = 1.0
+#: Seconds over which the static pressure is measured when it is not given.
+P0_WINDOW_S = 1.0
 
 
 class StateEstimatorNode(LoopNode):
@@ -83,27 +79,10 @@ class StateEstimatorNode(LoopNode):
         )
         self.inputs = StaleChannels(self.pairer, self.stale_limit, stale_time=v['stale_time'])
         self.watchdog = SilenceWatchdog(v['input_timeout'], 0.1)
-        window = max(1, int(round(DC_WINDOW_S * fs)))
-        self.accel_dc = DcCheck(
-            topics.PAYLOAD_ACCEL,
-            v['accel_dc_limit'],
-            window,
-            [
-                (STANDARD_GRAVITY, 1.0, 'the driver reports gravity on z: set accel_gravity'),
-                (-STANDARD_GRAVITY, 1.0, 'gravity with the other sign: set accel_gravity'),
-            ],
-        )
-        atm = v['atmospheric_pressure']
-        self.pressure_dc = DcCheck(
-            topics.CHAMBER_PRESSURE,
-            v['pressure_dc_limit'],
-            window,
-            [
-                (-atm, 0.2 * atm, 'a gauge pressure read as absolute: set pressure_reference'),
-                (atm, 0.2 * atm, 'an absolute pressure read as gauge: set pressure_reference'),
-            ],
-        )
-        self._p0_sum, self._p0_n, self._p0_window = 0.0, 0, window
+        self.accel_dc = accel_check(v, fs)
+        self.pressure_dc = pressure_check(v, fs)
+        self._p0_sum, self._p0_n = 0.0, 0
+        self._p0_window = max(1, int(round(P0_WINDOW_S * fs)))
         self._frames = {
             'accel': self.conventions.payload_frame_id.encode(),
             'pressure': self.conventions.chamber_frame_id.encode(),
@@ -115,9 +94,14 @@ class StateEstimatorNode(LoopNode):
         self.bad_messages = 0
         self._jumps = 0
         self._silent_reported = False
-        self._off_grid = 0
-        self._rejections = 0
-        self.skew_problem: str | None = None
+        self.skew = SkewCheck(
+            self.pairer,
+            'pressure',
+            topics.CHAMBER_PRESSURE,
+            topics.PAYLOAD_ACCEL,
+            v['pair_tolerance'],
+            self.accel_dc.window,
+        )
         self.out = OutputWatch()
         self.pub = self.create_publisher(
             JointState, topics.STATE_ESTIMATE, CONTROL_QOS, event_callbacks=self.out.events()
@@ -130,7 +114,6 @@ class StateEstimatorNode(LoopNode):
         check_qos_overrides(self)
         self._topics = {'accel': topics.PAYLOAD_ACCEL, 'pressure': topics.CHAMBER_PRESSURE}
         self.diagnostics = Diagnostics(self)
-        self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(self.watchdog.period, self._watch_silence)
         self._codec = NamedVectorCodec('payload', topics.STATE_NAMES)
         if not math.isnan(self.conventions.static_pressure):
@@ -148,31 +131,31 @@ class StateEstimatorNode(LoopNode):
         self.core.reset()
         self.pairer.reset()
 
-    def input_problems(self) -> list[str]:
-        """What is wrong with the inputs now (an empty list when nothing is)."""
-        flowing = (
-            self.values['input_timeout'] if self.values['activation_requires_input'] else None
-        )
-        out = self.accel.problems(flowing) + self.pressure.problems(flowing)
+    def input_errors(self) -> list[str]:
+        """What is wrong with the inputs now: publishers, QoS, frames, conventions, stamps."""
+        out = self.accel.errors() + self.pressure.errors()
         out += [
             self.conventions.frame_problem(self._topics[ch], frame, self._frames[ch].decode())
             or ''
             for ch, frame in self.wrong_frame.items()
         ]
         out += [p for p in (self.accel_dc.problem, self.pressure_dc.problem) if p]
-        if self.skew_problem:
-            out.append(self.skew_problem)
+        if self.skew.problem:
+            out.append(self.skew.problem)
+        out += self.out.problems(topics.STATE_ESTIMATE)
+        return [p for p in out if p]
+
+    def waiting_for(self) -> list[str]:
+        """Inputs not flowing yet (when activation requires them), P0 being measured."""
+        v = self.values
+        flowing = v['input_timeout'] if v['activation_requires_input'] else None
+        out = self.accel.waiting(flowing) + self.pressure.waiting(flowing)
         if math.isnan(self.conventions.static_pressure):
             out.append(
                 f'measuring the static pressure: {self._p0_n} of {self._p0_window} samples '
                 'of chamber/pressure'
             )
-        out += self.out.problems(topics.STATE_ESTIMATE)
-        return [p for p in out if p]
-
-    def activation_problems(self) -> list[str]:
-        """The estimate may be published once nothing is wrong with the inputs."""
-        return self.input_problems()
+        return out
 
     def deactivate(self) -> None:
         """Stop publishing the estimate."""
@@ -237,24 +220,10 @@ class StateEstimatorNode(LoopNode):
     def _arrived(self, channel: str, stamp: int, values: tuple[float, ...]) -> None:
         self.watchdog.arrived()
         samples = self.inputs.push(channel, stamp, values)
-        self._check_skew()
+        if channel == 'pressure':
+            self.skew.update()
         self._set_stale(self._topics[self.inputs.stale] if self.inputs.stale else None)
         self._emit(samples)
-
-    def _check_skew(self) -> None:
-        if self.pairer.rejections == self._rejections:
-            return
-        self._rejections = self.pairer.rejections
-        off = sum(self.pairer.counters.off_grid.values())
-        if off == self._off_grid:
-            return
-        self._off_grid = off
-        skew = self.pairer.skew('pressure') * 1e3
-        self.skew_problem = (
-            f'{topics.CHAMBER_PRESSURE} is stamped {skew:+.3f} ms from {topics.PAYLOAD_ACCEL} '
-            f'(pair_tolerance {self.values["pair_tolerance"]:g} periods): set '
-            "pressure_stamp_offset to the skew, or check the drivers' clocks"
-        )
 
     def _set_stale(self, stale: str | None) -> None:
         if stale and not self.stale:
@@ -263,7 +232,7 @@ class StateEstimatorNode(LoopNode):
                 'estimate is withheld'
             )
             self.stale = stale
-            self._publish_diagnostics()
+            self.report()
         elif self.stale and not stale:
             self.get_logger().info(f'{self.stale} back: publishing the state estimate again')
         self.stale = stale
@@ -285,22 +254,27 @@ class StateEstimatorNode(LoopNode):
     def _watch_silence(self) -> None:
         silent = self.watchdog.check() is not None
         if silent and not self._silent_reported:
-            self._publish_diagnostics()  # say it now, not at the next 1 Hz report
+            self.report()  # say it now, not at the next 1 Hz report
         self._silent_reported = silent
 
-    def _publish_diagnostics(self) -> None:
+    def report(self) -> None:
+        """The estimator's status on /diagnostics."""
         c = self.pairer.counters
         bad = c.rejected() or c.filled or c.jumps or c.unpaired or self.bad_messages
         level = Diagnostics.WARN if bad else Diagnostics.OK
         message = 'rejected or lost input samples' if bad else 'estimating'
-        problems = self.input_problems()
+        errors, waiting = self.input_errors(), self.waiting_for()
         silence = self.watchdog.silence()
         if self.state != 'active':
             level = Diagnostics.WARN
             message = f'{self.state}: not publishing the estimate'
-            if problems:
-                message += ' (' + '; '.join(problems) + ')'
-        if self.stale:
+            if waiting:
+                message += ' (' + '; '.join(waiting) + ')'
+        if errors:
+            level, message = Diagnostics.ERROR, '; '.join(errors)
+            if self.state != 'active':
+                message += f' ({self.state}: not publishing the estimate)'
+        elif self.stale:
             level, message = Diagnostics.ERROR, f'{self.stale} stale: estimate withheld'
         elif self.watchdog.started and silence > self.watchdog.timeout:
             level = Diagnostics.ERROR
@@ -308,8 +282,8 @@ class StateEstimatorNode(LoopNode):
                 f'{topics.PAYLOAD_ACCEL} and {topics.CHAMBER_PRESSURE}: no sample for '
                 f'{silence:.2f} s'
             )
-        elif problems and self.state == 'active':
-            level, message = Diagnostics.ERROR, '; '.join(problems)
+        elif waiting and self.state == 'active':
+            level, message = Diagnostics.ERROR, '; '.join(waiting)
         elif self.state == 'active' and self.pub.get_subscription_count() and not c.delivered:
             level, message = Diagnostics.ERROR, 'active, but no sample has paired yet'
         values = {

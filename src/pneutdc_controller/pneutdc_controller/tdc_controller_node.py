@@ -95,7 +95,6 @@ class TdcControllerNode(LoopNode):
         self._codec = NamedVectorCodec('chamber', topics.DEMAND_NAMES)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
-        self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(self.watchdog.period, self._watch)
         self.create_timer(0.5, self._check_publishers)
         self._active: bool | None = None
@@ -108,11 +107,14 @@ class TdcControllerNode(LoopNode):
         self.core.reset()
         self.pairer.reset()
 
-    def activation_problems(self) -> list[str]:
-        """The input must come from one publisher with a matching QoS (and flow)."""
+    def input_errors(self) -> list[str]:
+        """The input must come from one publisher with a matching QoS."""
+        return self.input.errors() + self.out.problems(topics.PRESSURE_DEMAND)
+
+    def waiting_for(self) -> list[str]:
+        """The input must flow (when activation requires it)."""
         v = self.values
-        flowing = v['input_timeout'] if v['activation_requires_input'] else None
-        return self.input.problems(flowing) + self.out.problems(topics.PRESSURE_DEMAND)
+        return self.input.waiting(v['input_timeout'] if v['activation_requires_input'] else None)
 
     def activate(self) -> None:
         """Switch TDC on now if ``enabled`` (at once before the first estimate: a cold start)."""
@@ -214,7 +216,7 @@ class TdcControllerNode(LoopNode):
                 self.get_logger().error(f'TDC tripped off: {trip.reason}; re-arm with ~/enable')
             self._reported_trips = len(trips)
             self.values['enabled'] = False
-            self._publish_diagnostics()
+            self.report()
         self._publish_active()
 
     def _watch(self) -> None:
@@ -270,7 +272,8 @@ class TdcControllerNode(LoopNode):
             self._engage_by = time.monotonic() + ENGAGE_TIME
         self._report_trips()
 
-    def _publish_diagnostics(self) -> None:
+    def report(self) -> None:
+        """The TDC's status on /diagnostics."""
         c = self.pairer.counters
         values = {
             'lifecycle': self.state,
@@ -294,6 +297,9 @@ class TdcControllerNode(LoopNode):
             message = f'{self.state}: TDC off'
             if self.activation_refused:
                 message += f' ({self.activation_refused})'
+        errors = self.input_errors()
+        if errors:
+            level, message = Diagnostics.ERROR, '; '.join(errors)
         if self.core.fault is not None:
             level, message = Diagnostics.ERROR, f'TRIPPED OFF: {self.core.fault}'
         values.update(trips=len(self.core.latch.trips), fault=self.core.fault)

@@ -123,13 +123,11 @@ class InputWatch:
             return None
         return self._clock() - self.last_arrival
 
-    def problems(self, flowing_within: float | None = None, single: bool = True) -> list[str]:
-        """What is wrong with this input now (an empty list when nothing is).
+    def errors(self, single: bool = True) -> list[str]:
+        """What is wrong with this input's publishers (ERROR in any lifecycle state).
 
         Parameters
         ----------
-        flowing_within : float, optional
-            The input must have delivered a message within this many seconds.
         single : bool
             Exactly one publisher is required.
         """
@@ -142,13 +140,24 @@ class InputWatch:
                 f'qos_overrides.{self.topic}.subscription.* to match the publisher'
             )
         pubs = self.publishers()
-        if not pubs:
-            out.append(f'{self.topic}: no publisher')
-        elif single and len(pubs) > 1:
+        if single and len(pubs) > 1:
             out.append(
                 f'{self.topic}: {len(pubs)} publishers ({", ".join(pubs)}); one graph only may '
                 'drive the loop: is a second graph or a foreign node in this domain?'
             )
+        return out
+
+    def waiting(self, flowing_within: float | None = None) -> list[str]:
+        """What this input has not delivered yet (WARN while the node waits for it).
+
+        Parameters
+        ----------
+        flowing_within : float, optional
+            The input must have delivered a message within this many seconds.
+        """
+        out = []
+        if not self.node.count_publishers(self.topic):
+            out.append(f'{self.topic}: no publisher')
         if flowing_within is not None:
             silent = self.silence()
             if silent is None:
@@ -156,6 +165,10 @@ class InputWatch:
             elif silent > flowing_within:
                 out.append(f'{self.topic}: no message for {silent:.2f} s')
         return out
+
+    def problems(self, flowing_within: float | None = None, single: bool = True) -> list[str]:
+        """:meth:`errors` and :meth:`waiting` together (an empty list when nothing is wrong)."""
+        return self.errors(single) + self.waiting(flowing_within)
 
 
 class OutputWatch:

@@ -35,17 +35,20 @@ from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.shared import MANAGED_PARAMETERS
 
-__all__ = ['ActiveWatch', 'LoopNode']
+__all__ = ['ERROR_LATENCY', 'ActiveWatch', 'LoopNode']
 
 _SUCCESS, _FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+#: Seconds within which a new input error is on /diagnostics (besides the 1 Hz report).
+ERROR_LATENCY = 0.1
 
 
 class LoopNode(LifecycleNode):
     """Base of the managed loop nodes (a :class:`~pneutdc_common.ros.spin.RunnableNode`).
 
     Subclasses declare their parameters through this constructor, build their inputs and
-    outputs in ``__init__``, and implement :meth:`configure`, :meth:`activation_problems`,
-    :meth:`activate` and :meth:`deactivate`. They read :attr:`state` in their callbacks.
+    outputs in ``__init__`` and call :meth:`start` at its end; they implement
+    :meth:`configure`, :meth:`input_errors`, :meth:`waiting_for`, :meth:`activate`,
+    :meth:`deactivate` and :meth:`report`. They read :attr:`state` in their callbacks.
 
     Parameters
     ----------
@@ -71,14 +74,34 @@ class LoopNode(LifecycleNode):
         self.activation_refused: str | None = None
         self._autostart = bool(self.values['autostart'])
         self._configure_error: PneutdcError | None = None
+        self._errors_reported: tuple[str, ...] = ()
 
     # -- what subclasses provide ----------------------------------------------------------
     def configure(self) -> None:
         """Build the configuration; raise PneutdcError (one line) if it cannot be built."""
 
+    def input_errors(self) -> list[str]:
+        """What is wrong with the inputs now (ERROR on /diagnostics in every state).
+
+        A publisher with incompatible QoS, more than one publisher, a wrong frame, a wrong
+        convention, stamps too far apart: things that do not go away by waiting.
+        """
+        return []
+
+    def waiting_for(self) -> list[str]:
+        """What the node still waits for (no publisher yet, no message, P0 being measured)."""
+        return []
+
     def activation_problems(self) -> list[str]:
         """Why the node cannot be activated now (empty: it can)."""
-        return []
+        return self.input_errors() + self.waiting_for()
+
+    def report(self) -> None:
+        """Publish the node's status on /diagnostics.
+
+        Called once a second, and within :data:`ERROR_LATENCY` of a change of
+        :meth:`input_errors`.
+        """
 
     def activate(self) -> None:
         """Start doing the node's job."""
@@ -88,13 +111,15 @@ class LoopNode(LifecycleNode):
 
     # -- autostart ------------------------------------------------------------------------
     def start(self) -> None:
-        """Call at the end of the subclass constructor: configure now if ``autostart``.
+        """Call at the end of the subclass constructor: report timers; configure if autostart.
 
         Raises
         ------
         PneutdcError
             If the configuration cannot be built (the process ends with one line, exit 2).
         """
+        self.create_timer(1.0, self.report)
+        self.create_timer(ERROR_LATENCY, self._watch_errors)
         if not self._autostart:
             return
         if self.trigger_configure() != _SUCCESS:
@@ -102,6 +127,12 @@ class LoopNode(LifecycleNode):
                 raise self._configure_error
             raise PneutdcError(f'{self.get_name()}: configuration failed')
         self.create_timer(0.1, self._try_autostart)
+
+    def _watch_errors(self) -> None:
+        errors = tuple(self.input_errors()) if self.state != 'unconfigured' else ()
+        if errors != self._errors_reported:
+            self._errors_reported = errors
+            self.report()
 
     def _try_autostart(self) -> None:
         if not self._autostart or self.state != 'inactive':
