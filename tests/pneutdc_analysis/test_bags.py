@@ -32,7 +32,9 @@ from pneutdc_analysis.bags import (
 )
 from pneutdc_analysis.bags import cdr as bag_cdr
 from pneutdc_analysis.bags import storage_mcap as bag_mcap
+from pneutdc_common import cdr as common_cdr
 from pneutdc_common.errors import ConfigurationError, ParameterError, RecordError
+from pneutdc_common.topics import STATE_NAMES
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -130,6 +132,19 @@ def _decode_all(raws: list[bytes], selector: str, pad: int = 3):
         TS.deserialize_cdr,
         lambda i: f'message {i}',
     )
+
+
+@pytest.mark.parametrize('names', [('desired_pressure', 'blend'), STATE_NAMES, ('a',)])
+def test_named_vector_is_read_by_rosbags_deserialiser(names):
+    # rosbags 0.11.9 cannot read a JointState with empty velocity/effort as rclpy writes it
+    # ("CDR message size mismatch"); ours, with equal-length NaN sequences, it reads.
+    values = tuple(float(i) - 0.25 for i in range(len(names)))
+    raw = common_cdr.NamedVectorCodec('chamber', names).encode(1_797_000_000_123_456_789, values)
+    msg = TS.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+    assert list(msg.name) == list(names) and tuple(msg.position) == values
+    assert msg.header.stamp.sec == 1_797_000_000 and msg.header.stamp.nanosec == 123_456_789
+    assert msg.velocity.size == msg.effort.size == len(names)
+    assert np.isnan(msg.velocity).all() and np.isnan(msg.effort).all()
 
 
 def test_cdr_offsets_match_rosbags_deserializer_for_frame_ids_of_all_lengths():

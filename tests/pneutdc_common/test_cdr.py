@@ -6,6 +6,8 @@ Fast CDR leaves its alignment padding uninitialised, so the bytes are compared f
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -56,10 +58,43 @@ def test_named_vector_bytes_equal_rclpy(frame, names):
     values = tuple(float(i) + 0.5 for i in range(len(names)))
     raw = cdr.NamedVectorCodec(frame, names).encode(12_345, values)
     expected = rosnode.named_values(12_345, frame, names, values)
-    assert len(raw) == len(serialize_message(expected))
-    assert deserialize_message(raw, JointState) == expected
-    assert cdr.decode_named(bytes(serialize_message(expected)), names) == (12_345, values)
+    rclpy_raw = bytes(serialize_message(expected))
+    assert len(raw) == len(rclpy_raw)
+    # NaN != NaN, so the messages are compared as their bytes once rclpy re-serialises ours
+    # (its padding is uninitialised: those bytes are masked out of the comparison)
+    back = deserialize_message(raw, JointState)
+    assert back.name == expected.name and list(back.position) == list(expected.position)
+    assert back.header == expected.header
+    for field in ('velocity', 'effort'):
+        assert len(getattr(back, field)) == len(names)
+        assert all(math.isnan(v) for v in getattr(back, field))
+    if names:  # (Fast CDR lays out padding of its own after three empty sequences)
+        assert _unpadded(raw, names) == _unpadded(rclpy_raw, names)
+    assert cdr.decode_named(rclpy_raw, names) == (12_345, values)
     assert cdr.decode_named(raw, names) == (12_345, values)
+
+
+def _unpadded(raw: bytes, names) -> bytes:
+    """The bytes of a named vector with its alignment padding zeroed (Fast CDR leaves it)."""
+    out = bytearray(raw)
+
+    def align(pos: int, size: int) -> int:  # pos: offset in the payload (after 4 bytes)
+        end = (pos + size - 1) // size * size
+        out[4 + pos : 4 + end] = bytes(end - pos)
+        return end
+
+    pos = 8  # stamp
+    pos += 4 + int.from_bytes(raw[4 + pos : 8 + pos], 'little')  # frame_id
+    pos = align(pos, 4) + 4  # name count
+    for _ in names:
+        pos = align(pos, 4)
+        pos += 4 + int.from_bytes(raw[4 + pos : 8 + pos], 'little')
+    for _ in range(3):  # position, velocity, effort
+        pos = align(pos, 4)
+        count = int.from_bytes(raw[4 + pos : 8 + pos], 'little')
+        pos = align(pos + 4, 8) + 8 * count
+    assert 4 + pos == len(raw)
+    return bytes(out)
 
 
 def test_named_vector_decodes_other_orders_and_reports_missing():

@@ -20,7 +20,10 @@ aligned to its size relative to the start of the payload):
   linear_acceleration_covariance (9).
 * ``sensor_msgs/FluidPressure``: header, fluid_pressure, variance.
 * ``sensor_msgs/JointState``: header, name (uint32 count; per string uint32 length,
-  characters, NUL, padding to 4), position, velocity, effort (uint32 count + float64s).
+  characters, NUL, padding to 4), position, velocity, effort (uint32 count, padding to 8,
+  float64s). :class:`NamedVectorCodec` writes velocity and effort as long as position, every
+  entry NaN ("not measured"), so that every CDR reader decodes the message (rosbags 0.11.9
+  cannot read a JointState whose velocity and effort are empty, as rclpy writes them).
 * ``std_msgs/Float64``: data at payload offset 0.
 """
 
@@ -48,6 +51,7 @@ _HEAD = struct.Struct('<iiI')  # sec, nanosec (as int for packing), frame_id len
 _STAMP = struct.Struct('<iI')
 _F64 = struct.Struct('<d')
 _U32 = struct.Struct('<I')
+_NAN = struct.pack('<d', float('nan'))
 
 
 def _align(offset: int, size: int) -> int:
@@ -185,6 +189,9 @@ def _names_block(names: Sequence[str], start: int) -> bytes:
 class NamedVectorCodec:
     """sensor_msgs/JointState used as a stamped vector of named values (``position``).
 
+    ``velocity`` and ``effort`` have as many entries as ``position``, all NaN (not
+    measured): with empty sequences rosbags' deserialiser cannot read the message.
+
     Parameters
     ----------
     frame_id : str
@@ -211,9 +218,12 @@ class NamedVectorCodec:
         pos_start = _align(len(pre) + 4, 8)
         self._prefix = _ENCAPSULATION + pre + count + b'\x00' * (pos_start - len(pre) - 4)
         self._values = struct.Struct(f'<{len(self.names)}d')
-        # velocity and effort: empty sequences; Fast CDR pads each count to the 8-byte
-        # alignment of its (absent) float64 elements
-        self._suffix = _U32.pack(0) + b'\x00' * 4 + _U32.pack(0) + b'\x00' * 4
+        # velocity and effort: as long as position, every entry NaN (not measured). Empty
+        # sequences would be valid JointState too, but Fast CDR pads an empty float64
+        # sequence's count to 8 bytes and rosbags' deserialiser (0.11.9) does not, so it could
+        # not read the message ("CDR message size mismatch"). With elements both agree.
+        unknown = _U32.pack(len(self.names)) + b'\x00' * 4 + _NAN * len(self.names)
+        self._suffix = unknown + unknown
 
     def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
         """Serialized message for one sample."""

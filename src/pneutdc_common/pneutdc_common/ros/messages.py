@@ -8,6 +8,7 @@ tests, tools and the slower topics.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+import math
 
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import FluidPressure, Imu, JointState
@@ -68,12 +69,18 @@ def fluid_pressure(
 def named_values(
     stamp_ns: int, frame_id: str, names: Sequence[str], values: Iterable[float]
 ) -> JointState:
-    """sensor_msgs/JointState used as a stamped vector of named SI values (in ``position``)."""
+    """sensor_msgs/JointState used as a stamped vector of named SI values (in ``position``).
+
+    ``velocity`` and ``effort`` are as long as ``position`` and NaN (not measured), the layout
+    of :class:`pneutdc_common.cdr.NamedVectorCodec` that every CDR reader decodes.
+    """
     msg = JointState()
     msg.header.stamp = stamp_from_ns(stamp_ns)
     msg.header.frame_id = frame_id
     msg.name = list(names)
     msg.position = [float(v) for v in values]
+    msg.velocity = [math.nan] * len(msg.name)
+    msg.effort = [math.nan] * len(msg.name)
     return msg
 
 
