@@ -23,7 +23,7 @@ from pneutdc_analysis.report import (
     Record,
     analyse_transmissibility,
     write_json,
-    write_transmissibility_plots,
+    write_results,
 )
 from pneutdc_analysis.scenarios import SCENARIOS, apply_scenario, build_loop, scenario
 from pneutdc_analysis.simulator import SimulationResult
@@ -62,6 +62,10 @@ class RunOptions:
         Show progress bars.
     save_timeseries : bool
         Write ``timeseries.npz`` per run.
+    curve_format : {'csv', 'npz'}
+        Format of the curve files (``transmissibility.csv``, ``third_octave.csv``).
+    overlays : tuple of str
+        Overlays of the transmissibility plot (``analytic``, ``reference``, ``paper``).
     """
 
     duration: float = 130.0
@@ -70,6 +74,8 @@ class RunOptions:
     enable_at: float = 50.0
     progress: bool = True
     save_timeseries: bool = True
+    curve_format: str = 'csv'
+    overlays: tuple[str, ...] = ('analytic',)
 
 
 @contextmanager
@@ -194,10 +200,27 @@ def run_scenarios(
         summary['parameters'] = run.meta['parameters']
         run_dir = out_dir / name
         run_dir.mkdir(parents=True, exist_ok=True)
-        write_json(run_dir / 'summary.json', summary)
-        write_transmissibility_plots(analysis, run_dir, isolator=isolator, title=name)
+        written = []
         if options.save_timeseries:
             run.save_npz(str(run_dir / 'timeseries.npz'))
+            written.append(run_dir / 'timeseries.npz')
+        params = run.meta['parameters']
+        title = (
+            f'{name} (offline simulator) | seed {params["plant_sim"]["seed"]} | '
+            f'b = {params["tdc_controller"]["gain"]:g} Pa s$^2$/m'
+        )
+        tdc = params['tdc_controller']
+        write_results(
+            analysis,
+            run_dir,
+            summary,
+            fmt=options.curve_format,
+            written=written,
+            isolator=isolator,
+            title=title,
+            overlays=options.overlays,
+            reference=(tdc['reference_frequency'], tdc['reference_damping']),
+        )
         summaries[name] = summary
         curves[name] = analysis.curves['active' if active is not None else 'passive']
     if len(names) > 1:

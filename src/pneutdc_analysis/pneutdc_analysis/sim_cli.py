@@ -93,6 +93,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help='any parameter, e.g. tdc_controller.ramp_time=0.5 (repeatable)',
     )
     p.add_argument('--no-timeseries', action='store_true', help='do not write timeseries.npz')
+    p.add_argument(
+        '--format', choices=('csv', 'npz'), default='csv', help='curve file format'
+    )
+    p.add_argument(
+        '--overlay',
+        action='append',
+        choices=('analytic', 'reference', 'paper'),
+        help='overlays of the transmissibility plot (default: analytic)',
+    )
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
     return p.parse_args(argv)
 
@@ -161,6 +170,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             enable_at=args.enable_at,
             progress=not args.no_progress and sys.stderr.isatty(),
             save_timeseries=not args.no_timeseries,
+            curve_format=args.format,
+            overlays=tuple(dict.fromkeys(args.overlay or ['analytic'])),
         )
         stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
         out = args.out or Path('runs') / f'sim-{args.scenario}-{stamp}'

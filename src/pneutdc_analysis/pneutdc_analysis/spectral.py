@@ -34,6 +34,7 @@ __all__ = [
     'delay_from_phase',
     'fit_first_order',
     'frf_h1',
+    'h1_from_spectra',
     'min_coherence',
     'peak',
     'segment_count',
@@ -393,6 +394,54 @@ def frf_h1(
     frequency, gxx = signal.welch(x, **kwargs)
     _, gyy = signal.welch(y, **kwargs)
     _, gxy = signal.csd(x, y, **kwargs)
+    return h1_from_spectra(
+        frequency,
+        gxx,
+        gyy,
+        gxy,
+        averages=averages,
+        nperseg=nperseg,
+        noverlap=noverlap,
+        window=str(window),
+        sample_rate=float(sample_rate),
+    )
+
+
+def h1_from_spectra(
+    frequency: np.ndarray,
+    gxx: np.ndarray,
+    gyy: np.ndarray,
+    gxy: np.ndarray,
+    *,
+    averages: int,
+    nperseg: int,
+    noverlap: int,
+    window: str,
+    sample_rate: float,
+) -> FrequencyResponse:
+    """H1 = G_xy / G_xx and the coherence from averaged spectra (Eq. 11, Fig. 16).
+
+    Parameters
+    ----------
+    frequency : numpy.ndarray
+        One-sided frequency axis [Hz].
+    gxx, gyy : numpy.ndarray
+        Averaged one-sided input and output PSDs [unit^2/Hz].
+    gxy : numpy.ndarray
+        Averaged one-sided cross spectral density E[conj(X) Y] [unit^2/Hz].
+    averages, nperseg, noverlap : int
+        Segments averaged, segment length and overlap [samples].
+    window : str
+        Window name.
+    sample_rate : float
+        Sample rate [Hz].
+
+    Returns
+    -------
+    FrequencyResponse
+        As :func:`frf_h1` returns it; :func:`frf_h1` and the pooled and running estimates
+        (:mod:`pneutdc_analysis.pooled`) end here.
+    """
     with np.errstate(divide='ignore', invalid='ignore'):
         response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), np.nan + 0j)
         denom = gxx * gyy

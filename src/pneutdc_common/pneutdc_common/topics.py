@@ -34,6 +34,7 @@ __all__ = [
     'STATE_ESTIMATE',
     'STATE_NAMES',
     'TDC_ACTIVE',
+    'TRANSMISSIBILITY_CURVES',
     'VALVE_COMMAND',
 ]
 
@@ -61,6 +62,10 @@ CLOCK = '/clock'
 DAQ_ANALOG_IN = 'daq/analog_in'
 #: Valve voltage to the DAQ [V], std_msgs/Float64.
 DAQ_ANALOG_OUT = 'daq/analog_out'
+
+#: The live view's running transmissibility, std_msgs/Float64MultiArray (rows: frequency
+#: [Hz], |T|, phase [deg], coherence; ``pneutdc_analysis.live``).
+TRANSMISSIBILITY_CURVES = 'transmissibility/curves'
 
 #: Names in :data:`STATE_ESTIMATE` (SI units; the pressure is dynamic, P0 removed).
 STATE_NAMES: tuple[str, ...] = (

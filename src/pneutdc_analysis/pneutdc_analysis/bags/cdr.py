@@ -14,6 +14,12 @@ little-endian plain CDR) followed by the payload, whose fields are aligned to th
 - ``sensor_msgs/msg/JointState``: header, ``name`` (uint32 count, then per string a uint32
   length, the characters and padding to 4), ``position`` (uint32 count, float64 elements
   aligned to 8), ``velocity``, ``effort``.
+- ``std_msgs/msg/Float64MultiArray``: ``layout.dim`` (uint32 count; per dimension a label
+  string, ``size`` and ``stride`` uint32), ``layout.data_offset`` (uint32), ``data`` (uint32
+  count, float64 elements aligned to 8).
+- ``std_msgs/msg/Bool``: ``data`` (one byte) at payload offset 0.
+- ``diagnostic_msgs/msg/DiagnosticArray``: no fast path (a few messages a second); every
+  message is deserialised.
 
 All messages of a batch are decoded at once with numpy gathers from one byte buffer. Any
 message that does not match the expected layout exactly (big-endian CDR, lengths that do not
@@ -44,12 +50,19 @@ IMU = 'sensor_msgs/msg/Imu'
 FLUID_PRESSURE = 'sensor_msgs/msg/FluidPressure'
 FLOAT64 = 'std_msgs/msg/Float64'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
+BOOL = 'std_msgs/msg/Bool'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 
 #: Human-readable list of the selectors :func:`parse_selector` accepts.
 SELECTOR_HELP = (
-    "'imu.x', 'imu.y', 'imu.z' (sensor_msgs/msg/Imu linear_acceleration), "
-    "'fluid_pressure' (sensor_msgs/msg/FluidPressure), 'float64' (std_msgs/msg/Float64 data), "
-    "'joint:<name>' (sensor_msgs/msg/JointState position of joint <name>)"
+    "'linear_acceleration.x|y|z' or 'imu.x|y|z' (sensor_msgs/msg/Imu), "
+    "'fluid_pressure' (sensor_msgs/msg/FluidPressure), 'data' or 'float64' "
+    "(std_msgs/msg/Float64), 'position[<name>]', 'position[<index>]' or 'joint:<name>' "
+    "(sensor_msgs/msg/JointState), 'data[<index>]' (std_msgs/msg/Float64MultiArray), "
+    "'bool' (std_msgs/msg/Bool, 0 or 1), 'diagnostic:<status>:<key>' "
+    '(diagnostic_msgs/msg/DiagnosticArray: the value of <key> in the status whose name ends '
+    'with <status>)'
 )
 
 # float64 count of the Imu body before linear_acceleration: orientation (4),
@@ -80,7 +93,13 @@ class FieldSelector:
     body_size : int
         Bytes of the fixed part after the header; unused for joints.
     joint : str
-        Joint name for ``joint:<name>`` selectors, else ``''``.
+        Joint name for ``joint:<name>`` and ``position[<name>]`` selectors, else ``''``.
+    index : int
+        Element index for ``position[<index>]`` and ``data[<index>]`` selectors, else -1.
+    width : int
+        Bytes of the value: 8 (float64) or 1 (bool).
+    status, key : str
+        Status name suffix and key of a ``diagnostic:<status>:<key>`` selector.
     """
 
     text: str
@@ -89,6 +108,20 @@ class FieldSelector:
     offset: int = 0
     body_size: int = 0
     joint: str = ''
+    index: int = -1
+    width: int = 8
+    status: str = ''
+    key: str = ''
+
+    @property
+    def by_element(self) -> bool:
+        """Whether the value is an element of a sequence (JointState or Float64MultiArray)."""
+        return self.msgtype in (JOINT_STATE, FLOAT64_ARRAY)
+
+    @property
+    def element(self) -> str:
+        """The element a sequence selector names, for messages (``'lift'``, ``'#2'``)."""
+        return self.joint if self.joint else f'#{self.index}'
 
     def value_of(self, msg: Any) -> float:
         """Return the selected number of a deserialised message (slow path).
@@ -110,11 +143,32 @@ class FieldSelector:
             return float(msg.fluid_pressure)
         if self.msgtype == FLOAT64:
             return float(msg.data)
-        names = list(msg.name)
-        if self.joint not in names:
-            return math.nan
-        k = names.index(self.joint)
+        if self.msgtype == BOOL:
+            return 1.0 if msg.data else 0.0
+        if self.msgtype == FLOAT64_ARRAY:
+            return float(msg.data[self.index]) if self.index < len(msg.data) else math.nan
+        if self.msgtype == DIAGNOSTIC_ARRAY:
+            return self._diagnostic_value(msg)
+        if self.index >= 0:
+            k = self.index
+        else:
+            names = list(msg.name)
+            if self.joint not in names:
+                return math.nan
+            k = names.index(self.joint)
         return float(msg.position[k]) if k < len(msg.position) else math.nan
+
+    def _diagnostic_value(self, msg: Any) -> float:
+        for st in msg.status:
+            name = str(st.name)
+            if name == self.status or name.endswith(f': {self.status}'):
+                for kv in st.values:
+                    if kv.key == self.key:
+                        try:
+                            return float(kv.value)
+                        except ValueError:
+                            return math.nan
+        return math.nan
 
 
 def parse_selector(text: str) -> FieldSelector:
@@ -123,8 +177,10 @@ def parse_selector(text: str) -> FieldSelector:
     Parameters
     ----------
     text : str
-        One of ``'imu.x'``, ``'imu.y'``, ``'imu.z'``, ``'fluid_pressure'``, ``'float64'`` or
-        ``'joint:<name>'``.
+        One of :data:`SELECTOR_HELP`: ``'linear_acceleration.z'`` (or ``'imu.z'``; also x,
+        y), ``'fluid_pressure'``, ``'data'`` (or ``'float64'``), ``'position[<name>]'``,
+        ``'position[<index>]'`` (or ``'joint:<name>'``), ``'data[<index>]'``, ``'bool'``,
+        ``'diagnostic:<status>:<key>'``.
 
     Returns
     -------
@@ -142,18 +198,36 @@ def parse_selector(text: str) -> FieldSelector:
     'sensor_msgs/msg/Imu'
     >>> parse_selector('joint:lift').joint
     'lift'
+    >>> parse_selector('position[2]').index, parse_selector('data[3]').msgtype
+    (2, 'std_msgs/msg/Float64MultiArray')
     """
     if not isinstance(text, str):
         msg = f'field selector must be a string, got {text!r}; known selectors: {SELECTOR_HELP}'
         raise ConfigurationError(msg)
-    if text.startswith('imu.') and text[4:] in _AXES:
-        return FieldSelector(text, IMU, True, _IMU_LINACC + _AXES[text[4:]], _IMU_BODY)
+    for prefix in ('imu.', 'linear_acceleration.'):
+        if text.startswith(prefix) and text[len(prefix) :] in _AXES:
+            axis = _AXES[text[len(prefix) :]]
+            return FieldSelector(text, IMU, True, _IMU_LINACC + axis, _IMU_BODY)
     if text == 'fluid_pressure':
         return FieldSelector(text, FLUID_PRESSURE, True, 0, 16)
-    if text == 'float64':
+    if text in ('float64', 'data'):
         return FieldSelector(text, FLOAT64, False, 0, 8)
+    if text == 'bool':
+        return FieldSelector(text, BOOL, False, 0, 1, width=1)
     if text.startswith('joint:') and len(text) > len('joint:'):
         return FieldSelector(text, JOINT_STATE, True, joint=text[len('joint:') :])
+    for prefix, msgtype in (('position[', JOINT_STATE), ('data[', FLOAT64_ARRAY)):
+        if text.startswith(prefix) and text.endswith(']') and len(text) > len(prefix) + 1:
+            inner = text[len(prefix) : -1]
+            if inner.isdigit():
+                return FieldSelector(text, msgtype, msgtype == JOINT_STATE, index=int(inner))
+            if msgtype == JOINT_STATE:
+                return FieldSelector(text, msgtype, True, joint=inner)
+            msg = f'{text!r}: a Float64MultiArray element is selected by index, data[<index>]'
+            raise ConfigurationError(msg)
+    parts = text.split(':')
+    if len(parts) == 3 and parts[0] == 'diagnostic' and parts[1] and parts[2]:
+        return FieldSelector(text, DIAGNOSTIC_ARRAY, True, status=parts[1], key=parts[2])
     msg = f'unknown field selector {text!r}; known selectors: {SELECTOR_HELP}'
     raise ConfigurationError(msg)
 
@@ -186,6 +260,8 @@ class DecodedBatch:
 def _gather(buf: np.ndarray, pos: np.ndarray, dtype: str) -> np.ndarray:
     """Read one little-endian scalar per message at byte positions ``pos``."""
     width = np.dtype(dtype).itemsize
+    if width == 1:
+        return buf[pos].astype(np.float64)
     idx = pos[:, None] + (_R4 if width == 4 else _R8)
     return np.ascontiguousarray(buf[idx]).view(dtype).reshape(-1)
 
@@ -224,16 +300,20 @@ def _decode_fixed(
     need = body + sel.body_size
     ok &= (length >= need) & (length <= need + 7)
     s = np.where(ok, s, 0)
-    values = _gather(buf, np.where(ok, s + body + sel.offset, 0), '<f8')
+    dtype = '<f8' if sel.width == 8 else 'u1'
+    values = _gather(buf, np.where(ok, s + body + sel.offset, 0), dtype)
+    if sel.width == 1:
+        values = (values != 0).astype(np.float64)
     return ok, stamp, values
 
 
-def _joint_layout(raw: bytes, joint: str) -> tuple[int, int, int] | None:
+def _joint_layout(raw: bytes, sel: FieldSelector) -> tuple[int, int, int] | None:
     """Parse one JointState in Python: (names start, names end, value offset) or None.
 
     ``names start``..``names end`` (raw offsets) span the name list and the position count;
-    the value offset is the raw offset of ``position[k]`` for ``name[k] == joint``, or -1 if
-    the message has no position for that joint. None if the message is malformed.
+    the value offset is the raw offset of ``position[k]`` for ``name[k] == sel.joint`` (or
+    ``k == sel.index``), or -1 if the message has no such position. None if the message is
+    malformed.
     """
     try:
         flen = int.from_bytes(raw[12:16], 'little')
@@ -261,9 +341,10 @@ def _joint_layout(raw: bytes, joint: str) -> tuple[int, int, int] | None:
         return None
     if names_end > len(raw):
         return None
-    if joint not in names or names.index(joint) >= npos:
+    k = sel.index if sel.index >= 0 else (names.index(sel.joint) if sel.joint in names else -1)
+    if k < 0 or k >= npos:
         return names_start, names_end, -1
-    value_at = 4 + data + 8 * names.index(joint)
+    value_at = 4 + data + 8 * k
     if value_at + 8 > len(raw):
         return None
     return names_start, names_end, value_at
@@ -273,17 +354,65 @@ def _joint_layout(raw: bytes, joint: str) -> tuple[int, int, int] | None:
 _MAX_JOINT_LAYOUTS = 8
 
 
+def _array_layout(raw: bytes, sel: FieldSelector) -> tuple[int, int, int] | None:
+    """Parse one Float64MultiArray: (layout start, data count end, value offset) or None.
+
+    Like :func:`_joint_layout`: the raw bytes from 4 to the end of the ``data`` count hold
+    the layout and the element count; the value offset is -1 without element ``sel.index``.
+    """
+    try:
+        p = 0  # payload offset
+        count = int.from_bytes(raw[4:8], 'little')
+        if count > len(raw) // 12:
+            return None
+        p = 4
+        for _ in range(count):
+            p = (p + 3) & ~3
+            n = int.from_bytes(raw[4 + p : 8 + p], 'little')
+            if n < 1 or 8 + p + n > len(raw):
+                return None
+            p += 4 + n
+            p = (p + 3) & ~3
+            p += 8  # size, stride
+        p = (p + 3) & ~3
+        p += 4  # data_offset
+        ndata = int.from_bytes(raw[4 + p : 8 + p], 'little')
+        p += 4
+    except (IndexError, ValueError):
+        return None
+    end = 4 + p
+    if end > len(raw):
+        return None
+    if sel.index >= ndata:
+        return 4, end, -1
+    value_at = 4 + ((p + 7) & ~7) + 8 * sel.index
+    if value_at + 8 > len(raw):
+        return None
+    return 4, end, value_at
+
+
 def _decode_joint(
     buf: np.ndarray, start: np.ndarray, length: np.ndarray, sel: FieldSelector
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fast path for JointState: messages whose name list equals a reference message's.
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Fast path for JointState and Float64MultiArray: messages laid out as a reference's.
 
-    Messages are grouped by frame_id length; in each group the first message not yet decoded
-    serves as reference, and every message whose name list and position count are
-    byte-identical to it shares its layout. Up to :data:`_MAX_JOINT_LAYOUTS` references are
-    tried per group; the rest goes to the slow path.
+    JointState messages are grouped by frame_id length; in each group the first message not
+    yet decoded serves as reference, and every message whose name list and position count
+    are byte-identical to it shares its layout (for Float64MultiArray: its layout and data
+    count). Up to :data:`_MAX_JOINT_LAYOUTS` references are tried per group; the rest goes to
+    the slow path.
     """
-    ok, s, stamp, flen = _header(buf, start, length)
+    layout_of = _joint_layout
+    stamp: np.ndarray | None
+    if sel.msgtype == FLOAT64_ARRAY:
+        layout_of = _array_layout
+        ok = length >= 12
+        s = np.where(ok, start, 0)
+        ok &= (buf[s] == 0) & (buf[s + 1] == 1)
+        s = np.where(ok, s, 0)
+        stamp, flen = None, np.zeros(start.shape, dtype=np.int64)
+    else:
+        ok, s, stamp, flen = _header(buf, start, length)
     values = np.full(start.shape, np.nan)
     good = np.zeros(start.shape, dtype=bool)
     for fl in np.unique(flen[ok]):
@@ -292,7 +421,7 @@ def _decode_joint(
             if rest.size == 0:
                 break
             first = int(rest[0])
-            layout = _joint_layout(bytes(buf[s[first] : s[first] + length[first]]), sel.joint)
+            layout = layout_of(bytes(buf[s[first] : s[first] + length[first]]), sel)
             if layout is None:
                 rest = rest[1:]
                 continue
@@ -358,8 +487,11 @@ def decode(
         empty = np.zeros(0, dtype=np.int64)
         return DecodedBatch(empty if sel.has_header else None, np.zeros(0), 0)
     stamp: np.ndarray | None
-    if sel.msgtype == JOINT_STATE:
+    if sel.by_element:
         ok, stamp, values = _decode_joint(buf, start, length, sel)
+    elif sel.msgtype == DIAGNOSTIC_ARRAY:  # a few messages a second: the slow path only
+        ok = np.zeros(start.shape, dtype=bool)
+        stamp, values = np.zeros(start.shape, dtype=np.int64), np.full(start.shape, np.nan)
     else:
         ok, stamp, values = _decode_fixed(buf, start, length, sel)
     bad = np.flatnonzero(~ok)

@@ -7,7 +7,7 @@ directly, up to their last intact record, with a :class:`BagRecoveredWarning`.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 import os
 from pathlib import Path
@@ -430,6 +430,7 @@ def read_series(
     topics: Mapping[str, str],
     *,
     allow_missing: bool = False,
+    optional: Collection[str] = (),
     typestore: Any = None,
 ) -> dict[str, Series]:
     """Read one number per message from topics of a bag.
@@ -439,13 +440,19 @@ def read_series(
     path : str or os.PathLike
         Bag directory (with or without metadata.yaml), or a single ``.mcap``/``.db3`` file.
     topics : mapping of str to str
-        Topic name -> field selector: ``'imu.z'`` (also ``'imu.x'``, ``'imu.y'``;
-        sensor_msgs/msg/Imu linear_acceleration), ``'fluid_pressure'``
-        (sensor_msgs/msg/FluidPressure), ``'float64'`` (std_msgs/msg/Float64 data),
-        ``'joint:<name>'`` (sensor_msgs/msg/JointState position of joint <name>; NaN in
-        messages without that joint).
+        Topic name -> field selector (:func:`~pneutdc_analysis.bags.cdr.parse_selector`):
+        ``'imu.z'`` or ``'linear_acceleration.z'`` (also x, y; sensor_msgs/msg/Imu),
+        ``'fluid_pressure'`` (sensor_msgs/msg/FluidPressure), ``'float64'`` or ``'data'``
+        (std_msgs/msg/Float64), ``'joint:<name>'``, ``'position[<name>]'`` or
+        ``'position[<index>]'`` (sensor_msgs/msg/JointState; NaN in messages without that
+        element), ``'data[<index>]'`` (std_msgs/msg/Float64MultiArray), ``'bool'``
+        (std_msgs/msg/Bool as 0/1), ``'diagnostic:<status>:<key>'``
+        (diagnostic_msgs/msg/DiagnosticArray; NaN in messages without it).
     allow_missing : bool
         Leave missing or empty topics out of the result instead of raising.
+    optional : collection of str
+        Topics that may be missing or empty (left out of the result); the others must be
+        there unless ``allow_missing``.
     typestore : rosbags Typestore, optional
         For the slow-path deserialiser; ROS 2 Jazzy by default.
 
@@ -484,7 +491,7 @@ def read_series(
     present = sorted(col.catalogue.items())
     listing = ', '.join(f'{n} ({v["msgtype"]}, {v["count"]} msgs)' for n, v in present)
     listing = listing or 'none'
-    missing = [t for t in sels if t not in col.catalogue]
+    missing = [t for t in sels if t not in col.catalogue and t not in optional]
     problems = []
     if missing and not allow_missing:
         problems.append(
@@ -496,8 +503,10 @@ def read_series(
         if entry is None:
             continue
         if entry['count'] == 0:
-            if not allow_missing:
+            if not allow_missing and topic not in optional:
                 problems.append(f'topic {topic} ({entry["msgtype"]}) has no messages')
+        elif entry['msgtype'] != sel.msgtype and topic in optional:
+            continue
         elif entry['msgtype'] != sel.msgtype:
             problems.append(
                 f'topic {topic} has type {entry["msgtype"]}, but selector {sel.text!r} needs '
@@ -510,13 +519,13 @@ def read_series(
     out: dict[str, Series] = {}
     for topic, sel in sels.items():
         entry = col.catalogue.get(topic)
-        if entry is None or entry['count'] == 0:
+        if entry is None or entry['count'] == 0 or entry['msgtype'] != sel.msgtype:
             continue
         series = col.series(topic, recovered)
-        if sel.joint and series.values.size and np.isnan(series.values).all():
-            msg = (
-                f'bag {bag.path}: topic {topic}: no message has a position for joint {sel.joint!r}'
-            )
+        if sel.by_element and series.values.size and np.isnan(series.values).all():
+            what = 'a position for joint' if sel.joint else 'an element'
+            which = repr(sel.joint) if sel.joint else str(sel.index)
+            msg = f'bag {bag.path}: topic {topic}: no message has {what} {which}'
             raise RecordError(msg)
         out[topic] = series
         if series.undecodable:
@@ -583,18 +592,23 @@ def list_topics(path: str | os.PathLike[str]) -> list[TopicInfo]:
             ),
             key=lambda t: t.name,
         )
-    infos = _scan_topics(bag)
-    warnings.warn(
-        f'bag {bag.path} was not closed by its writer; listed its intact messages',
-        BagRecoveredWarning,
-        stacklevel=2,
-    )
+    infos, notes = _scan_topics(bag)
+    if notes or (bag.is_dir and bag.metadata is None):
+        # a single .mcap/.db3 file has no metadata.yaml of its own: it is complete when its
+        # MCAP footer is there (or the sqlite3 file has no hot journal)
+        warnings.warn(
+            f'bag {bag.path} was not closed by its writer; listed its intact messages'
+            + (f' ({"; ".join(notes)})' if notes else ''),
+            BagRecoveredWarning,
+            stacklevel=2,
+        )
     return infos
 
 
-def _scan_topics(bag: BagFiles) -> list[TopicInfo]:
+def _scan_topics(bag: BagFiles) -> tuple[list[TopicInfo], list[str]]:
     meta = metadata_topics(bag)
     found: dict[str, TopicInfo] = {}
+    notes: list[str] = []
 
     def add(name: str, msgtype: str, count: int, qos: Any, digest: str) -> None:
         old = found.get(name)
@@ -606,7 +620,8 @@ def _scan_topics(bag: BagFiles) -> list[TopicInfo]:
     for file in bag.files:
         if bag.storage == 'mcap':
             scan = bag_mcap.scan_mcap(file)
-            mcap_status(bag, scan, strict=False)
+            if note := mcap_status(bag, scan, strict=False):
+                notes.append(note)
             for ch in scan.channels.values():
                 digest = ch.metadata.get('topic_type_hash') or str(
                     meta.get(ch.topic, {}).get('type_description_hash', '')
@@ -621,7 +636,9 @@ def _scan_topics(bag: BagFiles) -> list[TopicInfo]:
                     digest,
                 )
         else:
-            with bag_sqlite.open_db(file) as (conn, _):
+            with bag_sqlite.open_db(file) as (conn, note):
+                if note:
+                    notes.append(note)
                 counts = bag_sqlite.db_counts(conn)
                 for t in bag_sqlite.db_topics(conn):
                     add(
@@ -631,4 +648,4 @@ def _scan_topics(bag: BagFiles) -> list[TopicInfo]:
                         t.offered_qos_profiles,
                         t.type_description_hash,
                     )
-    return sorted(found.values(), key=lambda t: t.name)
+    return sorted(found.values(), key=lambda t: t.name), notes
