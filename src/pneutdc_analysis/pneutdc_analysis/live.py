@@ -94,6 +94,7 @@ class LiveTransmissibility:
         self._base: dict[int, float] = {}
         self._payload: dict[int, float] = {}
         self._last = -(1 << 62)  # last stamp fed
+        self._newest = -(1 << 62)  # newest stamp received
         self._wait_until = -(1 << 62)
         self._first: int | None = None
         self._next: int | None = None
@@ -106,16 +107,18 @@ class LiveTransmissibility:
     def add_base(self, stamp_ns: int, value: float) -> None:
         """A base sample (stamp [ns], acceleration [m/s^2])."""
         self._base[stamp_ns] = value
+        self._newest = max(self._newest, stamp_ns)
 
     def add_payload(self, stamp_ns: int, value: float) -> None:
         """A payload sample."""
         self._payload[stamp_ns] = value
+        self._newest = max(self._newest, stamp_ns)
 
     def set_tdc(self, active: bool) -> None:
         """TDC switched (or its first state): the average restarts after the settle time."""
         if self.tdc is not None and active != self.tdc:
             self.switches += 1
-            self._wait_until = self._last + self.restart_ns
+            self._wait_until = self._newest + self.restart_ns
             self.run.restart()
             self._first = self._next = None
         self.tdc = bool(active)

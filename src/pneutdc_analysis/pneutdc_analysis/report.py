@@ -15,7 +15,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from collections.abc import Sequence
 import csv
-from importlib import resources
 import io
 import json
 import math
@@ -292,7 +291,7 @@ def paper_fig14() -> list[dict[str, Any]]:
     was written); digitised points go in as ``point`` rows with their source, and the
     overlay draws them.
     """
-    text = resources.files('pneutdc_analysis').joinpath('data/paper_fig14.csv').read_text()
+    text = (Path(__file__).parent / 'data' / 'paper_fig14.csv').read_text()
     rows = []
     for row in csv.DictReader(io.StringIO(text)):
         high = row['frequency_high [Hz]']
