@@ -595,9 +595,8 @@ def plot_third_octave(
     fig, _ = draw_third_octave(spectra, criteria=criteria, required=required, title=title)
     if caption is None:
         caption = (
-            'Vibration criteria: Gordon 1999 / IEST-RP-CC012 (solid: the most stringent one '
-            'a spectrum meets); base-10 one-third octave bands, rms velocity from the '
-            'acceleration PSD'
+            'Criteria: Gordon 1999 / IEST-RP-CC012 (solid: the most stringent one a spectrum '
+            'meets);\nbase-10 one-third octave bands, rms velocity from the acceleration PSD'
         )
     return _save(fig, path, caption)
 

@@ -4,8 +4,9 @@
    rosbag2 bag;
 2. runs it again active (TDC on);
 3. analyses both bags (transmissibility, coherence, 1/3 octave against the vibration
-   criteria) and writes ``runs/<timestamp>/report.json`` and the plots;
-4. prints the band table beside the paper's numbers.
+   criteria) and writes ``runs/<timestamp>/report.json``, the curve files and the plots;
+4. prints the band table beside the paper's numbers, a table of the two graph runs, and
+   every file it wrote.
 
 The default record (65 s, the first 10 s left out) gives 0.2 Hz resolution with 21 averages;
 ``--quick`` is the short mode for tests.
@@ -24,7 +25,6 @@ import time
 from typing import Any
 
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_analysis.report import write_json
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
 from pneutdc_common import topics
@@ -86,11 +86,18 @@ def _run_graph(
 ) -> dict[str, Any]:
     bag = out / f'{mode}_bag'
     domain = pick_domain_id()
+    stats_file = out / 'logs' / mode / 'plant_stats.json'
+    stats_file.parent.mkdir(parents=True, exist_ok=True)
     spec = LaunchSpec(
         nodes=GRAPH,
         params_file=default_config_path(),
         overrides=experiment_overrides(
-            'lockstep', duration, tdc_enabled=mode == 'active', bag=bag, storage=storage
+            'lockstep',
+            duration,
+            tdc_enabled=mode == 'active',
+            bag=bag,
+            storage=storage,
+            stats_file=stats_file,
         ),
         domain_id=domain,
         log_dir=out / 'logs' / mode,
@@ -136,9 +143,10 @@ def _run_graph(
         logs = {n: graph.log(n).strip().splitlines()[-8:] for n in spec.nodes}
         detail = '\n'.join(f'  {n}: {line}' for n, lines in logs.items() for line in lines)
         raise PneutdcError(f'the {mode} graph run failed (status {status}):\n{detail}')
-    plant_log = graph.log('plant_sim')
-    line = next((x for x in plant_log.splitlines() if 'finished:' in x), '')
-    return {'bag': str(bag), 'domain_id': domain, 'wall_time': wall, 'plant': line.strip()}
+    plant: dict[str, Any] = {}
+    if stats_file.exists():
+        plant = json.loads(stats_file.read_text())
+    return {'bag': str(bag), 'domain_id': domain, 'wall_time': wall, 'plant': plant}
 
 
 def run_demo(
@@ -150,43 +158,80 @@ def run_demo(
     progress: bool = True,
     executor: str = 'events',
 ) -> dict[str, Any]:
-    """Passive run, active run, analysis; returns the report (also written to report.json)."""
+    """Passive run, active run, analysis; returns the report (written to report.json)."""
     out.mkdir(parents=True, exist_ok=True)
     runs = {}
     for mode in ('passive', 'active'):
         runs[mode] = _run_graph(mode, out, duration, storage, progress, executor)
-    summary = analyse_bags(
-        runs['passive']['bag'], runs['active']['bag'], out, resolution=resolution, skip=skip
-    )
-    report = {
-        'demo': {
-            'graph': 'lockstep, one process per node (plant_sim, state_estimator, '
-            'tdc_controller, actuator_compensator, recorder)',
-            'duration_per_run_s': duration,
-            'skipped_s': skip,
-            'runs': runs,
-            'config': str(default_config_path()),
-        },
-        **summary,
+    demo = {
+        'graph': 'lockstep, one process per node (plant_sim, state_estimator, '
+        'tdc_controller, actuator_compensator, recorder)',
+        'duration_per_run_s': duration,
+        'skipped_s': skip,
+        'runs': runs,
+        'config': str(default_config_path()),
     }
-    write_json(out / 'report.json', report)
-    return report
+    return analyse_bags(
+        runs['passive']['bag'],
+        runs['active']['bag'],
+        out,
+        resolution=resolution,
+        skip=skip,
+        summary_name=REPORT,
+        extra={'demo': demo},
+        overlays=('analytic', 'reference', 'paper'),
+        run=out.name,
+    )
+
+
+#: The one report file of a demo run.
+REPORT = 'report.json'
+
+
+def run_lines(report: dict[str, Any]) -> list[str]:
+    """The two graph runs as a table: wall time, real-time factor, samples, commands, latency."""
+    head = (
+        f'{"run":8s} {"wall [s]":>9s} {"x real":>7s} {"samples":>8s} {"commands":>9s} '
+        f'{"missing":>8s} {"late":>5s} {"latency p50 / p99 / max [ms]":>29s}'
+    )
+    lines = [head]
+    for mode, r in report['demo']['runs'].items():
+        p = r.get('plant') or {}
+        lat = p.get('latency_ms') or {}
+        rtf = p.get('real_time_factor')
+
+        def ms(key: str, lat: dict[str, Any] = lat) -> str:
+            v = lat.get(key)
+            return f'{v:.3g}' if isinstance(v, int | float) else '-'
+
+        latency = f'{ms("p50_ms")} / {ms("p99_ms")} / {ms("max_ms")}'
+        lines.append(
+            f'{mode:8s} {r["wall_time"]:9.1f} {rtf if rtf is None else f"{rtf:.2f}":>7} '
+            f'{p.get("samples_published", "-"):>8} {p.get("commands_received", "-"):>9} '
+            f'{p.get("missing_commands", "-"):>8} {p.get("late_commands", "-"):>5} '
+            f'{latency:>29s}'
+        )
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-demo``."""
     p = argparse.ArgumentParser(prog='pneutdc-demo', description=__doc__.split('\n\n')[0])
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
-    p.add_argument('--duration', type=float, default=65.0, help='simulated seconds per run')
-    p.add_argument('--skip', type=float, default=10.0, help='start-up seconds left out')
-    p.add_argument('--resolution', type=float, default=0.2, help='[Hz]')
+    p.add_argument(
+        '--duration', type=float, help='simulated seconds per run (65; --quick: 20)'
+    )
+    p.add_argument('--skip', type=float, help='start-up seconds left out (10; --quick: 2)')
+    p.add_argument('--resolution', type=float, help='[Hz] (0.2; --quick: 0.5)')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     p.add_argument('--executor', choices=('events', 'single'), default='events')
     p.add_argument('--quick', action='store_true', help='short runs (20 s, 0.5 Hz) for tests')
     p.add_argument('--no-progress', action='store_true')
     args = p.parse_args(argv)
-    if args.quick:
-        args.duration, args.skip, args.resolution = 20.0, 2.0, 0.5
+    defaults = (20.0, 2.0, 0.5) if args.quick else (65.0, 10.0, 0.2)
+    for name, value in zip(('duration', 'skip', 'resolution'), defaults, strict=True):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     out = args.out or Path('runs') / datetime.now().strftime('%Y%m%d-%H%M%S')
     try:
         report = run_demo(
@@ -201,12 +246,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PneutdcError as exc:
         print(f'pneutdc-demo: error: {exc}', file=sys.stderr)
         return 1
+    for line in report.get('warnings', []):
+        print(f'pneutdc-demo: warning: {line}', file=sys.stderr)
     print()
     print('\n'.join(band_lines(report)))
+    print()
+    print('\n'.join(run_lines(report)))
+    print(f'\nwrote {out}:')
+    for name in report['files']:
+        print(f'  {out / name}')
     for mode, r in report['demo']['runs'].items():
-        print(f'{mode}: {r["wall_time"]:.1f} s wall; {r["plant"].split("]: ")[-1]}')
-    print(f'\nwrote {out}/report.json and the plots; bags in {out}/passive_bag, {out}/active_bag')
-    print(json.dumps({k: report[k] for k in ('improvement',) if k in report}, indent=1))
+        print(f'  {r["bag"]} ({mode} bag)')
     return 0
 
 
