@@ -5,11 +5,11 @@ temporary directory, as the recorder writes them (BagWriter, the plant's CDR cod
 and payload acceleration (sensor_msgs/Imu), the TDC's pressure demand (JointState named
 vector with the blend) and the latched ``tdc/active``, what the analysis reads; the
 payload is a known filter of a random base so every bag has an answer. The bags are not
-kept (about 65 MB each). Then it runs the real command line (``python -m pneutdc_analysis.transmissibility``)
-over the directory with ``--jobs 1`` and ``--jobs 2`` and prints, for each, the wall time,
-the throughput (bags/s, messages/s, recorded seconds analysed per wall second), and the
-single-bag speed per core (wall time per bag x jobs), and the speed-up. Figures only, no
-assertions.
+kept (about 120 MB each). Then it runs the real command line
+(``python -m pneutdc_analysis.transmissibility``) over the directory with ``--jobs 1`` and
+``--jobs 2`` and prints, for each, the wall time, the throughput (bags/s, messages/s,
+recorded seconds analysed per wall second), the single-bag speed per core (wall time per
+bag x jobs), the load average, and the speed-up. Figures only, no assertions.
 
 Run: ``.venv/bin/python benchmarks/bench_batch.py [--bags 50] [--seconds 130]``
 """

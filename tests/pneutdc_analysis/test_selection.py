@@ -25,8 +25,8 @@ from rosbags.typesys import Stores, get_typestore
 from scipy import signal
 
 from pneutdc_analysis import bags, curves, plots, pooled, spectral
-from pneutdc_analysis.bags import cdr as bag_cdr
 from pneutdc_analysis.bags import BagWriter, TopicSpec
+from pneutdc_analysis.bags import cdr as bag_cdr
 from pneutdc_analysis.live import LiveTransmissibility
 from pneutdc_analysis.report import Record, analyse_transmissibility, paper_fig14
 from pneutdc_analysis.transmissibility import cli
@@ -72,7 +72,9 @@ def one_line_error(proc: subprocess.CompletedProcess) -> str:
 
 def ros_imu(stamp_ns: int, frame: str, x: float, z: float):
     sec, nsec = divmod(stamp_ns, 1_000_000_000)
-    header = T['std_msgs/msg/Header'](T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame)
+    header = T['std_msgs/msg/Header'](
+        T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame
+    )
     vec = T['geometry_msgs/msg/Vector3']
     quat = T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
     cov = np.zeros(9)
@@ -157,8 +159,16 @@ def test_the_wrong_field_does_not_give_the_filter(foreign_bag, tmp_path):
 
 def test_same_signal_as_base_and_payload_is_refused_in_one_line(foreign_bag, tmp_path):
     line = one_line_error(
-        run('--active', foreign_bag, '--base-topic', 'rig/payload_imu', '--payload-topic',
-            '/rig/payload_imu', '--out', tmp_path / 'x')  # fmt: skip
+        run(
+            '--active',
+            foreign_bag,
+            '--base-topic',
+            'rig/payload_imu',
+            '--payload-topic',
+            '/rig/payload_imu',
+            '--out',
+            tmp_path / 'x',
+        )  # fmt: skip
     )
     assert 'base and payload are the same signal (/rig/payload_imu linear_acceleration.z)' in line
     assert not (tmp_path / 'x').exists()
@@ -186,7 +196,7 @@ def test_start_and_end_select_the_window_in_relative_and_absolute_time(foreign_b
     for bad, text in (
         (('--start', '30', '--end', '10'), 'lies at or before --start 30'),
         (('--start', '60'), 'holds no sample; the record spans'),
-        (('--end', 'soon'), "--end must be seconds from the start of the record (>= 0) or @"),
+        (('--end', 'soon'), '--end must be seconds from the start of the record (>= 0) or @'),
         (('--skip', '2', '--start', '3'), 'give --skip (2 s) or --start (3), not both'),
         (('--payload-field', 'position[x'), "unknown field selector 'position[x'"),
     ):
@@ -283,9 +293,7 @@ def test_split_by_tdc_finds_the_stretches_within_one_ramp_and_analyses_both(
     )
 
 
-def test_toggled_bag_analysed_whole_as_active_warns_and_says_so_in_the_summary(
-    toggled, tmp_path
-):
+def test_toggled_bag_analysed_whole_as_active_warns_and_says_so_in_the_summary(toggled, tmp_path):
     proc = run('--active', toggled['blend'], '--out', tmp_path, '--no-plots', '--resolution', '1')
     assert proc.returncode == 0
     warning = [x for x in proc.stderr.splitlines() if 'warning:' in x]
@@ -370,7 +378,10 @@ def test_running_and_pooled_segments_equal_scipy_on_the_whole_record():
     for field in ('input_psd', 'output_psd', 'cross_psd', 'coherence', 'response'):
         assert np.allclose(getattr(got, field), getattr(whole, field), rtol=1e-10), field
     # two stretches pooled = the segment-weighted mean of the two estimates
-    a, b = spectral.frf_h1(x[:9000], y[:9000], FS, 0.5), spectral.frf_h1(x[12000:], y[12000:], FS, 0.5)
+    a, b = (
+        spectral.frf_h1(x[:9000], y[:9000], FS, 0.5),
+        spectral.frf_h1(x[12000:], y[12000:], FS, 0.5),
+    )
     both = pooled.pooled_transmissibility(x, y, FS, [(0, 9000), (12000, x.size)], resolution=0.5)
     mean = (a.cross_psd * a.averages + b.cross_psd * b.averages) / (a.averages + b.averages)
     assert both.averages == a.averages + b.averages and np.allclose(both.cross_psd, mean)
@@ -463,7 +474,10 @@ def test_list_of_a_finished_single_mcap_from_another_writer_does_not_warn(foreig
     with warnings.catch_warnings():
         warnings.simplefilter('error')
         infos = bags.list_topics(single)
-    assert {t.name: t.count for t in infos} == {'/rig/base_imu': 40_000, '/rig/payload_imu': 40_000}
+    assert {t.name: t.count for t in infos} == {
+        '/rig/base_imu': 40_000,
+        '/rig/payload_imu': 40_000,
+    }
     proc = run('--list', single)
     assert proc.returncode == 0 and proc.stderr == ''
 

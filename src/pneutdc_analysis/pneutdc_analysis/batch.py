@@ -174,7 +174,9 @@ def _trend(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path | None:
         return np.array([r[key] if r[key] != '' else np.nan for r in good], dtype=float)
 
     panels = {
-        f'rms |T| {band} Hz [-]': {side: column(f'{side}_rms_{band}Hz') for side in ('passive', 'active')}
+        f'rms |T| {band} Hz [-]': {
+            side: column(f'{side}_rms_{band}Hz') for side in ('passive', 'active')
+        }
         for band in ('1.6-10', '1.6-100')
     }
     return plots.plot_trend(
@@ -220,8 +222,16 @@ def analyse_many(
     if jobs == 1 or len(work) == 1:
         rows = [_one(w) for w in work]
     else:
-        ctx = multiprocessing.get_context('forkserver')
-        ctx.set_forkserver_preload(['pneutdc_analysis.transmissibility'])
+        import threading
+
+        # fork (the workers start with numpy, scipy and rosbags imported) unless this process
+        # runs threads (a ROS node): then a fresh interpreter per worker
+        import pneutdc_analysis.transmissibility  # noqa: F401  (imported before the fork)
+
+        single = (
+            threading.active_count() == 1 and 'fork' in multiprocessing.get_all_start_methods()
+        )
+        ctx = multiprocessing.get_context('fork' if single else 'spawn')
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
             rows = list(pool.map(_one, work))
     wall = time.perf_counter() - t0
@@ -235,11 +245,12 @@ def analyse_many(
             print(f'{prog}: warning: {r["error"]}', file=sys.stderr, flush=True)
         for w in filter(None, str(r['warnings']).split(' | ')):
             print(f'{prog}: warning: bag {r["bag"]}: {w}', file=sys.stderr, flush=True)
-    head = f'{"bag":40s} {"recorded (UTC)":20s} {"side":>13s} {"rms 1.6-10":>11s} {"rms 1.6-100":>12s}'
+    head = f'{"bag":40s} {"recorded (UTC)":20s} {"side":>13s} {"rms 1.6-10":>11s}'
+    head += f' {"rms 1.6-100":>12s}'
     print(head)
     for r in rows:
         sides = r['sides'] or 'FAILED'
-        for side in (r['sides'].split('+') if r['sides'] else ['']):
+        for side in r['sides'].split('+') if r['sides'] else ['']:
             r10 = r.get(f'{side}_rms_1.6-10Hz', '') if side else ''
             r100 = r.get(f'{side}_rms_1.6-100Hz', '') if side else ''
             print(

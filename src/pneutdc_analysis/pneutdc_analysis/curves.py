@@ -7,12 +7,12 @@ names each column with its unit in brackets, e.g. ``passive_T_mag [-]``):
 column                      unit               what
 ==========================  =================  ============================================
 ``frequency``               Hz                 bin centre
-``<side>_T_mag``            -                  \\|T\\| = \\|G_BX / G_BB\\| (H1, Eq. 11)
+``<side>_T_mag``            -                  |T| = |G_BX / G_BB| (H1, Eq. 11)
 ``<side>_T_phase``          deg                phase of T, wrapped to (-180, 180]
-``<side>_coherence``        -                  \\|G_BX\\|^2 / (G_BB G_XX) (Fig. 16)
+``<side>_coherence``        -                  |G_BX|^2 / (G_BB G_XX) (Fig. 16)
 ``<side>_G_BB``             (m/s^2)^2/Hz       one-sided PSD of the base acceleration
 ``<side>_G_XX``             (m/s^2)^2/Hz       one-sided PSD of the payload acceleration
-``<side>_G_BX_mag``         (m/s^2)^2/Hz       \\|cross spectral density\\| base -> payload
+``<side>_G_BX_mag``         (m/s^2)^2/Hz       |cross spectral density| base -> payload
 ==========================  =================  ============================================
 
 for each ``<side>`` analysed (``passive``, ``active``), in that order. ``third_octave.csv``
@@ -109,7 +109,8 @@ def _write(path: Path, cols: list[tuple[str, str, np.ndarray]], fmt: str) -> Pat
     out = path.with_suffix('.npz')
     arrays = {name: np.asarray(v, dtype=float) for name, _, v in cols}
     units = json.dumps({name: unit for name, unit, _ in cols})
-    np.savez(out, units=np.array(units), **arrays)
+    arrays['units'] = np.array(units)
+    np.savez(out, **arrays)  # type: ignore[arg-type]
     return out
 
 

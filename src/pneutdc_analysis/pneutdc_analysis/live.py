@@ -12,7 +12,7 @@ rounding the same numbers, as the offline analysis of the same samples). Every
   bins below ``coherence_threshold`` in 1.6-100 Hz, the averages, the TDC state, and the
   first and last stamp averaged (``first_stamp_s``, ``last_stamp_s``);
 * on ``transmissibility/curves`` a std_msgs/Float64MultiArray of four rows over 0.5-100 Hz:
-  frequency [Hz], \\|T\\|, phase [deg] and coherence (``layout.dim[0]`` labels the rows,
+  frequency [Hz], |T|, phase [deg] and coherence (``layout.dim[0]`` labels the rows,
   ``dim[1]`` the bins).
 
 When TDC is switched (``tdc/active``) the average starts again, ``ramp_time`` + ``settle``

@@ -222,10 +222,8 @@ def draw_transmissibility(
         color = f'C{(len(curves) + len(analytic or {}) + k) % 10}'
         for j, (lo, hi, level) in enumerate(bars):
             for ax in (ax_lin, ax_log):
-                ax.hlines(
-                    level, lo, hi, colors=color, lw=2.0, alpha=0.7,
-                    label=name if (j == 0 and ax is ax_lin) else None,
-                )  # fmt: skip
+                label = name if (j == 0 and ax is ax_lin) else '_nolegend_'
+                ax.hlines(level, lo, hi, colors=color, lw=2.0, alpha=0.7, label=label)
     spans = low_coherence_spans(curves, coherence_threshold, band)
     ax_log.axhline(1.0, color='0.4', lw=0.8, ls=':')
     panels = ((ax_lin, '(a) linear scale'), (ax_log, '(b) logarithmic scale'))
@@ -377,9 +375,7 @@ def plot_coherence(
     -----
     Coherence gamma^2 = |G_xy|^2 / (G_xx G_yy).
     """
-    fig = draw_coherence(
-        curves, band=band, coherence_threshold=coherence_threshold, title=title
-    )
+    fig = draw_coherence(curves, band=band, coherence_threshold=coherence_threshold, title=title)
     if caption is None:
         caption = f'coherence |G_xy|^2 / (G_xx G_yy); {_method(next(iter(curves.values())))}'
     return _save(fig, path, caption)
@@ -725,10 +721,8 @@ def plot_trend(
             v = np.asarray(values, dtype=float)
             ok = np.isfinite(v)
             if ok.any():
-                ax.plot(
-                    [w for w, k in zip(when, ok, strict=True) if k], v[ok], 'o-', ms=3.5,
-                    lw=0.9, label=name,
-                )  # fmt: skip
+                x = np.array([w for w, k in zip(when, ok, strict=True) if k], dtype=object)
+                ax.plot(x, v[ok], 'o-', ms=3.5, lw=0.9, label=name)
         ax.set_yscale('log')
         ax.set_ylabel(label)
         ax.grid(True, which='both', alpha=0.35)

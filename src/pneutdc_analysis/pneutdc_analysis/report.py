@@ -11,10 +11,9 @@ simulator, the bag analysis and the demo. Every key is listed in ``docs/reproduc
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import csv
+from dataclasses import dataclass
 import io
 import json
 import math

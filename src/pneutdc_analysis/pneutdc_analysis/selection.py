@@ -261,4 +261,6 @@ def describe_stretches(time: np.ndarray, ranges: Sequence[tuple[int, int]]) -> l
     """[[start, stop], ...] seconds from the record's first sample, for the summary."""
     t0 = float(time[0])
     dt = float(np.median(np.diff(time))) if time.size > 1 else 0.0
-    return [[round(float(time[a]) - t0, 6), round(float(time[b - 1]) - t0 + dt, 6)] for a, b in ranges]
+    return [
+        [round(float(time[a]) - t0, 6), round(float(time[b - 1]) - t0 + dt, 6)] for a, b in ranges
+    ]

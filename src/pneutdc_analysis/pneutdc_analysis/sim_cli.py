@@ -93,9 +93,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help='any parameter, e.g. tdc_controller.ramp_time=0.5 (repeatable)',
     )
     p.add_argument('--no-timeseries', action='store_true', help='do not write timeseries.npz')
-    p.add_argument(
-        '--format', choices=('csv', 'npz'), default='csv', help='curve file format'
-    )
+    p.add_argument('--format', choices=('csv', 'npz'), default='csv', help='curve file format')
     p.add_argument(
         '--overlay',
         action='append',

@@ -133,8 +133,7 @@ TRANSMISSIBILITY_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'coherence_threshold',
         COHERENCE_THRESHOLD,
-        'bins with a lower measured coherence are shaded in the plots; the live view counts '
-        'them',
+        'bins with a lower measured coherence are shaded in the plots; the live view counts them',
         '',
         0.0,
         1.0,
@@ -213,9 +212,7 @@ class BagRecord:
 
     def stretch_record(self, ranges: Sequence[tuple[int, int]]) -> Record:
         """The record pooled over index ranges of the whole record."""
-        return Record(
-            self.base, self.payload, self.sample_rate, tuple(ranges), self.accelerations
-        )
+        return Record(self.base, self.payload, self.sample_rate, tuple(ranges), self.accelerations)
 
 
 def _full(topic: str) -> str:
@@ -385,9 +382,7 @@ def _levels(
             return tdc_levels(aligned.time, blend_time=bt, blend=d.values[ok])
     if active_name in series:
         a = series[active_name]
-        at = _receive_to_record_time(
-            a.receive_ns, base, aligned.base_index, aligned.time, source
-        )
+        at = _receive_to_record_time(a.receive_ns, base, aligned.base_index, aligned.time, source)
         return tdc_levels(aligned.time, active_time=at, active=a.values, ramp=ramp)
     return None
 
@@ -759,15 +754,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         '--base-field',
         default=DEFAULT_FIELD,
-        help="field of the base messages: linear_acceleration.x|y|z, fluid_pressure, data, "
-        "position[NAME|INDEX] (JointState), data[INDEX] (Float64MultiArray)",
+        help='field of the base messages: linear_acceleration.x|y|z, fluid_pressure, data, '
+        'position[NAME|INDEX] (JointState), data[INDEX] (Float64MultiArray)',
     )
     p.add_argument('--payload-field', default=DEFAULT_FIELD, help='as --base-field')
     p.add_argument('--resolution', type=float, default=0.2, help='[Hz]')
     p.add_argument('--skip', type=float, default=0.0, help='leave out the first seconds [s]')
-    p.add_argument(
-        '--start', help="analyse from: seconds from the record's start, or @STAMP (s)"
-    )
+    p.add_argument('--start', help="analyse from: seconds from the record's start, or @STAMP (s)")
     p.add_argument('--end', help='analyse up to: seconds from the start, or @STAMP (s)')
     p.add_argument(
         '--split-by-tdc',

@@ -218,9 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-demo``."""
     p = argparse.ArgumentParser(prog='pneutdc-demo', description=__doc__.split('\n\n')[0])
     p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
-    p.add_argument(
-        '--duration', type=float, help='simulated seconds per run (65; --quick: 20)'
-    )
+    p.add_argument('--duration', type=float, help='simulated seconds per run (65; --quick: 20)')
     p.add_argument('--skip', type=float, help='start-up seconds left out (10; --quick: 2)')
     p.add_argument('--resolution', type=float, help='[Hz] (0.2; --quick: 0.5)')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
