@@ -9,7 +9,6 @@ compared with the coherence columns of the demo's own ``transmissibility.csv``.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 import subprocess
 import sys
 

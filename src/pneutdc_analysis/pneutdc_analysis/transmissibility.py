@@ -149,15 +149,6 @@ TRANSMISSIBILITY_PARAMETERS: tuple[ParamSpec, ...] = (
         3600.0,
         read_only=True,
     ),
-    S(
-        'window',
-        0.0,
-        'stream: average over the last this many seconds (0: since the last TDC switch)',
-        's',
-        0.0,
-        1e5,
-        read_only=True,
-    ),
 )
 
 
