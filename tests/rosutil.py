@@ -117,6 +117,47 @@ class Client:
             assert time.monotonic() < t_end, f'{client.srv_name} did not answer'
         return future.result()
 
+    def client(self, srv_type, name: str):
+        """One client per service name, kept."""
+        key = (srv_type, name)
+        cache = self.__dict__.setdefault('_clients', {})
+        if key not in cache:
+            cache[key] = self.node.create_client(srv_type, name)
+        return cache[key]
+
+    def get_parameters(self, node: str, names) -> dict:
+        """The values of ``names`` on ``node`` (Python values; None when not set)."""
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        answer = self.call(
+            self.client(GetParameters, f'{node}/get_parameters'),
+            GetParameters.Request(names=list(names)),
+        )
+        return {n: parameter_value_to_python(v) for n, v in zip(names, answer.values, strict=True)}
+
+    def change_state(self, node: str, transition: str) -> bool:
+        """Trigger a lifecycle transition by its label ('configure', 'activate', ...)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        ids = {
+            'configure': Transition.TRANSITION_CONFIGURE,
+            'activate': Transition.TRANSITION_ACTIVATE,
+            'deactivate': Transition.TRANSITION_DEACTIVATE,
+            'cleanup': Transition.TRANSITION_CLEANUP,
+        }
+        request = ChangeState.Request()
+        request.transition.id = ids[transition]
+        return self.call(self.client(ChangeState, f'{node}/change_state'), request).success
+
+    def get_state(self, node: str) -> str:
+        """The lifecycle state's label ('unconfigured', 'inactive', 'active', ...)."""
+        from lifecycle_msgs.srv import GetState
+
+        answer = self.call(self.client(GetState, f'{node}/get_state'), GetState.Request())
+        return answer.current_state.label
+
     def enable(self, on: bool):
         from std_srvs.srv import SetBool
 

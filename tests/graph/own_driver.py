@@ -14,6 +14,12 @@ transport delay), its own floor motion, its own topics, frames and conventions:
 It runs on its own 1 kHz wall clock (stamps are its scheduled sample times) and writes its
 own log (floor and table acceleration per sample, the valve voltage) to ``--log``.
 
+``--schedule 14:gravity_off,18:none,...`` changes, at those seconds of its own clock, what
+it publishes, as a driver reconfigured under the controller's feet would: ``gravity_off``
+(the IMU stops reporting gravity), ``absolute`` (absolute instead of gauge pressure),
+``frame`` (the IMU's frame_id changes), ``skew`` (the pressure stamped 0.5 ms later still),
+``none`` (back to normal). The wall time [ns] of every change is in the log.
+
     python tests/graph/own_driver.py --log driver.npz --seconds 50
 """
 
@@ -33,6 +39,8 @@ from std_msgs.msg import Float64
 G = 9.80665
 ATM = 101325.0
 FS = 1000.0
+#: What ``--schedule`` can change (see the module docstring).
+CHANGES = ('none', 'gravity_off', 'absolute', 'frame', 'skew')
 
 
 class Table:
@@ -84,7 +92,16 @@ def main() -> int:
     p.add_argument('--gauge', type=int, default=1, help='1: gauge pressure, 0: absolute')
     p.add_argument('--skew', type=float, default=0.3e-3, help='pressure stamp offset [s]')
     p.add_argument('--frame', default='table_imu')
+    p.add_argument('--schedule', default='', help='T:CHANGE,... (see the module docstring)')
     args = p.parse_args()
+    schedule = {}
+    for item in filter(None, args.schedule.split(',')):
+        at, change = item.split(':')
+        if change not in CHANGES:
+            p.error(f'--schedule: unknown change {change!r}')
+        schedule[int(round(float(at) * FS))] = change
+    changes = []
+    fault = 'none'
     rclpy.init()
     node = rclpy.create_node('lab_table_driver')
     imu_pub = node.create_publisher(Imu, '/lab/imu_table', qos_profile_sensor_data)
@@ -100,6 +117,7 @@ def main() -> int:
     table.accel = 0.0
     t0 = time.time_ns()
     start = time.monotonic_ns()
+    print(f'started {t0}', flush=True)
     try:
         for k in range(n):
             due = start + k * 1_000_000
@@ -109,28 +127,42 @@ def main() -> int:
                     break
                 rclpy.spin_once(node, timeout_sec=left / 1e9)
             rclpy.spin_once(node, timeout_sec=0.0)
+            if k in schedule:
+                fault = schedule[k]
+                changes.append((time.time_ns(), CHANGES.index(fault)))
+                print(f'change {fault} at {changes[-1][0]}', flush=True)
             if k:
                 table.step(volts[0] if math.isfinite(volts[0]) else 2.5)
             stamp = t0 + k * 1_000_000
             for pub, accel, frame in (
-                (imu_pub, table.accel, args.frame),
+                (imu_pub, table.accel, 'imu_elsewhere' if fault == 'frame' else args.frame),
                 (floor_pub, table.floor_accel, 'floor_imu'),
             ):
                 msg = Imu()
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
                 msg.header.frame_id = frame
-                msg.linear_acceleration.z = accel + args.gravity
+                gravity = 0.0 if fault == 'gravity_off' else args.gravity
+                msg.linear_acceleration.z = accel + gravity
                 pub.publish(msg)
             pm = FluidPressure()
-            ps = stamp + int(args.skew * 1e9)
+            ps = stamp + int((args.skew + (0.5e-3 if fault == 'skew' else 0.0)) * 1e9)
             pm.header.stamp.sec, pm.header.stamp.nanosec = divmod(ps, 1_000_000_000)
             pm.header.frame_id = 'chamber_sensor'
-            pm.fluid_pressure = table.p_abs0 + table.p - (ATM if args.gauge else 0.0)
+            gauge = args.gauge and fault != 'absolute'
+            pm.fluid_pressure = table.p_abs0 + table.p - (ATM if gauge else 0.0)
             press_pub.publish(pm)
             log[k] = (table.floor_accel, table.accel, volts[0])
     except KeyboardInterrupt:
         n = k
-    np.savez(args.log, floor=log[:n, 0], table=log[:n, 1], volts=log[:n, 2], fs=FS)
+    np.savez(
+        args.log,
+        floor=log[:n, 0],
+        table=log[:n, 1],
+        volts=log[:n, 2],
+        fs=FS,
+        changes=np.array(changes, dtype=np.int64).reshape(-1, 2),
+        change_names=np.array(CHANGES),
+    )
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -470,3 +470,27 @@ def test_bridge_node_shell_in_process():
             )
     finally:
         ctx.try_shutdown()
+
+
+def test_the_sensor_side_nodes_refuse_a_static_pressure_to_be_measured():
+    """``static_pressure: 0`` (the estimator measures P0) cannot drive a node that publishes
+    the absolute pressure: the bridge and the plant say so instead of publishing p + 0."""
+    from pneutdc_common.errors import ParameterError
+    from pneutdc_plant.parameters import absolute_static_pressure
+
+    assert absolute_static_pressure(3.51e5, 'sensor_bridge') == 3.51e5
+    with pytest.raises(ParameterError, match='sensor_bridge: static_pressure 0: 0 .measure P0'):
+        absolute_static_pressure(0.0, 'sensor_bridge')
+
+
+@pytest.mark.ros
+def test_the_bridge_node_refuses_static_pressure_0(ctx):
+    from rclpy.parameter import Parameter
+
+    from pneutdc_common.errors import ParameterError
+    from pneutdc_plant.sensor_bridge_node import SensorBridgeNode
+
+    with pytest.raises(ParameterError, match='static_pressure 0'):
+        SensorBridgeNode(
+            context=ctx, parameter_overrides=[Parameter('static_pressure', value=0.0)]
+        )

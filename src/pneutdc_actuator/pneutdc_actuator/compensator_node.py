@@ -34,7 +34,7 @@ from pneutdc_common.cdr import (
     decode_named,
     header_frame,
 )
-from pneutdc_common.conventions import input_conventions, pressure_check
+from pneutdc_common.conventions import StepCheck, input_conventions, pressure_check
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
@@ -68,6 +68,7 @@ class CompensatorNode(LoopNode):
         self.period_ns = period_ns
         self.conventions = input_conventions(v)
         self.pressure_dc = pressure_check(v, v['sample_rate'])
+        self.pressure_step = StepCheck(topics.CHAMBER_PRESSURE, v['pressure_step_limit'])
         self.supervisor = ValveSupervisor(
             PressureCompensator(compensator_config(v)),
             period_ns,
@@ -139,6 +140,7 @@ class CompensatorNode(LoopNode):
     def configure(self) -> None:
         """Start passive: no fault, no demand, the valve at bias."""
         self.pairer.reset()
+        self.pressure_step.reset()
         self._publish_state()
 
     def input_errors(self) -> list[str]:
@@ -151,7 +153,11 @@ class CompensatorNode(LoopNode):
                 )
                 or ''
             )
-        out += [p for p in (self.pressure_dc.problem, self.skew.problem) if p]
+        out += [
+            p
+            for p in (self.pressure_dc.problem, self.pressure_step.problem, self.skew.problem)
+            if p
+        ]
         out += self.out.problems(topics.VALVE_COMMAND)
         return [p for p in out if p]
 
@@ -162,6 +168,8 @@ class CompensatorNode(LoopNode):
         out = self.pressure.waiting(flowing) + self.demand.waiting(flowing)
         if math.isnan(self.conventions.static_pressure):
             out.append(f'waiting for the static pressure on {topics.STATIC_PRESSURE}')
+        elif flowing is not None and self.pressure_dc.waiting:
+            out.append(self.pressure_dc.waiting)  # (a lockstep plant starts once active)
         return out
 
     def activate(self) -> None:
@@ -224,14 +232,17 @@ class CompensatorNode(LoopNode):
             self._send(stamp, self.core.hold())  # not the chamber: bias
             return
         self.wrong_frame = None
+        pressure = self.conventions.dynamic_pressure(reading)
+        self.pressure_dc.add(pressure)  # NaN (P0 not known yet) is left out
+        if not self.pressure_step.accept(pressure):
+            self.pairer.count_rejected('steps', 'pressure')
         if self.state != 'active':
             self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample
             return
-        pressure = self.conventions.dynamic_pressure(reading)
-        self.pressure_dc.add(pressure)  # NaN (P0 not known yet) is left out
-        if self.pressure_dc.problem is not None:  # a wrong convention: never drive on it
+        problem = self.pressure_step.problem or self.pressure_dc.problem
+        if problem is not None:  # a jump no valve makes, a wrong convention: never drive on it
             if self.supervisor.engaged:
-                self.supervisor.trip(self.pressure_dc.problem, stamp)
+                self.supervisor.trip(problem, stamp)
                 self._report_trips()
             self._send(stamp, self.core.hold())
             return
@@ -333,6 +344,7 @@ class CompensatorNode(LoopNode):
             'rejected_parameter_sets': self.live.rejected,
             'static_pressure_pa': self.conventions.static_pressure,
             'pressure_skew_ms': round(self.pairer.skew('pressure') * 1e3, 4),
+            'demand_starved_longest_ms': round(sup.longest_starvation * 1e3, 1),
             'pressure_mean_pa': self.pressure_dc.mean,
             'pressure_demand_publishers': ','.join(self.demand.publishers()),
             'chamber_pressure_publishers': ','.join(self.pressure.publishers()),

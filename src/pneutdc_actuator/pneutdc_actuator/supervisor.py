@@ -217,13 +217,20 @@ class ValveSupervisor:
             lag = (stamp - (self.last_demand or self._first_pressure)) // self.period_ns
             self.trip(
                 f'tdc/pressure_demand stale: the newest is {lag} samples older than '
-                f'chamber/pressure (limit {self.stale_samples})',
+                f'chamber/pressure (limit {self.stale_samples}), none for '
+                f'{self._starvation.starved * 1e3:.0f} ms of pressure samples (stale_time '
+                f'{self.stale_time * 1e3:g} ms)',
                 stamp,
             )
         if self.latch.tripped:
             self.safe_commands += 1
             return BIAS
         return PAIR
+
+    @property
+    def longest_starvation(self) -> float:
+        """The longest the demand has been missing while pressure samples came [s]."""
+        return self._starvation.longest
 
     def _demand_stale(self, stamp: int) -> bool:
         """True when the demand is more than ``stale_samples`` samples old at ``stamp``.

@@ -17,15 +17,17 @@
 # * runs on its own 1 kHz clock, like a DAQ.
 # Every value below is explained in docs/parameters.md; the README's "Bring your own driver"
 # says how to check the wiring on /diagnostics.
+#
+# Only node sections ('/**/<node>'), no '/**' section: rclpy orders the sections of all
+# files and -p by where each section name first appears, and -p goes into '/**'; a '/**'
+# section here would put every later -p *before* the node sections and make it lose
+# (docs/design.md, finding F3). Without one, a -p given after this file wins.
 
-'/**':
+'/**/state_estimator':
   ros__parameters:
     # measured by the state estimator over its first second (valve at bias), shared with
     # the compensator on chamber/static_pressure
     static_pressure: 0.0
-
-'/**/state_estimator':
-  ros__parameters:
     accel_gravity: 9.80665
     payload_frame_id: table_imu
     pressure_reference: gauge
@@ -34,6 +36,7 @@
 
 '/**/actuator_compensator':
   ros__parameters:
+    static_pressure: 0.0  # take the estimator's measurement
     pressure_reference: gauge
     chamber_frame_id: chamber_sensor
     pressure_stamp_offset: 0.0003

@@ -1,18 +1,13 @@
 # ROS 2 parameters of the pneutdc node graph (ros2 run ... --ros-args --params-file).
-# Precedence: the declared defaults, then every --params-file and -p in the order given on
-# the command line, the last winning (pneutdc-launch passes this file, then --params, then
-# its --set and experiment settings). This file sets only what differs from the defaults,
-# so a -p wins wherever it is written.
+# Precedence: the declared defaults, then the sections of every --params-file and of -p;
+# rclpy ranks the sections by where each section name first appears (a later one wins) and
+# puts -p into '/**', so a -p given after the files wins over every node section that
+# appeared before the first '/**' section (a node refuses a -p that lost, exit 2).
+# pneutdc-launch passes this file, then --params, then its --set and experiment settings.
+# This file sets only what differs from the defaults, in node sections only.
 # Below: what this file sets, then every declared parameter with its default, as
 # comments: uncomment a section header, "ros__parameters:" and the lines you change.
 # Units are SI; ranges are inclusive. /**/<node> matches the node in any namespace.
-
-# '/**':
-#   ros__parameters:
-#     # control-loop sample rate [Hz] (range 10 .. 20000)
-#     sample_rate: 1000.0
-#     # absolute static chamber pressure P0 (the dynamic pressure of Eq. 2 is the absolute pressure minus P0); 0: the state estimator measures it over its first second [Pa] (range 0 .. 2e+06)
-#     static_pressure: 351000.0
 
 # '/**/plant_sim':
 #   ros__parameters:
@@ -141,6 +136,8 @@
 #     pressure_offset: 0.0
 #     # largest plausible mean of the dynamic chamber pressure over a quarter second; beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
 #     pressure_dc_limit: 20000.0
+#     # largest change of the chamber pressure from one sample to the next; a larger step (no valve can make it: a driver that switched between gauge and absolute pressure, a sensor re-zeroed) is rejected with an ERROR until the pressure is back [Pa] (range 1 .. 1e+06)
+#     pressure_step_limit: 5000.0
 #     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
 #     chamber_frame_id: chamber
 #     # largest distance of a stamp from its sample time, in sample periods: inputs stamped this close to one sample pair; further off, they are rejected and reported [periods] (range 0 .. 0.5)
@@ -233,6 +230,8 @@
 #     pressure_offset: 0.0
 #     # largest plausible mean of the dynamic chamber pressure over a quarter second; beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
 #     pressure_dc_limit: 20000.0
+#     # largest change of the chamber pressure from one sample to the next; a larger step (no valve can make it: a driver that switched between gauge and absolute pressure, a sensor re-zeroed) is rejected with an ERROR until the pressure is back [Pa] (range 1 .. 1e+06)
+#     pressure_step_limit: 5000.0
 #     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
 #     chamber_frame_id: chamber
 #     # largest distance of a stamp from its sample time, in sample periods: inputs stamped this close to one sample pair; further off, they are rejected and reported [periods] (range 0 .. 0.5)
@@ -321,3 +320,12 @@
 #     payload_frame_id: payload
 #     # frame_id of the chamber pressure sensor
 #     chamber_frame_id: chamber
+
+# Every node. Keep a '/**' section after the node sections: before them, it
+# makes every -p lose to them (see the precedence above).
+# '/**':
+#   ros__parameters:
+#     # control-loop sample rate [Hz] (range 10 .. 20000)
+#     sample_rate: 1000.0
+#     # absolute static chamber pressure P0 (the dynamic pressure of Eq. 2 is the absolute pressure minus P0); 0: the state estimator measures it over its first second [Pa] (range 0 .. 2e+06)
+#     static_pressure: 351000.0

@@ -29,7 +29,7 @@ from pneutdc_analysis.transmissibility import analyse_bags, band_lines
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
 from pneutdc_common import topics
 from pneutdc_common.errors import PneutdcError
-from pneutdc_common.ros.domain import pick_domain_id
+from pneutdc_common.ros.domain import resolve_domain_id
 
 __all__ = ['main', 'run_demo']
 
@@ -83,9 +83,9 @@ def _run_graph(
     storage: str,
     progress: bool,
     executor: str,
+    domain: int,
 ) -> dict[str, Any]:
     bag = out / f'{mode}_bag'
-    domain = pick_domain_id()
     stats_file = out / 'logs' / mode / 'plant_stats.json'
     stats_file.parent.mkdir(parents=True, exist_ok=True)
     spec = LaunchSpec(
@@ -157,12 +157,19 @@ def run_demo(
     storage: str = 'mcap',
     progress: bool = True,
     executor: str = 'events',
+    domain: int | None = None,
 ) -> dict[str, Any]:
-    """Passive run, active run, analysis; returns the report (written to report.json)."""
+    """Passive run, active run, analysis; returns the report (written to report.json).
+
+    Both graph runs are in ``domain`` (default: a free one, claimed for the demo).
+    """
     out.mkdir(parents=True, exist_ok=True)
+    if domain is None:
+        domain = resolve_domain_id('auto')
+        assert domain is not None
     runs = {}
     for mode in ('passive', 'active'):
-        runs[mode] = _run_graph(mode, out, duration, storage, progress, executor)
+        runs[mode] = _run_graph(mode, out, duration, storage, progress, executor, domain)
     demo = {
         'graph': 'lockstep, one process per node (plant_sim, state_estimator, '
         'tdc_controller, actuator_compensator, recorder)',
@@ -225,12 +232,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--executor', choices=('events', 'single'), default='events')
     p.add_argument('--quick', action='store_true', help='short runs (20 s, 0.5 Hz) for tests')
     p.add_argument('--no-progress', action='store_true')
+    p.add_argument(
+        '--domain-id',
+        help="ROS_DOMAIN_ID of the graph runs, or 'auto' (default: the exported ROS_DOMAIN_ID, "
+        'else auto: a free id in 1..101)',
+    )
     args = p.parse_args(argv)
     defaults = (20.0, 2.0, 0.5) if args.quick else (65.0, 10.0, 0.2)
     for name, value in zip(('duration', 'skip', 'resolution'), defaults, strict=True):
         if getattr(args, name) is None:
             setattr(args, name, value)
     out = args.out or Path('runs') / datetime.now().strftime('%Y%m%d-%H%M%S')
+    try:
+        domain = resolve_domain_id(args.domain_id, default='auto')
+    except PneutdcError as exc:
+        print(f'pneutdc-demo: error: {exc}', file=sys.stderr)
+        return 2
+    assert domain is not None
+    print(f'pneutdc-demo: ROS_DOMAIN_ID={domain}', file=sys.stderr)
     try:
         report = run_demo(
             out,
@@ -240,6 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.storage,
             progress=not args.no_progress and sys.stderr.isatty(),
             executor=args.executor,
+            domain=domain,
         )
     except PneutdcError as exc:
         print(f'pneutdc-demo: error: {exc}', file=sys.stderr)

@@ -30,16 +30,18 @@ def _yaml_scalar(value: Any) -> str:
 
 
 #: What the shipped parameter file sets: only values that differ from the declared
-#: defaults ({node: {parameter: value}}; '**' for every node). Nothing today.
+#: defaults ({node: {parameter: value}}, node sections only: see PRECEDENCE). Nothing today.
 SHIPPED: dict[str, dict[str, Any]] = {}
 
 #: The precedence of parameter values (the header of the shipped file), as measured with
-#: rclpy here: of the parameter files and -p given to a node, the one given last wins.
+#: rclpy 7.1 here (tests/pneutdc_common/test_parameters.py keeps it measured).
 PRECEDENCE = (
-    'Precedence: the declared defaults, then every --params-file and -p in the order given '
-    'on the command line, the last winning (pneutdc-launch passes this file, then --params, '
-    'then its --set and experiment settings). This file sets only what differs from the '
-    'defaults, so a -p wins wherever it is written.'
+    'Precedence: the declared defaults, then the sections of every --params-file and of -p; '
+    'rclpy ranks the sections by where each section name first appears (a later one wins) '
+    "and puts -p into '/**', so a -p given after the files wins over every node section that "
+    "appeared before the first '/**' section (a node refuses a -p that lost, exit 2). "
+    'pneutdc-launch passes this file, then --params, then its --set and experiment settings. '
+    'This file sets only what differs from the defaults, in node sections only.'
 )
 
 
@@ -66,12 +68,17 @@ def render_parameter_file() -> str:
         '',
     ]
     for node, values in SHIPPED.items():
-        lines.append(f"'/**/{node}':" if node != '**' else "'/**':")
+        lines.append(f"'/**/{node}':")
         lines.append('  ros__parameters:')
         lines += [f'    {k}: {_yaml_scalar(v)}' for k, v in values.items()]
         lines.append('')
-    sections = [('/**', SHARED_PARAMETERS)] + list(NODE_PARAMETERS.items())
+    sections = list(NODE_PARAMETERS.items()) + [('/**', SHARED_PARAMETERS)]
     for node, specs in sections:
+        if node == '/**':
+            lines += [
+                "# Every node. Keep a '/**' section after the node sections: before them, it",
+                '# makes every -p lose to them (see the precedence above).',
+            ]
         lines.append(f"# '/**/{node}':" if node != '/**' else "# '/**':")
         lines.append('#   ros__parameters:')
         for spec in specs:

@@ -30,7 +30,7 @@ import yaml
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
-from pneutdc_common.ros.domain import pick_domain_id
+from pneutdc_common.ros.domain import resolve_domain_id
 
 __all__ = [
     'NODES',
@@ -441,8 +441,7 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     ]
     if args.record:
         nodes.append('recorder')
-    domain = args.domain_id
-    domain_id = pick_domain_id() if domain == 'auto' else (int(domain) if domain else None)
+    domain_id = resolve_domain_id(args.domain_id)
     return LaunchSpec(
         nodes=nodes,
         params_file=default_config_path(),

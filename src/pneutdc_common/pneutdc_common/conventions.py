@@ -43,6 +43,7 @@ __all__ = [
     'DC_WINDOW_S',
     'DcCheck',
     'InputConventions',
+    'StepCheck',
     'accel_check',
     'input_conventions',
     'pressure_check',
@@ -130,6 +131,17 @@ PRESSURE_PARAMETERS: tuple[ParamSpec, ...] = (
         'largest plausible mean of the dynamic chamber pressure over a quarter second; '
         'beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, '
         'a wrong static_pressure)',
+        'Pa',
+        1.0,
+        1e6,
+        read_only=True,
+    ),
+    S(
+        'pressure_step_limit',
+        5000.0,
+        'largest change of the chamber pressure from one sample to the next; a larger step '
+        '(no valve can make it: a driver that switched between gauge and absolute pressure, '
+        'a sensor re-zeroed) is rejected with an ERROR until the pressure is back',
         'Pa',
         1.0,
         1e6,
@@ -300,10 +312,24 @@ class DcCheck:
         self.hints = tuple(hints)
         self._sum = 0.0
         self._n = 0
+        #: Samples in the window being summed.
+        self.count = 0
         #: The last complete window's mean (NaN before the first).
         self.mean = math.nan
         #: What is wrong (None while the mean is plausible).
         self.problem: str | None = None
+
+    @property
+    def judged(self) -> bool:
+        """Whether a whole window has been seen (before, nothing is known of the mean)."""
+        return not math.isnan(self.mean)
+
+    @property
+    def waiting(self) -> str | None:
+        """What is awaited before the first judgement (None once judged)."""
+        if self.judged:
+            return None
+        return f'judging the mean of {self.topic}: {self.count} of {self.window} samples'
 
     def add(self, value: float) -> None:
         """One sample (non-finite ones are left out)."""
@@ -311,6 +337,7 @@ class DcCheck:
             return
         self._sum += value
         self._n += 1
+        self.count = self._n
         if self._n < self.window:
             return
         self.mean = self._sum / self._n
@@ -365,3 +392,66 @@ def pressure_check(values: dict, sample_rate: float) -> DcCheck:
             (atm, 0.2 * atm, 'an absolute pressure read as gauge: set pressure_reference'),
         ],
     )
+
+
+class StepCheck:
+    """Reject a sample that jumps further from the last accepted one than the plant can move.
+
+    A chamber's pressure changes by a few hundred pascals per millisecond at most (the valve's
+    flow limits it); a jump of 100 kPa between two samples is a driver that switched between
+    gauge and absolute pressure, or a re-zeroed sensor. Every sample further than ``limit``
+    from the last accepted value is rejected, and :attr:`problem` says so, until the readings
+    come back within ``limit`` of it: the loop never acts on the jump, not even for the
+    window a :class:`DcCheck` needs.
+
+    Parameters
+    ----------
+    topic : str
+        The input (named in the message).
+    limit : float
+        Largest accepted change from the last accepted sample (SI units).
+
+    Examples
+    --------
+    >>> check = StepCheck('chamber/pressure', 5000.0)
+    >>> check.accept(10.0), check.accept(101335.0), check.accept(12.0)
+    (True, False, True)
+    >>> check.rejected
+    1
+    """
+
+    def __init__(self, topic: str, limit: float) -> None:
+        self.topic = topic
+        self.limit = float(limit)
+        self._last: float | None = None
+        #: Samples rejected in all.
+        self.rejected = 0
+        #: What is wrong (None while the samples are accepted).
+        self.problem: str | None = None
+
+    def reset(self) -> None:
+        """Forget the last accepted value (the next sample is accepted)."""
+        self._last = None
+        self.problem = None
+
+    def accept(self, value: float) -> bool:
+        """Whether ``value`` is within ``limit`` of the last accepted one.
+
+        A non-finite value is let through: the boundary's range check rejects it.
+        """
+        if self._last is None or not math.isfinite(value):
+            if math.isfinite(value):
+                self._last = value
+            return True
+        step = value - self._last
+        if abs(step) > self.limit:
+            self.rejected += 1
+            self.problem = (
+                f'{self.topic} jumped by {step:+.4g} from the last accepted sample (limit '
+                f'{self.limit:g} per sample): gauge and absolute pressure switched, or a '
+                'sensor re-zeroed? (pressure_reference)'
+            )
+            return False
+        self._last = value
+        self.problem = None
+        return True

@@ -215,6 +215,8 @@ class Starvation:
         self._last: float | None = None
         #: Seconds the input has been missing while the others arrived.
         self.starved = 0.0
+        #: The longest starvation seen [s] (how close a rig runs to its ``stale_time``).
+        self.longest = 0.0
 
     def arrived(self) -> None:
         """The awaited input arrived: not starved (counting starts again from now)."""
@@ -226,6 +228,8 @@ class Starvation:
         now = self._clock()
         if self._last is not None and now - self._last <= self.max_gap:
             self.starved += now - self._last
+            if self.starved > self.longest:
+                self.longest = self.starved
         self._last = now
 
 

@@ -74,6 +74,9 @@ class PairerCounters:
     far_ahead: dict[str, int] = field(default_factory=dict)
     off_grid: dict[str, int] = field(default_factory=dict)
     wrong_frame: dict[str, int] = field(default_factory=dict)
+    #: Samples that jumped further than the plant can move (:class:`~pneutdc_common.
+    #: conventions.StepCheck`).
+    steps: dict[str, int] = field(default_factory=dict)
     regrids: int = 0
     resyncs: int = 0
     misaligned: int = 0
@@ -93,6 +96,7 @@ class PairerCounters:
             + sum(self.stale_stamp.values())
             + sum(self.off_grid.values())
             + sum(self.wrong_frame.values())
+            + sum(self.steps.values())
         )
 
     def as_dict(self) -> dict[str, object]:
@@ -106,6 +110,7 @@ class PairerCounters:
             'far_ahead': dict(self.far_ahead),
             'off_grid': dict(self.off_grid),
             'wrong_frame': dict(self.wrong_frame),
+            'steps': dict(self.steps),
             'regrids': self.regrids,
             'resyncs': self.resyncs,
             'misaligned_stamps': self.misaligned,

@@ -35,7 +35,12 @@ from pneutdc_common.cdr import (
     frame_prefix,
     header_frame,
 )
-from pneutdc_common.conventions import accel_check, input_conventions, pressure_check
+from pneutdc_common.conventions import (
+    StepCheck,
+    accel_check,
+    input_conventions,
+    pressure_check,
+)
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
@@ -81,6 +86,7 @@ class StateEstimatorNode(LoopNode):
         self.watchdog = SilenceWatchdog(v['input_timeout'], 0.1)
         self.accel_dc = accel_check(v, fs)
         self.pressure_dc = pressure_check(v, fs)
+        self.pressure_step = StepCheck(topics.CHAMBER_PRESSURE, v['pressure_step_limit'])
         self._p0_sum, self._p0_n = 0.0, 0
         self._p0_window = max(1, int(round(P0_WINDOW_S * fs)))
         self._frames = {
@@ -130,6 +136,7 @@ class StateEstimatorNode(LoopNode):
         """Start from rest: filters, integrators and the pairing forget the past."""
         self.core.reset()
         self.pairer.reset()
+        self.pressure_step.reset()
 
     def input_errors(self) -> list[str]:
         """What is wrong with the inputs now: publishers, QoS, frames, conventions, stamps."""
@@ -139,7 +146,11 @@ class StateEstimatorNode(LoopNode):
             or ''
             for ch, frame in self.wrong_frame.items()
         ]
-        out += [p for p in (self.accel_dc.problem, self.pressure_dc.problem) if p]
+        out += [
+            p
+            for p in (self.accel_dc.problem, self.pressure_dc.problem, self.pressure_step.problem)
+            if p
+        ]
         if self.skew.problem:
             out.append(self.skew.problem)
         out += self.out.problems(topics.STATE_ESTIMATE)
@@ -150,6 +161,8 @@ class StateEstimatorNode(LoopNode):
         v = self.values
         flowing = v['input_timeout'] if v['activation_requires_input'] else None
         out = self.accel.waiting(flowing) + self.pressure.waiting(flowing)
+        if flowing is not None:  # (a lockstep plant starts once the chain is active)
+            out += [w for w in (self.accel_dc.waiting, self.pressure_dc.waiting) if w]
         if math.isnan(self.conventions.static_pressure):
             out.append(
                 f'measuring the static pressure: {self._p0_n} of {self._p0_window} samples '
@@ -203,6 +216,9 @@ class StateEstimatorNode(LoopNode):
             return
         pressure = c.dynamic_pressure(reading)
         self.pressure_dc.add(pressure)
+        if not self.pressure_step.accept(pressure):
+            self.pairer.count_rejected('steps', 'pressure')
+            return
         self._arrived('pressure', stamp, (pressure,))
 
     def _measure_static_pressure(self, absolute: float) -> None:
@@ -242,7 +258,10 @@ class StateEstimatorNode(LoopNode):
             self._jumps = self.pairer.counters.jumps
             self.core.reset()
         publish = self.state == 'active' and not (
-            self.accel_dc.problem or self.pressure_dc.problem or self.wrong_frame
+            self.accel_dc.problem
+            or self.pressure_dc.problem
+            or self.pressure_step.problem
+            or self.wrong_frame
         )
         for s in samples:
             est = self.core.step(s.values['accel'][0], s.values['pressure'][0])

@@ -10,7 +10,10 @@ One truth about "the valve is being driven": ``~/enable`` (std_srvs/SetBool) swi
 only while the node is active, its input flows from one publisher, and the compensator
 reports that it can drive the valve; otherwise it answers failure with the reason. While TDC
 is on, a compensator that goes to its safe state (or stops driving) trips TDC off with that
-reason, so ``tdc/active``, the diagnostics and the valve agree. While inactive (lifecycle)
+reason, at once (no ramp: the valve is not driven any more), so ``tdc/active``, the
+diagnostics and the valve agree. Every trip of the node (the input silent or stale, a second
+publisher, the compensator safe) switches TDC off at once; ``enabled: false`` and
+``~/enable false`` ramp it off over ``ramp_time``. While inactive (lifecycle)
 the node publishes its demand with ``blend`` = 0. Gains, reference model, output limit and
 ramp time can be set live; a rejected value answers with the reason (e.g. b outside
 (0, 2 m/Ap)).
@@ -201,11 +204,16 @@ class TdcControllerNode(LoopNode):
             return
         state = self.valve.get('state')
         if state == 'tripped':
-            self.core.trip(f'actuator_compensator in its safe state: {self.valve.get("fault")}')
+            self.core.trip(
+                f'actuator_compensator in its safe state: {self.valve.get("fault")}',
+                immediately=True,
+            )
         elif state in ('passive', 'inactive', 'unconfigured'):
             late = self._engage_by is not None and time.monotonic() > self._engage_by
             if late:
-                self.core.trip(f'actuator_compensator is {state}: the valve is not driven')
+                self.core.trip(
+                    f'actuator_compensator is {state}: the valve is not driven', immediately=True
+                )
         self._report_trips()
 
     def _report_trips(self) -> None:
@@ -222,7 +230,9 @@ class TdcControllerNode(LoopNode):
     def _watch(self) -> None:
         silent = self.watchdog.check()
         if silent is not None and self.core.enabled:
-            self.core.trip(f'{topics.STATE_ESTIMATE}: no sample for {silent:.3f} s')
+            self.core.trip(
+                f'{topics.STATE_ESTIMATE}: no sample for {silent:.3f} s', immediately=True
+            )
         if self.core.enabled and self.state == 'active':
             self._follow_the_valve()
         self._report_trips()
@@ -233,7 +243,7 @@ class TdcControllerNode(LoopNode):
             return
         problems = [p for p in self.input.problems() if 'publishers' in p]
         if problems:  # a second graph, or a forger, in the domain
-            self.core.trip('; '.join(problems))
+            self.core.trip('; '.join(problems), immediately=True)
             self._report_trips()
 
     def _publish_active(self) -> None:
@@ -262,6 +272,7 @@ class TdcControllerNode(LoopNode):
                 self.core.trip(
                     f'{topics.STATE_ESTIMATE} stale: a gap of more than {self.stale_limit} '
                     'samples',
+                    immediately=True,
                     stamp_ns=stamp,
                 )
         for s in samples:

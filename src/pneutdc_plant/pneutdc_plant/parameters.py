@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from pneutdc_common.errors import ParameterError
 from pneutdc_common.validation import as_positive
 
 __all__ = ['PAPER_GAIN_BOUND', 'IsolatorParameters']
@@ -137,3 +138,22 @@ class IsolatorParameters:
         s = 2j * np.pi * np.asarray(frequency, dtype=float)
         c, k, m = self.diaphragm_damping, self.stiffness, self.payload_mass
         return (c * s + k) / (m * s * s + c * s + k)
+
+
+def absolute_static_pressure(value: float, node: str) -> float:
+    """The static pressure a sensor-side node publishes around [Pa]; 0 is refused.
+
+    ``static_pressure: 0`` asks the state estimator to measure P0; the plant simulator and
+    the rig bridge *publish* the absolute chamber pressure, so they need the value itself.
+
+    Raises
+    ------
+    ParameterError
+        For 0, naming the node.
+    """
+    if value <= 0.0:
+        raise ParameterError(
+            f'{node}: static_pressure {value:g}: 0 (measure P0) is for the controller nodes; '
+            f'{node} publishes the absolute chamber pressure and needs P0 itself [Pa]'
+        )
+    return float(value)

@@ -46,6 +46,7 @@ from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
 from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
+from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['PlantSimNode', 'main']
@@ -67,7 +68,7 @@ class PlantSimNode(NodeShell):
         self.period_ns = int(round(period_ns))
         self.plant = build_plant(v)
         self.idle = v['valve_bias_voltage'] if v['actuator'] == 'valve' else 0.0
-        self.p0 = v['static_pressure']
+        self.p0 = absolute_static_pressure(v['static_pressure'], 'plant_sim')
         self.lockstep = v['clock_mode'] == 'lockstep'
         if not self.lockstep and int(v['command_latency']) != 1:
             self.get_logger().warning('realtime mode holds the latest command: latency is 1')

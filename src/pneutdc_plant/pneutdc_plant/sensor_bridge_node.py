@@ -33,6 +33,7 @@ from pneutdc_common.ros.qos import CONTROL_QOS
 from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
+from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['SensorBridgeNode', 'main']
@@ -58,7 +59,7 @@ class SensorBridgeNode(NodeShell):
         self.live = LiveParameters(
             self, specs, self.values, bridge_config, self.bridge.reconfigure
         )
-        self.p0 = v['static_pressure']
+        self.p0 = absolute_static_pressure(v['static_pressure'], 'sensor_bridge')
         self.hold_on_reject = v['hold_on_reject']
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
         self.sensors = SensorPublishers(self, v)

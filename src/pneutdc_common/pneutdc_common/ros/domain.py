@@ -18,7 +18,7 @@ import tempfile
 
 from pneutdc_common.errors import ConfigurationError
 
-__all__ = ['AUTO_DOMAIN_RANGE', 'pick_domain_id', 'release_domain_id']
+__all__ = ['AUTO_DOMAIN_RANGE', 'pick_domain_id', 'release_domain_id', 'resolve_domain_id']
 
 #: Domain ids :func:`pick_domain_id` hands out (inclusive): ROS 2's Linux range 0-101
 #: without 0.
@@ -68,3 +68,58 @@ def release_domain_id(domain: int) -> None:
     fd = _LOCKS.pop(domain, None)
     if fd is not None:
         os.close(fd)
+
+
+#: The largest ROS_DOMAIN_ID ROS 2 accepts (DDS ports stay below 65535 up to it).
+MAX_DOMAIN_ID = 232
+
+
+def resolve_domain_id(value: str | None, default: str = 'inherit') -> int | None:
+    """The domain a command runs its graph in, from ``--domain-id`` and ``ROS_DOMAIN_ID``.
+
+    Parameters
+    ----------
+    value : str or None
+        ``--domain-id`` as given: an id, ``'auto'`` (a free one, :func:`pick_domain_id`), or
+        None (not given).
+    default : {'inherit', 'auto'}
+        Without ``--domain-id``: ``'inherit'`` runs in the environment's domain (the
+        exported ``ROS_DOMAIN_ID``, or ROS's default 0; returns None); ``'auto'`` uses the
+        exported ``ROS_DOMAIN_ID`` if there is one, else a free id.
+
+    Raises
+    ------
+    ConfigurationError
+        For an id that is not an integer in 0..232 (in ``--domain-id`` or the environment).
+
+    Examples
+    --------
+    >>> resolve_domain_id('7')
+    7
+    >>> try:
+    ...     resolve_domain_id('300')
+    ... except ConfigurationError as exc:
+    ...     print(str(exc)[:49])
+    --domain-id 300: a ROS_DOMAIN_ID is an integer in
+    """
+    exported = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if value is None:
+        if exported:
+            return _valid(exported, 'ROS_DOMAIN_ID=')
+        return None if default == 'inherit' else pick_domain_id()
+    if value == 'auto':
+        return pick_domain_id()
+    return _valid(value, '--domain-id ')
+
+
+def _valid(text: str, what: str) -> int:
+    try:
+        domain = int(text)
+    except ValueError:
+        domain = -1
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise ConfigurationError(
+            f'{what}{text}: a ROS_DOMAIN_ID is an integer in 0..{MAX_DOMAIN_ID} '
+            '(0..101 recommended on Linux)'
+        )
+    return domain

@@ -28,7 +28,18 @@ from rclpy.parameter import Parameter
 from pneutdc_common.errors import ConfigurationError, ParameterError, PneutdcError
 from pneutdc_common.paramspec import ParamSpec
 
-__all__ = ['LiveParameters', 'check_qos_overrides', 'declare', 'given_parameters']
+__all__ = [
+    'LiveParameters',
+    'check_qos_overrides',
+    'command_line',
+    'command_line_values',
+    'declare',
+    'given_parameters',
+]
+
+#: The process's command line, once :func:`~pneutdc_common.ros.spin.run` started it (empty
+#: for a node built in a process of someone else's): the ``-p`` values on it are checked.
+command_line: list[str] = []
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -83,6 +94,7 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         except ParameterError as exc:
             raise ParameterError(f'{node.get_name()}: {exc}') from None
     _check_unknown(node, specs)
+    _check_minus_p(node, given)
     node.add_pre_set_parameters_callback(_integers_as_floats(specs))
     return values
 
@@ -154,6 +166,64 @@ def given_parameters(node: Node) -> dict[str, Any]:
     with node.handle:
         overrides = node.handle.get_parameters(Parameter)
     return {name: param.value for name, param in overrides.items()}
+
+
+def command_line_values(args: Sequence[str], node_name: str) -> dict[str, tuple[str, Any]]:
+    """The ``-p``/``--param`` assignments of ``args`` that apply to ``node_name``.
+
+    Returns
+    -------
+    dict
+        Parameter name -> (the text given, its value as rcl reads it: YAML).
+    """
+    import yaml
+
+    out: dict[str, tuple[str, Any]] = {}
+    in_ros_args = False
+    it = iter(args)
+    for arg in it:
+        if arg == '--ros-args':
+            in_ros_args = True
+        elif arg == '--':
+            in_ros_args = False
+        elif in_ros_args and arg in ('-p', '--param'):
+            text = next(it, '')
+            name, sep, value = text.partition(':=')
+            if not sep:
+                continue
+            target, colon, param = name.rpartition(':')
+            if colon and target.lstrip('/').split('/')[-1] != node_name:
+                continue
+            try:
+                out[param or name] = (text, yaml.safe_load(value))
+            except yaml.YAMLError:
+                out[param or name] = (text, value)
+    return out
+
+
+def _check_minus_p(node: Node, given: dict[str, Any]) -> None:
+    """Refuse a ``-p`` that a parameter file's node section overrode (a value ignored).
+
+    rclpy ranks the sections of all parameter files and of ``-p`` by where each section name
+    first appears, and ``-p`` goes into ``/**``: after a file with a ``/**`` section, that
+    file's later ``/**/<node>`` section beats every ``-p``. ROS says nothing; pneutdc names it.
+    """
+    for name, (text, value) in command_line_values(command_line, node.get_name()).items():
+        if name not in given or _same(given[name], value):
+            continue
+        raise ConfigurationError(
+            f'{node.get_name()}: -p {text} is overridden by a parameter file ({name} = '
+            f"{given[name]!r}): a file's node section beats -p once a '/**' section came "
+            'before it; put the node sections first, or set the value in the file'
+        )
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, int | float) and isinstance(b, int | float) and not isinstance(a, bool):
+        return float(a) == float(b)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
 
 
 def _check_unknown(node: Node, specs: Sequence[ParamSpec]) -> None:

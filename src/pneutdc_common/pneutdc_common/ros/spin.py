@@ -20,6 +20,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from pneutdc_common.errors import ParameterError, PneutdcError
+from pneutdc_common.ros.parameters import command_line
 
 __all__ = ['NodeShell', 'RunnableNode', 'SpinGuard', 'make_executor', 'run', 'spin']
 
@@ -151,7 +152,9 @@ def run(
     A configuration error while building a node is printed as one line (no traceback) and
     gives exit code 2. Ctrl-C and SIGTERM end the spin and return 0.
     """
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    argv = list(args) if args is not None else list(sys.argv)
+    rclpy.init(args=argv)
+    command_line.extend(argv)
     nodes: list[RunnableNode] = []
     code = 0
     try:
