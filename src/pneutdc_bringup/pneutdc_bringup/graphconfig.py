@@ -34,7 +34,7 @@ def _yaml_scalar(value: Any) -> str:
 SHIPPED: dict[str, dict[str, Any]] = {}
 
 #: The precedence of parameter values (the header of the shipped file), as measured with
-#: rclpy 7.1 here (tests/pneutdc_common/test_parameters.py keeps it measured).
+#: rclpy 7.1 here (tests/pneutdc_bringup/test_precedence.py keeps it measured).
 PRECEDENCE = (
     'Precedence: the declared defaults, then the sections of every --params-file and of -p; '
     'rclpy ranks the sections by where each section name first appears (a later one wins) '
