@@ -28,6 +28,7 @@ from typing import Any
 import yaml
 
 from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
@@ -54,7 +55,6 @@ NODES: dict[str, str] = {
     'recorder': 'pneutdc_analysis.recorder_node',
 }
 #: The managed (lifecycle) nodes of the control chain.
-CHAIN = ('state_estimator', 'tdc_controller', 'actuator_compensator')
 #: Start order (the recorder first so it sees the first sample; the plant last).
 START_ORDER = (
     'recorder',
@@ -106,6 +106,11 @@ class LaunchSpec:
         runs at normal priority (nice 10) so logging never delays the loop.
     executor : str
         'events' or 'single'.
+    manage_lifecycle : bool
+        Start the loop nodes with ``autostart: false`` and drive their lifecycle from the
+        launcher (:class:`~pneutdc_bringup.chain.ChainManager`); False: they autostart.
+    lifecycle_timeout : float
+        Seconds the chain has to come up before the launch fails with the reason.
     cpus : str, optional
         CPU list (``taskset -c``) for the control-loop processes, e.g. ``'1'``: on a virtual
         machine whose vCPUs the host pauses one at a time, a loop kept on one vCPU pauses as
@@ -122,6 +127,8 @@ class LaunchSpec:
     rt_priority: int = 0
     executor: str = 'events'
     cpus: str | None = None
+    manage_lifecycle: bool = True
+    lifecycle_timeout: float = 30.0
 
 
 def _ros_value(value: Any) -> str:
@@ -165,6 +172,10 @@ def write_overrides(spec: LaunchSpec, directory: Path) -> Path:
     overrides = {node: dict(values) for node, values in spec.overrides.items()}
     for node, values in reliable_inputs(spec.namespace).items():
         overrides[node] = {**values, **overrides.get(node, {})}
+    if spec.manage_lifecycle:  # the launcher drives the transitions (an explicit --set wins)
+        for node in CHAIN:
+            if node in spec.nodes:
+                overrides[node] = {'autostart': False, **overrides.get(node, {})}
     for node, values in overrides.items():
         key = '/**' if node == '**' else f'/**/{node}'
         data[key] = {'ros__parameters': dict(values)}
@@ -234,6 +245,7 @@ class GraphProcess:
         self.spec = spec
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list[Any] = []
+        self.manager: ChainManager | None = None
 
     def start(self) -> None:
         """Start every node in :data:`START_ORDER`."""
@@ -261,6 +273,25 @@ class GraphProcess:
                 stderr=subprocess.STDOUT if out is not None else None,
                 start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
             )
+        managed = [n for n in CHAIN if n in self.spec.nodes]
+        if self.spec.manage_lifecycle and managed:
+            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+            self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
+            self.manager.bring_up(
+                self.spec.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
+            )
+
+    def _waiting(self, node: str, reason: str) -> None:
+        print(
+            f'pneutdc-launch: waiting up to {self.spec.lifecycle_timeout:g} s for {node} to '
+            f'become active: {reason}',
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def _dead(self) -> str | None:
+        failed = self.failed()
+        return next(iter(failed), None)
 
     def failed(self) -> dict[str, int]:
         """Nodes that have exited with a non-zero status."""
@@ -279,7 +310,16 @@ class GraphProcess:
         return proc.returncode
 
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
-        """SIGINT every node in :data:`STOP_ORDER`, then SIGKILL what is still there."""
+        """Deactivate the chain (compensator first); SIGINT the nodes; SIGKILL the rest.
+
+        The nodes get SIGINT in :data:`STOP_ORDER`.
+        """
+        if self.manager is not None:
+            try:
+                self.manager.bring_down()
+            finally:
+                self.manager.close()
+                self.manager = None
         for node in STOP_ORDER:
             proc = self.procs.get(node)
             if proc is None or proc.poll() is not None:
@@ -318,7 +358,11 @@ def launch(
     graph = GraphProcess(spec)
     status = 0
     try:
-        graph.start()
+        try:
+            graph.start()
+        except LifecycleError:
+            graph.stop()
+            raise
         code = graph.wait_for(until, timeout)
         if code != 0:
             status = 1
@@ -423,8 +467,13 @@ def experiment_overrides(
 
 def build_spec(args: argparse.Namespace) -> LaunchSpec:
     """LaunchSpec from the command line."""
+    if args.rig and args.clock == 'lockstep':
+        raise ConfigurationError(
+            "--clock lockstep with --rig: a rig runs on its DAQ's clock (realtime)"
+        )
+    clock = args.clock or ('realtime' if args.rig else 'lockstep')
     overrides = experiment_overrides(
-        args.clock,
+        clock,
         args.duration,
         tdc_enabled=args.mode == 'active',
         bag=args.record or None,
@@ -453,6 +502,7 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         rt_priority=args.rt_priority,
         executor=args.executor,
         cpus=args.cpus,
+        lifecycle_timeout=args.lifecycle_timeout,
     )
 
 
@@ -470,7 +520,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default='active',
         help='TDC off or on from the start (default active)',
     )
-    p.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument(
+        '--clock',
+        choices=('lockstep', 'realtime'),
+        help='the simulated plant: lockstep (default) or on the wall clock; --rig: the DAQ '
+        'sets the clock (realtime)',
+    )
     p.add_argument('--duration', type=float, help='simulated seconds, then stop (0: forever)')
     p.add_argument('--record', type=Path, help='record the control-loop topics to this bag')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
@@ -504,6 +559,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument('--cpus', help="CPU list for the control-loop processes (taskset), e.g. '1'")
     p.add_argument('--executor', choices=('events', 'single'), default='events')
     p.add_argument(
+        '--lifecycle-timeout',
+        type=float,
+        default=30.0,
+        help='seconds the loop nodes have to become active (the launcher drives their '
+        'lifecycle) before the launch fails with the reason (default 30)',
+    )
+    p.add_argument(
         '--rig',
         action='store_true',
         help='use the sensor_bridge to a real DAQ instead of the simulated plant',
@@ -535,6 +597,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             for line in tail:
                 print(f'  {node}: {line}', file=sys.stderr)
         return status
+    except LifecycleError as exc:
+        hint = ' (--rig: is the DAQ driver publishing daq/analog_in?)' if args.rig else ''
+        print(f'pneutdc-launch: error: {exc}{hint}', file=sys.stderr)
+        return 2
     except PneutdcError as exc:
         print(f'pneutdc-launch: error: {exc}', file=sys.stderr)
         return 2

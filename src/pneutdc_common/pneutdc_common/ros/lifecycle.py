@@ -158,9 +158,15 @@ class LoopNode(LifecycleNode):
         problems = self.activation_problems()
         if problems:
             self.activation_refused = '; '.join(problems)
-            self.get_logger().error(
-                f'activation refused: {self.activation_refused}', throttle_duration_sec=5.0
-            )
+            if self.input_errors():  # something is wrong
+                self.get_logger().error(
+                    f'activation refused: {self.activation_refused}', throttle_duration_sec=5.0
+                )
+            else:  # still waiting for something that comes by itself
+                self.get_logger().info(
+                    f'not active yet: {self.activation_refused}', throttle_duration_sec=5.0
+                )
+            self.report()  # the reason on /diagnostics now, for whoever asked
             return _FAILURE
         self.activation_refused = None
         self.state = 'active'

@@ -1,0 +1,178 @@
+"""``pneutdc-launch`` drives the loop nodes' lifecycle, as a lab's lifecycle manager would.
+
+The launcher starts the three loop nodes with ``autostart: false`` and takes them through
+the standard ``~/change_state`` services: *configure* each, then *activate* each in the
+order the data flows (state_estimator, tdc_controller, actuator_compensator), each as soon
+as its inputs allow. An activation the node refuses is retried until ``timeout``; then the
+launch fails with the node's own reason (its ``activation_refused`` on ``/diagnostics``).
+When the launch ends, the chain is deactivated in the other order (the compensator first:
+the valve goes to bias) before the processes get SIGINT.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import time
+from typing import Any
+
+from pneutdc_common.errors import PneutdcError
+
+__all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError']
+
+#: Seconds the node processes have to start and answer ``~/get_state``.
+START_TIMEOUT = 60.0
+
+#: The managed loop nodes, in the order the data flows through them.
+CHAIN = ('state_estimator', 'tdc_controller', 'actuator_compensator')
+
+
+class LifecycleError(PneutdcError):
+    """A loop node could not be brought up (names the node and its reason)."""
+
+
+class ChainManager:
+    """A client of the loop nodes' lifecycle services, in the graph's domain.
+
+    Parameters
+    ----------
+    domain_id : int or None
+        ROS_DOMAIN_ID of the graph (None: the environment's).
+    namespace : str
+        The graph's namespace ('' for none).
+    nodes : sequence of str
+        The managed nodes that run (a subset of :data:`CHAIN`, in its order).
+    """
+
+    def __init__(self, domain_id: int | None, namespace: str, nodes: Sequence[str]) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from lifecycle_msgs.srv import ChangeState, GetState
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        if domain_id is None:
+            rclpy.init(context=self.context)
+        else:
+            rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('pneutdc_launch_lifecycle', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+        self.names = {n: f'{ns}/{n}' for n in CHAIN if n in nodes}
+        self._change = {
+            n: self.node.create_client(ChangeState, f'{fq}/change_state')
+            for n, fq in self.names.items()
+        }
+        self._get = {
+            n: self.node.create_client(GetState, f'{fq}/get_state') for n, fq in self.names.items()
+        }
+        self.refused: dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            node = status.name.split(':')[0]
+            for name, fq in self.names.items():
+                if node == fq:
+                    values = {kv.key: kv.value for kv in status.values}
+                    reason = values.get('activation_refused', 'None')
+                    if reason not in ('None', ''):
+                        self.refused[name] = reason
+
+    def _call(self, client: Any, request: Any, deadline: float) -> Any:
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                return None
+            self.executor.spin_once(timeout_sec=0.05)
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                return None
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.result()
+
+    def state(self, node: str, timeout: float = 5.0) -> str | None:
+        """The node's lifecycle state ('inactive', ...; None if it does not answer)."""
+        from lifecycle_msgs.srv import GetState
+
+        answer = self._call(self._get[node], GetState.Request(), time.monotonic() + timeout)
+        return None if answer is None else answer.current_state.label
+
+    def transition(self, node: str, label: str, timeout: float = 5.0) -> bool | None:
+        """Ask for a transition by label; its success (None if the node did not answer)."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        ids = {
+            'configure': Transition.TRANSITION_CONFIGURE,
+            'activate': Transition.TRANSITION_ACTIVATE,
+            'deactivate': Transition.TRANSITION_DEACTIVATE,
+        }
+        request = ChangeState.Request()
+        request.transition.id = ids[label]
+        answer = self._call(self._change[node], request, time.monotonic() + timeout)
+        return None if answer is None else bool(answer.success)
+
+    def bring_up(self, timeout: float = 30.0, alive: Any = None, on_wait: Any = None) -> None:
+        """Configure every node, then activate them in data-flow order.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds the chain has to become active once every node is configured (the
+            processes have :data:`START_TIMEOUT` to start).
+        alive : callable, optional
+            ``alive() -> str | None``: a node process that died (the launch stops at once).
+        on_wait : callable, optional
+            ``on_wait(node, reason)``, once per node, when it first says why it is not
+            active yet (e.g. ``/payload/accel: no message yet``: the DAQ is not running).
+
+        Raises
+        ------
+        LifecycleError
+            Naming the node that did not come up and why.
+        """
+        told: set[str] = set()
+        for label in ('configure', 'activate'):
+            # the processes first have to start (importing rclpy, numpy, scipy: seconds on
+            # a loaded machine); ``timeout`` counts from then
+            wait = max(START_TIMEOUT, timeout) if label == 'configure' else timeout
+            deadline = time.monotonic() + wait
+            for node in self.names:
+                while True:
+                    dead = alive() if alive is not None else None
+                    if dead:
+                        raise LifecycleError(f'{dead} exited before the chain was up')
+                    state = self.state(node, max(0.1, deadline - time.monotonic()))
+                    want = 'inactive' if label == 'configure' else 'active'
+                    if state == want or (label == 'configure' and state == 'active'):
+                        break
+                    if state is not None and self.transition(node, label):
+                        break
+                    if on_wait is not None and node in self.refused and node not in told:
+                        told.add(node)
+                        on_wait(node, self.refused[node])
+                    if time.monotonic() > deadline:
+                        reason = self.refused.get(node) or (
+                            'no answer on ~/get_state' if state is None else f'still {state}'
+                        )
+                        raise LifecycleError(f'{node} did not {label} within {wait:g} s: {reason}')
+                    self._wait(0.2)
+
+    def bring_down(self, timeout: float = 2.0) -> dict[str, bool | None]:
+        """Deactivate the active nodes, the compensator first (the valve to bias)."""
+        out = {}
+        for node in reversed(list(self.names)):
+            out[node] = self.transition(node, 'deactivate', timeout)
+        return out
+
+    def _wait(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        """Leave the domain."""
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
