@@ -143,3 +143,24 @@ def test_a_stale_channel_recovers_from_its_late_messages(clock):
     assert s.stale is None, 'the input stayed stale on a channel that is back'
     assert [x.stamp for x in delivered] == [k * MS for k in range(60, 100)]
     assert all(not x.held for x in delivered) and s.events == 1
+
+
+def test_starvation_counts_a_slow_irregular_stream_and_a_pause_only_up_to_max_gap():
+    """A loaded machine delivers the pressure every 6-9 ms: the missing demand still starves
+    (a killed estimator must be found); a 56 ms pause of the VM counts 5 ms only."""
+    from pneutdc_common.safety import Starvation
+
+    t = [0.0]
+    s = Starvation(0.005, clock=lambda: t[0])
+    for gap in [0.006, 0.009, 0.007] * 4:  # twelve irregular arrivals, each > max_gap
+        t[0] += gap
+        s.other_arrived()
+    assert abs(s.starved - 11 * 0.005) < 1e-12  # the first arrival only starts the count
+    s.arrived()
+    t[0] += 0.056  # the VM paused
+    s.other_arrived()
+    for _ in range(10):  # then the burst, 0.1 ms apart
+        t[0] += 1e-4
+        s.other_arrived()
+    assert abs(s.starved - (0.005 + 10 * 1e-4)) < 1e-12
+    assert abs(s.longest - 11 * 0.005) < 1e-12

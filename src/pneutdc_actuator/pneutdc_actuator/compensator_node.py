@@ -234,7 +234,9 @@ class CompensatorNode(LoopNode):
         self.wrong_frame = None
         pressure = self.conventions.dynamic_pressure(reading)
         self.pressure_dc.add(pressure)  # NaN (P0 not known yet) is left out
-        if not self.pressure_step.accept(pressure):
+        in_range = self.pairer.value_reason('pressure', (pressure,)) is None
+        # (a value out of range is counted by the range check, not as a step)
+        if in_range and not self.pressure_step.accept(pressure):
             self.pairer.count_rejected('steps', 'pressure')
         if self.state != 'active':
             self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample

@@ -115,15 +115,37 @@ class ChainManager:
         return None if answer is None else bool(answer.success)
 
     def bring_up(self, timeout: float = 30.0, alive: Any = None, on_wait: Any = None) -> None:
-        """Configure every node, then activate them in data-flow order.
+        """:meth:`configure`, then :meth:`activate`."""
+        self.configure(alive)
+        self.activate(timeout, alive, on_wait)
+
+    def configure(self, alive: Any = None) -> None:
+        """Configure every node (inactive: the compensator answers every sample with bias).
+
+        The processes have :data:`START_TIMEOUT` to start (importing rclpy, numpy and scipy
+        takes seconds on a loaded machine) and answer.
+
+        Parameters
+        ----------
+        alive : callable, optional
+            ``alive() -> str | None``: a node process that died (the launch stops at once).
+
+        Raises
+        ------
+        LifecycleError
+            Naming the node that did not configure and why.
+        """
+        self._drive('configure', START_TIMEOUT, alive, None)
+
+    def activate(self, timeout: float = 30.0, alive: Any = None, on_wait: Any = None) -> None:
+        """Activate the nodes in data-flow order, each as soon as its inputs allow.
 
         Parameters
         ----------
         timeout : float
-            Seconds the chain has to become active once every node is configured (the
-            processes have :data:`START_TIMEOUT` to start).
+            Seconds the configured chain has to become active.
         alive : callable, optional
-            ``alive() -> str | None``: a node process that died (the launch stops at once).
+            As for :meth:`configure`.
         on_wait : callable, optional
             ``on_wait(node, reason)``, once per node, when it first says why it is not
             active yet (e.g. ``/payload/accel: no message yet``: the DAQ is not running).
@@ -133,32 +155,31 @@ class ChainManager:
         LifecycleError
             Naming the node that did not come up and why.
         """
+        self._drive('activate', timeout, alive, on_wait)
+
+    def _drive(self, label: str, wait: float, alive: Any, on_wait: Any) -> None:
         told: set[str] = set()
-        for label in ('configure', 'activate'):
-            # the processes first have to start (importing rclpy, numpy, scipy: seconds on
-            # a loaded machine); ``timeout`` counts from then
-            wait = max(START_TIMEOUT, timeout) if label == 'configure' else timeout
-            deadline = time.monotonic() + wait
-            for node in self.names:
-                while True:
-                    dead = alive() if alive is not None else None
-                    if dead:
-                        raise LifecycleError(f'{dead} exited before the chain was up')
-                    state = self.state(node, max(0.1, deadline - time.monotonic()))
-                    want = 'inactive' if label == 'configure' else 'active'
-                    if state == want or (label == 'configure' and state == 'active'):
-                        break
-                    if state is not None and self.transition(node, label):
-                        break
-                    if on_wait is not None and node in self.refused and node not in told:
-                        told.add(node)
-                        on_wait(node, self.refused[node])
-                    if time.monotonic() > deadline:
-                        reason = self.refused.get(node) or (
-                            'no answer on ~/get_state' if state is None else f'still {state}'
-                        )
-                        raise LifecycleError(f'{node} did not {label} within {wait:g} s: {reason}')
-                    self._wait(0.2)
+        want = 'inactive' if label == 'configure' else 'active'
+        deadline = time.monotonic() + wait
+        for node in self.names:
+            while True:
+                dead = alive() if alive is not None else None
+                if dead:
+                    raise LifecycleError(f'{dead} exited before the chain was up')
+                state = self.state(node, max(0.1, deadline - time.monotonic()))
+                if state == want or (label == 'configure' and state == 'active'):
+                    break
+                if state is not None and self.transition(node, label):
+                    break
+                if on_wait is not None and node in self.refused and node not in told:
+                    told.add(node)
+                    on_wait(node, self.refused[node])
+                if time.monotonic() > deadline:
+                    reason = self.refused.get(node) or (
+                        'no answer on ~/get_state' if state is None else f'still {state}'
+                    )
+                    raise LifecycleError(f'{node} did not {label} within {wait:g} s: {reason}')
+                self._wait(0.2)
 
     def bring_down(self, timeout: float = 2.0) -> dict[str, bool | None]:
         """Deactivate the active nodes, the compensator first (the valve to bias)."""

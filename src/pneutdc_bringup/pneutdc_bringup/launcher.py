@@ -55,6 +55,8 @@ NODES: dict[str, str] = {
     'recorder': 'pneutdc_analysis.recorder_node',
 }
 #: The managed (lifecycle) nodes of the control chain.
+#: The sample sources pneutdc-launch can start (started once the chain is configured).
+SOURCES = ('plant_sim', 'sensor_bridge')
 #: Start order (the recorder first so it sees the first sample; the plant last).
 START_ORDER = (
     'recorder',
@@ -259,27 +261,38 @@ class GraphProcess:
             self._tmp = tempfile.TemporaryDirectory(prefix='pneutdc-launch-')
             where = Path(self._tmp.name)
         overrides = write_overrides(self.spec, where)
+        managed = [n for n in CHAIN if n in self.spec.nodes]
+        manage = self.spec.manage_lifecycle and bool(managed)
         for node in START_ORDER:
             if node not in self.spec.nodes:
                 continue
-            out: Any = None
-            if self.spec.log_dir is not None:
-                out = open(self.spec.log_dir / f'{node}.log', 'w')
-                self._logs.append(out)
-            self.procs[node] = subprocess.Popen(
-                node_command(self.spec, node, overrides),
-                env=env,
-                stdout=out,
-                stderr=subprocess.STDOUT if out is not None else None,
-                start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
-            )
-        managed = [n for n in CHAIN if n in self.spec.nodes]
-        if self.spec.manage_lifecycle and managed:
-            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+            if manage and node in SOURCES:
+                # the chain is configured first, so the compensator answers the first
+                # sample (with the bias, until it is active)
+                os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+                self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
+                self.manager.configure(alive=self._dead)
+            self._spawn(node, overrides, env)
+        if manage and self.manager is None:  # no sample source of ours (a lab's driver)
             self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
-            self.manager.bring_up(
+            self.manager.configure(alive=self._dead)
+        if self.manager is not None:
+            self.manager.activate(
                 self.spec.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
             )
+
+    def _spawn(self, node: str, overrides: Path, env: dict[str, str]) -> None:
+        out: Any = None
+        if self.spec.log_dir is not None:
+            out = open(self.spec.log_dir / f'{node}.log', 'w')
+            self._logs.append(out)
+        self.procs[node] = subprocess.Popen(
+            node_command(self.spec, node, overrides),
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT if out is not None else None,
+            start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
+        )
 
     def _waiting(self, node: str, reason: str) -> None:
         print(
@@ -380,11 +393,14 @@ def launch(
 
 def run_single_process(spec: LaunchSpec) -> int:
     """Every node in this process, on one executor (``--single-process``)."""
+    from dataclasses import replace
     import tempfile
 
     from pneutdc_common.ros.spin import run
 
     factories = [_factory(node) for node in START_ORDER if node in spec.nodes]
+    # one executor: the loop nodes activate themselves (autostart), in data-flow order
+    spec = replace(spec, manage_lifecycle=False)
     os.environ.update(graph_environment(spec.domain_id, spec.executor))
     with tempfile.TemporaryDirectory(prefix='pneutdc-launch-') as tmp:
         overrides = write_overrides(spec, spec.log_dir or Path(tmp))

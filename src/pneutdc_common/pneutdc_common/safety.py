@@ -186,11 +186,15 @@ class SilenceWatchdog:
 class Starvation:
     """Time an input has been missing while another input kept arriving [s].
 
+    Each interval between two arrivals of the other inputs counts, but at most ``max_gap``:
+    a pause of the process (or of the whole machine) counts as ``max_gap``, not as its
+    length, so the burst after a pause is not starvation; a slow, irregular stream of the
+    other inputs (a loaded machine) still counts, interval by interval.
+
     Parameters
     ----------
     max_gap : float
-        Arrivals of the other inputs further apart than this [s] mean the process (or the
-        source) was paused: that interval does not count.
+        The most one interval between arrivals of the other inputs counts [s].
     clock : callable, optional
         Time source [s] (default ``time.monotonic``).
 
@@ -203,8 +207,8 @@ class Starvation:
     ...     s.other_arrived()
     >>> round(s.starved, 6)
     0.009
-    >>> t[0] = 0.5; s.other_arrived(); round(s.starved, 6)   # a 490 ms pause does not count
-    0.009
+    >>> t[0] = 0.5; s.other_arrived(); round(s.starved, 6)   # a 490 ms pause counts 5 ms
+    0.014
     >>> s.arrived(); s.starved
     0.0
     """
@@ -226,8 +230,8 @@ class Starvation:
     def other_arrived(self) -> None:
         """Another input arrived now."""
         now = self._clock()
-        if self._last is not None and now - self._last <= self.max_gap:
-            self.starved += now - self._last
+        if self._last is not None:
+            self.starved += min(now - self._last, self.max_gap)
             if self.starved > self.longest:
                 self.longest = self.starved
         self._last = now

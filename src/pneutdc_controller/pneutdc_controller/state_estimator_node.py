@@ -216,7 +216,9 @@ class StateEstimatorNode(LoopNode):
             return
         pressure = c.dynamic_pressure(reading)
         self.pressure_dc.add(pressure)
-        if not self.pressure_step.accept(pressure):
+        in_range = self.pairer.value_reason('pressure', (pressure,)) is None
+        # (a value out of range is counted by the range check, not as a step)
+        if in_range and not self.pressure_step.accept(pressure):
             self.pairer.count_rejected('steps', 'pressure')
             return
         self._arrived('pressure', stamp, (pressure,))
