@@ -10,19 +10,19 @@ from __future__ import annotations
 import json
 import math
 import os
-from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
 
+import graphutil
 import numpy as np
 import pytest
 from rosutil import Client
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
-from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
+from pneutdc_bringup.launcher import GraphProcess
 from pneutdc_common.ros.domain import pick_domain_id
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -31,79 +31,19 @@ BIAS = 2.5
 GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder']
 
 
-#: Realtime runs are set up as a lab's real-time loop would be: SCHED_FIFO, the controller
-#: nodes one level above the plant (each sample runs through the chain before the next is
-#: taken), all on one CPU. On this 2-vCPU VM the host pauses one vCPU at a time for 5-70 ms;
-#: with the nodes spread over both, one node stalls while the others run on, which the
-#: 5-sample staleness limit rightly reports as a fault several times a second.
-RT_PRIORITY = 50
-CPUS = '1'
-STALE = 5
-#: With the chain at SCHED_FIFO above the plant, a demand that stops for 5 ms while the
-#: pressure flows is a dead estimator or TDC, not scheduling (the default, 50 ms, is for an
-#: ordinary PC without realtime scheduling).
-STALE_TIME = 0.005
-
-
-def _spec(tmp: Path, name: str, nodes=GRAPH, **plant) -> LaunchSpec:
-    realtime = plant.get('clock_mode') == 'realtime'
-    return LaunchSpec(
-        nodes=nodes,
-        params_file=default_config_path(),
-        overrides=experiment_overrides(
-            str(plant.pop('clock_mode', 'lockstep')),
-            plant.pop('duration', None),
-            bag=tmp / f'{name}_bag' if 'recorder' in nodes else None,
-            stats_file=tmp / f'{name}_stats.json',
-            extra={
-                'plant_sim': plant,
-                'actuator_compensator': (
-                    {'stale_samples': STALE, 'stale_time': STALE_TIME} if realtime else {}
-                ),
-                'recorder': {'flush_period': 0.2},
-            },
-        ),
-        domain_id=pick_domain_id(),
-        log_dir=tmp / f'{name}_logs',
-        rt_priority=RT_PRIORITY if realtime else 0,
-        cpus=CPUS if realtime else None,
-    )
-
-
-def _started(graph: GraphProcess, timeout: float = 40.0) -> None:
-    """Wait until the plant has started its run (discovery done, recorder ready)."""
-    log = graph.spec.log_dir / 'plant_sim.log'
-    t_end = time.monotonic() + timeout
-    while ' run, ' not in (log.read_text() if log.exists() else ''):
-        assert graph.failed() == {} and time.monotonic() < t_end, 'the plant never started'
-        time.sleep(0.05)
-
-
-def _diagnostics(bag: Path) -> list[tuple[int, str, int, str, dict]]:
-    """(receive ns, status name, level, message, values) of every recorded status."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    out = []
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic == '/diagnostics']
-        for conn, t, raw in reader.messages(connections=conns):
-            for st in reader.deserialize(raw, conn.msgtype).status:
-                level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
-                values = {kv.key: kv.value for kv in st.values}
-                out.append((t, st.name, level, st.message, values))
-    return out
+started, diagnostics = graphutil.started, graphutil.diagnostics
+STALE, STALE_TIME = graphutil.STALE, graphutil.STALE_TIME
 
 
 def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     # Item 1: kill -9 the state estimator mid-run (realtime). The compensator sees the
     # desired pressure go stale (5 samples) and holds the valve at bias; the plant runs on,
     # passive; the bag stays readable; ERROR on /diagnostics names the stale topic.
-    spec = _spec(tmp_path, 'kill', clock_mode='realtime', duration=9.0)
+    spec = graphutil.spec(tmp_path, 'kill', clock_mode='realtime', duration=9.0)
     graph = GraphProcess(spec)
     graph.start()
     try:
-        _started(graph)
+        started(graph)
         time.sleep(3.0)
         graph.procs['state_estimator'].send_signal(signal.SIGKILL)
         killed_at = time.time_ns()
@@ -121,7 +61,7 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
         },
     )
     demand, cmd = s['/tdc/pressure_demand'], s['/valve/command']
-    diag = _diagnostics(bag)
+    diag = diagnostics(bag)
     comp = [d for d in diag if d[1].endswith('actuator_compensator: compensator') and d[2] == 2]
     assert comp, 'the compensator never reported ERROR'
     first = comp[0]
@@ -163,12 +103,12 @@ def test_stale_input_needs_an_explicit_re_arm(tmp_path):
     # Item 1: the TDC frozen for 1 s (SIGSTOP) and thawed (SIGCONT). The valve goes to bias;
     # when the demands flow again it stays there (no automatic re-arm); switching the TDC off
     # and on (the explicit enable) brings the valve back to work.
-    spec = _spec(tmp_path, 'stop', clock_mode='realtime', duration=12.0)
+    spec = graphutil.spec(tmp_path, 'stop', clock_mode='realtime', duration=12.0)
     graph = GraphProcess(spec)
     graph.start()
     client = Client(spec.domain_id)
     try:
-        _started(graph)
+        started(graph)
         time.sleep(3.0)
         tdc = graph.procs['tdc_controller']
         tdc.send_signal(signal.SIGSTOP)
@@ -196,7 +136,7 @@ def test_stale_input_needs_an_explicit_re_arm(tmp_path):
     assert np.any(cmd.values[late] != BIAS)  # the explicit off/on did
     comp = [
         d
-        for d in _diagnostics(bag)
+        for d in diagnostics(bag)
         if d[1].endswith('actuator_compensator: compensator') and d[2] == 2
     ]
     assert comp and 'tdc/pressure_demand stale' in comp[0][3]
@@ -208,7 +148,7 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     # non-finite command ever reaches the valve, and the loop keeps running.
     from pneutdc_bringup.faults import FAULT_KINDS, FaultInjector
 
-    spec = _spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
+    spec = graphutil.spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
     graph = GraphProcess(spec)
     graph.start()
     client = Client(spec.domain_id)
@@ -246,7 +186,7 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     bag = tmp_path / 'bad_bag'
     end = bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'].receive_ns[-1]
     last = {}  # the last reports while the plant still ran (afterwards they see it stop)
-    for t, name, _level, _message, values in _diagnostics(bag):
+    for t, name, _level, _message, values in diagnostics(bag):
         if t <= end:
             last[name.split(': ')[-1]] = values
     est, tdc, comp = last['estimator'], last['tdc'], last['compensator']
@@ -355,7 +295,7 @@ def test_bad_parameters_are_refused_at_start_and_live_with_a_reason(tmp_path):
 def test_unstable_gain_trips_tdc_and_the_table_ends_passive(tmp_path):
     # Item 4: b = 66 000 is inside (0, 2 m/Ap) but unstable with the 13 ms actuator. The
     # divergence detector switches TDC off; the valve holds its bias; the table ends passive.
-    spec = _spec(tmp_path, 'div', clock_mode='lockstep', duration=10.0)
+    spec = graphutil.spec(tmp_path, 'div', clock_mode='lockstep', duration=10.0)
     spec.overrides['tdc_controller']['gain'] = 66000.0
     graph = GraphProcess(spec)
     graph.start()
@@ -385,6 +325,6 @@ def test_unstable_gain_trips_tdc_and_the_table_ends_passive(tmp_path):
     passive = simulate(graph_values(), 'passive', 10.0, 0.0)['payload_accel'][5000:]
     tail = s['/payload/accel'].values[5000:]
     assert np.std(tail) < 2.0 * np.std(passive)
-    errors = [d for d in _diagnostics(bag) if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
+    errors = [d for d in diagnostics(bag) if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
     assert errors and 'divergence' in errors[0][3]
     assert not math.isnan(float(np.std(tail)))

@@ -338,6 +338,8 @@ def session(tmp_path_factory):
         seen['live_int'] = c.set_parameter('tdc_controller', 'gain', 31000)
         seen['gain_after_live_int'] = c.get_parameters('/tdc_controller', ['gain'])['gain']
         seen['enable_again'] = lab.enable()
+        lab.spin(1.0)
+        seen['bias_while_driven'] = c.set_parameter('actuator_compensator', 'bias_voltage', 2.48)
         seen['enables'] = {}
         for at, change in SCHEDULE:
             if change == 'none':  # the operator switches TDC on again once it can be
@@ -402,6 +404,12 @@ def test_a_live_integer_is_accepted_into_a_double_parameter(session):
     assert session['gain_after_live_int'] == 31000.0
     assert isinstance(session['gain_after_live_int'], float)
     assert session['enable_again'].success, session['enable_again'].message
+
+
+def test_the_bias_cannot_change_while_the_valve_is_driven(session):
+    result = session['bias_while_driven'].results[0]
+    assert not result.successful
+    assert 'bias_voltage cannot change while the valve is driven (TDC on)' in result.reason
 
 
 @pytest.mark.parametrize('change', sorted(NAMES))

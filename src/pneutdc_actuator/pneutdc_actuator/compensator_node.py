@@ -25,7 +25,13 @@ from std_msgs.msg import Float64
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
 from pneutdc_actuator.config import COMPENSATOR_NODE_PARAMETERS, compensator_config
-from pneutdc_actuator.supervisor import BIAS, PAIR, ValveSupervisor
+from pneutdc_actuator.supervisor import (
+    BIAS,
+    PAIR,
+    HoldDrift,
+    ValveSupervisor,
+    bias_change_problem,
+)
 from pneutdc_common import topics
 from pneutdc_common.cdr import (
     FloatCodec,
@@ -35,7 +41,7 @@ from pneutdc_common.cdr import (
     header_frame,
 )
 from pneutdc_common.conventions import StepCheck, input_conventions, pressure_check
-from pneutdc_common.errors import RecordError
+from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
 from pneutdc_common.ros.lifecycle import LoopNode
@@ -69,6 +75,10 @@ class CompensatorNode(LoopNode):
         self.conventions = input_conventions(v)
         self.pressure_dc = pressure_check(v, v['sample_rate'])
         self.pressure_step = StepCheck(topics.CHAMBER_PRESSURE, v['pressure_step_limit'])
+        self.hold = HoldDrift(
+            v['hold_drift_band'], v['hold_drift_time'], v['sample_rate'], v['bias_voltage']
+        )
+        self._holding = False
         self.supervisor = ValveSupervisor(
             PressureCompensator(compensator_config(v)),
             period_ns,
@@ -77,12 +87,12 @@ class CompensatorNode(LoopNode):
             stale_time=v['stale_time'],
         )
         self.core = self.supervisor.core
-        self.live = LiveParameters(self, specs, v, self._build, self.supervisor.reconfigure)
+        self.live = LiveParameters(self, specs, v, self._build, self._apply)
         limit = v['pressure_range']
         self.pairer = StampPairer(
             ('demand', 'pressure'),
             period_ns,
-            limits={'demand': limit, 'pressure': limit},
+            limits={'demand': (limit, 1.0), 'pressure': limit},  # |blend| <= 1
             max_fill=0,  # a lost sample gets no command (the plant holds the last one)
             max_pending=int(v['stale_samples']) + 1,
             tolerance_ns=int(round(v['pair_tolerance'] * period_ns)),
@@ -129,7 +139,20 @@ class CompensatorNode(LoopNode):
         self.start()
 
     def _build(self, values: Mapping[str, Any]) -> CompensatorConfig:
+        problem = bias_change_problem(
+            self.core.config.bias_voltage,
+            values['bias_voltage'],
+            self.supervisor.engaged,
+            values['bias_step_limit'],
+        )
+        if problem is not None:
+            raise ParameterError(problem)
         return compensator_config(values)
+
+    def _apply(self, config: CompensatorConfig) -> None:
+        if config.bias_voltage != self.core.config.bias_voltage:
+            self.hold.reset(config.bias_voltage)  # a new hold voltage: a new reference
+        self.supervisor.reconfigure(config)
 
     # -- lifecycle ------------------------------------------------------------------------
     @property
@@ -200,6 +223,8 @@ class CompensatorNode(LoopNode):
             return
         stamp, (desired, blend) = decoded
         reason = self.pairer.value_reason('demand', (desired, blend))
+        if reason is None and blend < 0.0:  # blend is documented 0-1
+            reason = 'out_of_range'
         if reason is not None:  # rejected and counted in every state, tripped or not
             self.pairer.count_rejected(reason, 'demand')
             return
@@ -238,6 +263,7 @@ class CompensatorNode(LoopNode):
         # (a value out of range is counted by the range check, not as a step)
         if in_range and not self.pressure_step.accept(pressure):
             self.pairer.count_rejected('steps', 'pressure')
+        self._watch_hold(pressure)
         if self.state != 'active':
             self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample
             return
@@ -259,6 +285,20 @@ class CompensatorNode(LoopNode):
         self._emit(self.pairer.push('pressure', stamp, (pressure,)))
         self.skew.update()
 
+    def _watch_hold(self, pressure: float) -> None:
+        """Feed :class:`HoldDrift` while the valve sits at bias; a hold starts afresh."""
+        sup = self.supervisor
+        holding = self.state != 'active' or not sup.engaged or sup.latch.tripped
+        if holding and not self._holding:
+            self.hold.reset()
+        self._holding = holding
+        if holding:
+            had = self.hold.problem
+            self.hold.add(pressure)
+            if self.hold.problem and not had:
+                self.get_logger().error(self.hold.problem)
+                self.report()
+
     def _plausible(self, stamp: int, pressure: float) -> bool:
         """Whether this pressure sample may clock the staleness test.
 
@@ -269,6 +309,12 @@ class CompensatorNode(LoopNode):
             return False
         newest = self.pairer.newest.get('pressure')
         return newest is None or stamp - newest <= self.pairer.max_ahead * self.period_ns
+
+    def on_input_errors(self, errors: list[str]) -> None:
+        """Driving the valve with an input error (second publisher, QoS): the safe state."""
+        if self.supervisor.engaged:
+            self.pub.publish(FloatCodec.encode(self.supervisor.trip('; '.join(errors))))
+            self._report_trips()
 
     def _check(self) -> None:
         if self.state == 'active' and self.supervisor.check():
@@ -365,9 +411,14 @@ class CompensatorNode(LoopNode):
         if errors:
             level, message = Diagnostics.ERROR, '; '.join(errors) + ': valve at bias'
 
+        if self.hold.problem is not None:
+            level, message = Diagnostics.ERROR, self.hold.problem
         if sup.fault is not None:
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
+        if sup.fault is not None and self.hold.problem is not None:
+            message += f'; {self.hold.problem}'
         values.update(
+            hold_drift=self.hold.problem,
             trips=len(sup.latch.trips),
             safe_commands=sup.safe_commands,
             fault=sup.fault,

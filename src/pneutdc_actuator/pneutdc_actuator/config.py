@@ -66,6 +66,32 @@ COMPENSATOR_PARAMETERS: tuple[ParamSpec, ...] = (
         10.0,
     ),
     S(
+        'bias_step_limit',
+        0.05,
+        'largest live change of bias_voltage (and none while the valve is driven): the bias '
+        "is the valve's hold voltage, a property of the rig",
+        'V',
+        0.0,
+        1.0,
+    ),
+    S(
+        'hold_drift_band',
+        5000.0,
+        'with the valve at bias, a chamber pressure moving further than this from P0 within '
+        'hold_drift_time is an ERROR naming the drift and the bias (0: off)',
+        'Pa',
+        0.0,
+        1e6,
+    ),
+    S(
+        'hold_drift_time',
+        5.0,
+        'the window of hold_drift_band',
+        's',
+        0.1,
+        600.0,
+    ),
+    S(
         'min_voltage',
         _C.min_voltage,
         'valve range, low end (commands are clamped)',

@@ -33,6 +33,12 @@ Faults, each with its reason on ``/diagnostics``:
 * the valve was clamped in more than half of the samples over ``saturation_time``
   (the loop no longer controls the pressure).
 
+The safe state itself is watched: the bias is the valve's *hold* voltage, a property of the
+rig (identified at commissioning). A bias that does not hold drains or fills the chamber
+while everything says "safe": :class:`HoldDrift` raises ERROR when the chamber pressure
+drifts with the valve at bias, and :func:`bias_change_problem` refuses a live bias change
+while the valve is driven, or one larger than ``bias_step_limit``.
+
 Time is an injected clock (seconds): ``time.monotonic`` in the node, the table time in the
 simulator and in the unit tests, which therefore check every rule exactly, in sample time,
 without sleeping.
@@ -46,7 +52,7 @@ from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
 from pneutdc_common.safety import Clock, FaultLatch, SilenceWatchdog, Starvation
 from pneutdc_common.validation import as_int_at_least, as_positive
 
-__all__ = ['STATES', 'WARM_UP', 'ValveSupervisor']
+__all__ = ['STATES', 'WARM_UP', 'HoldDrift', 'ValveSupervisor', 'bias_change_problem']
 
 #: Demands that must have arrived (since start or re-arm) before a stale demand latches a
 #: fault; before that, a missing demand only holds the valve at bias (start-up of the graph).
@@ -97,7 +103,8 @@ class ValveSupervisor:
     >>> sup.state, what
     ('tripped', 'bias')
     >>> sup.fault
-    'tdc/pressure_demand stale: the newest is 6 samples older than chamber/pressure (limit 5)'
+    'tdc/pressure_demand stale: the newest is 6 samples older than chamber/pressure (limit 5), \
+none for 6 ms of pressure samples (stale_time 1 ms)'
     >>> sup.demand(11 * 1_000_000, 0.0)          # the TDC seen off: re-armed
     'rearmed'
     """
@@ -300,3 +307,114 @@ class ValveSupervisor:
         if answer == BIAS:  # warming up: this sample was answered with the bias
             return self.core.output
         return self.command(desired, measured, blend > 0.0)
+
+
+def bias_change_problem(old: float, new: float, engaged: bool, step_limit: float) -> str | None:
+    """Why the bias voltage may not change live from ``old`` to ``new`` [V] (None: it may).
+
+    Parameters
+    ----------
+    old, new : float
+        The bias voltage now and the one asked for [V].
+    engaged : bool
+        Whether the valve is being driven (TDC on).
+    step_limit : float
+        Largest live change [V] (``bias_step_limit``).
+
+    Examples
+    --------
+    >>> bias_change_problem(2.5, 2.52, False, 0.05) is None
+    True
+    >>> print(bias_change_problem(2.5, 2.0, False, 0.05)[:69])
+    bias_voltage 2 V is 0.5 V from 2.5 V, more than bias_step_limit 0.05
+    """
+    if new == old:
+        return None
+    if engaged:
+        return (
+            f'bias_voltage cannot change while the valve is driven (TDC on): '
+            f'switch TDC off first (asked {new:g} V, now {old:g} V)'
+        )
+    if abs(new - old) > step_limit:
+        return (
+            f'bias_voltage {new:g} V is {abs(new - old):.3g} V from {old:g} V, more than '
+            f"bias_step_limit {step_limit:g} V: the bias is the valve's hold voltage "
+            '(identified at commissioning); step it, or restart with the new value'
+        )
+    return None
+
+
+class HoldDrift:
+    """Whether the chamber pressure drifts while the valve sits at its bias (the hold).
+
+    With the valve at a bias that holds, the chamber pressure stays at P0 but for the
+    vibration (hundreds of pascals). The mean over 0.1 s is compared with a reference taken
+    at the start of the hold and taken again every ``drift_time``: a difference beyond
+    ``band`` *away from P0* is a drift (a wrong bias, a leak), named with its size until the
+    hold ends. A chamber that relaxes toward P0 (after a trip from an excursion: the
+    valve-tube-chamber's own time constant 1/a, Eq. 14, is about 10 s) is not drifting.
+
+    Parameters
+    ----------
+    band : float
+        Largest change of the mean pressure within ``drift_time`` [Pa] (0: off).
+    drift_time : float
+        Seconds after which the reference is taken again [s].
+    sample_rate : float
+        Samples per second [Hz].
+    bias : float
+        The bias voltage, named in the message [V].
+
+    Examples
+    --------
+    >>> d = HoldDrift(5000.0, 5.0, 1000.0, 2.0)
+    >>> for k in range(3000):              # draining at 8.7 kPa/s (a 0.5 V low bias)
+    ...     d.add(-8.7 * k)
+    >>> d.problem.split(':')[0]
+    'chamber pressure drifts by -25.2 kPa in 2.9 s with the valve at its bias 2 V'
+    >>> d.reset()
+    >>> for k in range(3000):              # relaxing from +20 kPa toward P0: not a drift
+    ...     d.add(20e3 * 0.9999 ** k)
+    >>> d.problem is None
+    True
+    """
+
+    def __init__(self, band: float, drift_time: float, sample_rate: float, bias: float) -> None:
+        self.band = float(band)
+        self.window = max(1, int(round(drift_time * sample_rate)))
+        self.fs = float(sample_rate)
+        self.bias = float(bias)
+        self._mean_n = max(1, int(round(0.1 * sample_rate)))
+        self.reset()
+
+    def reset(self, bias: float | None = None) -> None:
+        """The hold starts (again): forget the reference."""
+        if bias is not None:
+            self.bias = float(bias)
+        self._sum, self._n = 0.0, 0
+        self._ref: float | None = None
+        self._age = 0
+        #: What is wrong (None while the pressure holds).
+        self.problem: str | None = None
+
+    def add(self, pressure: float) -> None:
+        """One dynamic chamber pressure sample [Pa] with the valve at bias."""
+        if self.band <= 0.0 or pressure != pressure:  # off, or NaN
+            return
+        self._sum += pressure
+        self._n += 1
+        self._age += 1
+        if self._n < self._mean_n:
+            return
+        mean = self._sum / self._n
+        self._sum, self._n = 0.0, 0
+        if self._ref is None or (self._age >= self.window and self.problem is None):
+            self._ref, self._age = mean, 0
+            return
+        drift = mean - self._ref
+        if abs(drift) > self.band and abs(mean) > abs(self._ref):
+            self.problem = (
+                f'chamber pressure drifts by {drift / 1e3:+.3g} kPa in {self._age / self.fs:.2g} '
+                f's with the valve at its bias {self.bias:g} V: the bias does not hold the '
+                'chamber (identify the hold voltage) or the chamber leaks'
+            )

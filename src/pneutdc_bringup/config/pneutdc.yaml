@@ -204,6 +204,12 @@
 #     derivative_cutoff: 0.0
 #     # valve voltage that holds P0 (the passive command) [V] (range -10 .. 10)
 #     bias_voltage: 2.5
+#     # largest live change of bias_voltage (and none while the valve is driven): the bias is the valve's hold voltage, a property of the rig [V] (range 0 .. 1)
+#     bias_step_limit: 0.05
+#     # with the valve at bias, a chamber pressure moving further than this from P0 within hold_drift_time is an ERROR naming the drift and the bias (0: off) [Pa] (range 0 .. 1e+06)
+#     hold_drift_band: 5000.0
+#     # the window of hold_drift_band [s] (range 0.1 .. 600)
+#     hold_drift_time: 5.0
 #     # valve range, low end (commands are clamped) [V] (range -10 .. 10)
 #     min_voltage: 0.0
 #     # valve range, high end [V] (range -10 .. 10)

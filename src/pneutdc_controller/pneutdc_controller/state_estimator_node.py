@@ -260,7 +260,8 @@ class StateEstimatorNode(LoopNode):
             self._jumps = self.pairer.counters.jumps
             self.core.reset()
         publish = self.state == 'active' and not (
-            self.accel_dc.problem
+            self.current_errors
+            or self.accel_dc.problem
             or self.pressure_dc.problem
             or self.pressure_step.problem
             or self.wrong_frame

@@ -99,7 +99,6 @@ class TdcControllerNode(LoopNode):
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.diagnostics = Diagnostics(self)
         self.create_timer(self.watchdog.period, self._watch)
-        self.create_timer(0.5, self._check_publishers)
         self._active: bool | None = None
         self._publish_active()
         self.start()
@@ -237,13 +236,10 @@ class TdcControllerNode(LoopNode):
             self._follow_the_valve()
         self._report_trips()
 
-    def _check_publishers(self) -> None:
-        """Twice a second: exactly one publisher of the state estimate while TDC is on."""
-        if not (self.core.enabled and self.state == 'active'):
-            return
-        problems = [p for p in self.input.problems() if 'publishers' in p]
-        if problems:  # a second graph, or a forger, in the domain
-            self.core.trip('; '.join(problems), immediately=True)
+    def on_input_errors(self, errors: list[str]) -> None:
+        """TDC on and an input error (a second publisher, a forger, QoS): trip off at once."""
+        if self.core.enabled:
+            self.core.trip('; '.join(errors), immediately=True)
             self._report_trips()
 
     def _publish_active(self) -> None:

@@ -48,7 +48,8 @@ class LoopNode(LifecycleNode):
     Subclasses declare their parameters through this constructor, build their inputs and
     outputs in ``__init__`` and call :meth:`start` at its end; they implement
     :meth:`configure`, :meth:`input_errors`, :meth:`waiting_for`, :meth:`activate`,
-    :meth:`deactivate` and :meth:`report`. They read :attr:`state` in their callbacks.
+    :meth:`deactivate`, :meth:`on_input_errors` and :meth:`report`. They read
+    :attr:`state` in their callbacks.
 
     Parameters
     ----------
@@ -75,6 +76,7 @@ class LoopNode(LifecycleNode):
         self._autostart = bool(self.values['autostart'])
         self._configure_error: PneutdcError | None = None
         self._errors_reported: tuple[str, ...] = ()
+        self.current_errors: tuple[str, ...] = ()
 
     # -- what subclasses provide ----------------------------------------------------------
     def configure(self) -> None:
@@ -128,8 +130,20 @@ class LoopNode(LifecycleNode):
             raise PneutdcError(f'{self.get_name()}: configuration failed')
         self.create_timer(0.1, self._try_autostart)
 
+    def on_input_errors(self, errors: list[str]) -> None:
+        """While active, every :data:`ERROR_LATENCY` that :meth:`input_errors` is not empty.
+
+        The node stops driving the loop here (the TDC trips off, the compensator to bias,
+        the estimator withholds its estimate): a second publisher, incompatible QoS, a wrong
+        frame or convention must not reach the valve.
+        """
+
     def _watch_errors(self) -> None:
         errors = tuple(self.input_errors()) if self.state != 'unconfigured' else ()
+        #: The input errors found at the last check (empty: none).
+        self.current_errors = errors
+        if errors and self.state == 'active':
+            self.on_input_errors(list(errors))
         if errors != self._errors_reported:
             self._errors_reported = errors
             self.report()
