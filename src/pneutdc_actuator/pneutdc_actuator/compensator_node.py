@@ -429,6 +429,12 @@ class CompensatorNode(LoopNode):
         )
         self.diagnostics.publish([(level, 'compensator', message, values)])
 
+    def close(self) -> None:
+        """The last command is the bias (called by :func:`~pneutdc_common.ros.spin.run`)."""
+        if self.context.ok():
+            self.pub.publish(FloatCodec.encode(self.core.hold()))
+            self.get_logger().info('stopped: the last valve command was the bias')
+
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``actuator_compensator``."""

@@ -19,6 +19,8 @@ from pneutdc_common.errors import PneutdcError
 
 __all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError']
 
+#: Seconds a node may refuse to activate before the launcher says what it waits for.
+QUIET_WAIT = 2.0
 #: Seconds the node processes have to start and answer ``~/get_state``.
 START_TIMEOUT = 60.0
 
@@ -147,8 +149,9 @@ class ChainManager:
         alive : callable, optional
             As for :meth:`configure`.
         on_wait : callable, optional
-            ``on_wait(node, reason)``, once per node, when it first says why it is not
-            active yet (e.g. ``/payload/accel: no message yet``: the DAQ is not running).
+            ``on_wait(node, reason)``, once per node, when it has said for
+            :data:`QUIET_WAIT` seconds why it is not active yet (e.g.
+            ``/payload/accel: no message yet``: the DAQ is not running).
 
         Raises
         ------
@@ -171,9 +174,11 @@ class ChainManager:
                     break
                 if state is not None and self.transition(node, label):
                     break
+                waited = time.monotonic() - (deadline - wait)
                 if on_wait is not None and node in self.refused and node not in told:
-                    told.add(node)
-                    on_wait(node, self.refused[node])
+                    if waited > QUIET_WAIT:  # a normal start-up takes a moment: say nothing
+                        told.add(node)
+                        on_wait(node, self.refused[node])
                 if time.monotonic() > deadline:
                     reason = self.refused.get(node) or (
                         'no answer on ~/get_state' if state is None else f'still {state}'

@@ -164,7 +164,9 @@ class SensorBridgeNode(NodeShell):
         self.diagnostics.publish([(level, 'bridge', message, values)])
 
     def close(self) -> None:
-        """Publish the final counts (called by :func:`~pneutdc_common.ros.spin.run`)."""
+        """Bias to the DAQ, then the final counts (called by ``run``)."""
+        if self.context.ok():
+            self.pub_out.publish(Float64(data=self.bridge.config.valve_bias_voltage))
         c = self.bridge.counters
         summary = (
             f'{c.scans} scans, {c.accepted} forwarded, {c.total_rejected()} rejected, '

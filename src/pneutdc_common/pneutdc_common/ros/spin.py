@@ -142,6 +142,10 @@ class SpinGuard:
             time.sleep(0.001)
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def run(
     factories: Sequence[Callable[[], RunnableNode]],
     args: Sequence[str] | None = None,
@@ -150,10 +154,22 @@ def run(
     """Init rclpy, build the nodes, spin one executor, shut down cleanly; return exit code.
 
     A configuration error while building a node is printed as one line (no traceback) and
-    gives exit code 2. Ctrl-C and SIGTERM end the spin and return 0.
+    gives exit code 2. Ctrl-C, SIGTERM and SIGHUP end the spin and return 0.
+
+    The signals are handled here, not by rclpy (whose handler shuts the context down at
+    once): every node's ``close`` runs with the context still up, so its last messages go
+    out (the compensator's and the bridge's bias, the recorder's last samples).
+    A process started by ``pneutdc-launch`` also gets SIGTERM when the launcher dies
+    (``PR_SET_PDEATHSIG``, set by the launcher): nothing outlives it.
     """
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
     argv = list(args) if args is not None else list(sys.argv)
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     command_line.extend(argv)
     nodes: list[RunnableNode] = []
     code = 0
@@ -161,6 +177,8 @@ def run(
         try:
             for factory in factories:
                 nodes.append(factory())
+        except KeyboardInterrupt:
+            return 0
         except PneutdcError as exc:
             print(f'error: {exc}', file=sys.stderr, flush=True)
             return 2
@@ -186,6 +204,8 @@ def run(
             # Ctrl-C/SIGTERM shut the context down between two calls of a timer or of the
             # realtime loop, so a publish found it invalid: that is the normal end.
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)  # closing: a second signal must not cut it
         for node in nodes:
             try:
                 node.close()
