@@ -24,6 +24,7 @@ from pneutdc_common.paramspec import (
 )
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
+from pneutdc_controller.modal import TABLE_CONTROLLER_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS
 from pneutdc_plant.config import PLANT_PARAMETERS
 
@@ -47,6 +48,9 @@ NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'actuator_compensator': COMPENSATOR_PARAMETERS,
     'recorder': RECORDER_PARAMETERS,
     'sensor_bridge': BRIDGE_PARAMETERS,
+    # the four-mount table's controller side (structure, knowledge of the top, modal TDCs);
+    # the offline table simulator reads it (docs/table.md)
+    'table_controller': TABLE_CONTROLLER_PARAMETERS,
 }
 
 GraphValues = dict[str, dict[str, Any]]

@@ -90,6 +90,28 @@
     ground_period: 400.0
     # seed of the ground record and the sensor noise (range 0 .. 2.14748e+09)
     seed: 0
+    # four-mount table: mass of the rigid top with its payload (4 x 87 kg) [kg] (range 0.001 .. 1e+06)
+    table_mass: 348.0
+    # four-mount table: inertia about the y axis through the centre of gravity (default: a uniform 1.2 m long top, M L^2 / 12) [kg m^2] (range 1e-06 .. 1e+06)
+    table_inertia_pitch: 41.76
+    # four-mount table: inertia about the x axis through the centre of gravity (default: a uniform 0.9 m wide top, M W^2 / 12) [kg m^2] (range 1e-06 .. 1e+06)
+    table_inertia_roll: 23.49
+    # four-mount table: x offset of the centre of gravity from the mounts centre [m] (range -10 .. 10)
+    table_cog_x: 0.08
+    # four-mount table: y offset of the centre of gravity from the mounts centre [m] (range -10 .. 10)
+    table_cog_y: -0.05
+    # four-mount table: the mounts are at x = +-table_mount_x [m] (range 0.001 .. 10)
+    table_mount_x: 0.5
+    # four-mount table: the mounts are at y = +-table_mount_y [m] (range 0.001 .. 10)
+    table_mount_y: 0.35
+    # four-mount table: ambient pressure; each static gauge pressure is proportional to its mount load (static_pressure for payload_mass) [Pa] (range 0 .. 1e+06)
+    atmospheric_pressure: 101325.0
+    # four-mount table: rms angular velocity of the floor tilt about y (band-limited random in the ground band, its own seed) [rad/s] (range 0 .. 1)
+    floor_pitch_rms_rate: 2.0e-05
+    # four-mount table: rms angular velocity of the floor tilt about x (band-limited random in the ground band, its own seed) [rad/s] (range 0 .. 1)
+    floor_roll_rms_rate: 2.0e-05
+    # four-mount table: rms velocity of the floor motion under each mount that is independent of the other mounts (band-limited random in the ground band) [m/s] (range 0 .. 1)
+    floor_incoherent_rms_velocity: 3.0e-06
     # frame_id of the base accelerometer
     base_frame_id: base
     # frame_id of the payload accelerometer
@@ -263,3 +285,40 @@
     payload_frame_id: payload
     # frame_id of the chamber pressure sensor
     chamber_frame_id: chamber
+
+'/**/table_controller':
+  ros__parameters:
+    # modal: one TDC per heave, pitch, roll; per_mount: four single-mount chains (modal | per_mount)
+    structure: modal
+    # controller's value of the top's mass M [kg] (range 0.001 .. 1e+06)
+    mass: 348.0
+    # controller's value of J about the y axis through the centre of gravity [kg m^2] (range 1e-06 .. 1e+06)
+    inertia_pitch: 41.76
+    # controller's value of J about the x axis through the centre of gravity [kg m^2] (range 1e-06 .. 1e+06)
+    inertia_roll: 23.49
+    # controller's value of the centre of gravity's x offset from the mounts centre [m] (range -10 .. 10)
+    cog_x: 0.08
+    # controller's value of the centre of gravity's y offset from the mounts centre [m] (range -10 .. 10)
+    cog_y: -0.05
+    # the mounts are at x = +-mount_x [m] (range 0.001 .. 10)
+    mount_x: 0.5
+    # the mounts are at y = +-mount_y [m] (range 0.001 .. 10)
+    mount_y: 0.35
+    # controller's value of Ap of every mount [m^2] (range 1e-06 .. 10)
+    piston_area: 0.002518
+    # b of each TDC over its Eq. (10) bound: M_j / D_j per mode (modal), m_min / Ap per mount (per_mount); stable range (0, 2) (range 0.001 .. 1.999)
+    gain_fraction: 1.0
+    # per_mount: b of every mount TDC; 0: gain_fraction x m_min / Ap (Eq. 10 for the lightest mode a mount takes part in) [Pa s^2/m] (range 0 .. 1e+07)
+    per_mount_gain: 0.0
+    # modal: fm of the heave reference model [Hz] (range 0.001 .. 100)
+    heave_reference_frequency: 0.5
+    # modal: zeta of the heave reference model (range 0 .. 10)
+    heave_reference_damping: 1.0
+    # modal: fm of the pitch reference model [Hz] (range 0.001 .. 100)
+    pitch_reference_frequency: 0.5
+    # modal: zeta of the pitch reference model (range 0 .. 10)
+    pitch_reference_damping: 1.0
+    # modal: fm of the roll reference model [Hz] (range 0.001 .. 100)
+    roll_reference_frequency: 0.5
+    # modal: zeta of the roll reference model (range 0 .. 10)
+    roll_reference_damping: 1.0

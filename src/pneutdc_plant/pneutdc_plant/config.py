@@ -11,19 +11,31 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from pneutdc_common.paramspec import ParamSpec, apply_overrides
 from pneutdc_common.shared import FRAME_ID_PARAMETERS, SHARED_PARAMETERS
 from pneutdc_plant.actuator import IdealPressureActuator, ValveActuator, ValveParameters
-from pneutdc_plant.ground import GROUND_KINDS, GroundMotion, from_config
+from pneutdc_plant.ground import GROUND_KINDS, GroundMotion, band_limited_random, from_config
 from pneutdc_plant.isolator import BASE_INTERPOLATIONS
 from pneutdc_plant.parameters import IsolatorParameters
 from pneutdc_plant.plant import Actuator, PlantSimulator, SensorNoise
+from pneutdc_plant.table import (
+    TABLE_PARAMETERS,
+    FloorMotion,
+    TableParameters,
+    TablePlant,
+    compose_floor,
+)
 
 __all__ = [
     'PLANT_PARAMETERS',
     'build_ground',
     'build_isolator',
+    'build_floor',
     'build_plant',
+    'build_table',
+    'build_table_parameters',
     'build_valve',
     'plant_values',
     'residual_delay',
@@ -367,6 +379,7 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         2.0**31,
         read_only=True,
     ),
+    *TABLE_PARAMETERS,
     *FRAME_ID_PARAMETERS,
 )
 
@@ -454,6 +467,83 @@ def build_plant(values: Mapping[str, Any], ground: GroundMotion | None = None) -
         build_isolator(values),
         actuator,
         ground if ground is not None else build_ground(values),
+        noise,
+        seed=int(values['seed']),
+        base_interpolation=values['base_interpolation'],
+    )
+
+
+def build_table_parameters(values: Mapping[str, Any]) -> TableParameters:
+    """The four-mount table of ``values`` (the ``table_*`` parameters on the Table 1 mount)."""
+    return TableParameters(
+        build_isolator(values),
+        mass=values['table_mass'],
+        inertia_pitch=values['table_inertia_pitch'],
+        inertia_roll=values['table_inertia_roll'],
+        cog_x=values['table_cog_x'],
+        cog_y=values['table_cog_y'],
+        mount_x=values['table_mount_x'],
+        mount_y=values['table_mount_y'],
+        atmospheric_pressure=values['atmospheric_pressure'],
+    )
+
+
+def _part_seed(seed: int, part: int) -> int:
+    """Seed of one part of the floor motion, derived from ``seed`` (the common part's)."""
+    return int(np.random.SeedSequence([int(seed), 0x464C52, part]).generate_state(1)[0])
+
+
+def build_floor(
+    values: Mapping[str, Any], table: TableParameters, duration: float | None = None
+) -> FloorMotion:
+    """Floor motion under the four mounts: :func:`build_ground` under every mount, plus tilt.
+
+    The common vertical part is the single mount's ground (same kind, seed and record); the
+    tilts about both axes and each mount's incoherent part are band-limited random velocity
+    in the ground band, each with its own seed derived from ``seed``. ``ground_kind`` none
+    makes all of them zero.
+    """
+    common = build_ground(values, duration)
+    length = values['ground_period'] if duration is None else duration
+    none = values['ground_kind'] == 'none'
+    band = (values['ground_band_low'], values['ground_band_high'])
+    seed, fs = int(values['seed']), values['sample_rate']
+
+    def part(rms: float, index: int) -> GroundMotion:
+        return band_limited_random(length, 0.0 if none else rms, band, _part_seed(seed, index), fs)
+
+    pitch = part(values['floor_pitch_rms_rate'], 0)
+    roll = part(values['floor_roll_rms_rate'], 1)
+    incoherent = [part(values['floor_incoherent_rms_velocity'], 2 + i) for i in range(4)]
+    return compose_floor(table.positions, common, pitch, roll, incoherent)
+
+
+def build_table(values: Mapping[str, Any], floor: FloorMotion | None = None) -> TablePlant:
+    """The simulated four-mount table described by ``values`` (see :data:`TABLE_PARAMETERS`).
+
+    Every mount gets the actuator, valve and sensors of :func:`build_plant`; the floor is
+    :func:`build_floor` unless given.
+    """
+    table = build_table_parameters(values)
+    fs = values['sample_rate']
+    actuators: list[Actuator] = []
+    for _ in range(4):
+        if values['actuator'] == 'ideal':
+            actuators.append(IdealPressureActuator())
+        else:
+            actuators.append(ValveActuator(build_valve(values), fs))
+    noise = SensorNoise(
+        payload_accel_noise=values['payload_accel_noise'],
+        base_accel_noise=values['base_accel_noise'],
+        pressure_noise=values['pressure_noise'],
+        payload_accel_offset=values['payload_accel_offset'],
+        base_accel_offset=values['base_accel_offset'],
+        pressure_offset=values['pressure_offset'],
+    )
+    return TablePlant(
+        table,
+        actuators,
+        floor if floor is not None else build_floor(values, table),
         noise,
         seed=int(values['seed']),
         base_interpolation=values['base_interpolation'],
