@@ -8,6 +8,7 @@ Examples::
     pneutdc-sim actuator_id               # Fig. 7-12, Eq. (14), Eq. (17)
     pneutdc-sim b_sweep                   # stable range of b, Eq. (10) vs Eq. (18)
     pneutdc-sim reproduce                 # everything above, and the table beside the paper's
+    pneutdc-sim table                     # the four-mount table: passive, modal, per mount
     pneutdc-sim all --b 20000 --residual-delay 0.02 --seed 3 \
         --set state_estimator.lowpass_cutoff=30
 """
@@ -38,7 +39,7 @@ from pneutdc_plant.config import transport_for_residual
 
 __all__ = ['main', 'parse_args']
 
-EXTRA = ('fig17', 'actuator_id', 'b_sweep', 'reproduce')
+EXTRA = ('fig17', 'actuator_id', 'b_sweep', 'reproduce', 'table')
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -91,6 +92,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default=[],
         metavar='NODE.PARAM=VALUE',
         help='any parameter, e.g. tdc_controller.ramp_time=0.5 (repeatable)',
+    )
+    p.add_argument(
+        '--structure',
+        choices=('modal', 'per_mount', 'both'),
+        default='both',
+        help='table: the control structures to run beside the passive table',
+    )
+    p.add_argument(
+        '--long-duration',
+        type=float,
+        default=600.0,
+        help='table: recorded seconds of the long runs (warp, passive vs analytic)',
     )
     p.add_argument('--no-timeseries', action='store_true', help='do not write timeseries.npz')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
@@ -186,6 +199,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     f'b sweep at 13 ms: measured {r13["measured"].get("13 ms")}, '
                     f'commanded {r13["commanded"].get("13 ms")}'
                 )
+        elif name == 'table':
+            from pneutdc_analysis.table_report import print_table_summary, run_table
+
+            structures = ('modal', 'per_mount') if args.structure == 'both' else (args.structure,)
+            summary = run_table(
+                graph_values(args.config, user), options, out, structures, args.long_duration
+            )
+            print_table_summary(summary)
         elif name == 'transient':
             tr = run_transient(base, options, out, user)
             print(f'resonance settled {tr["settle_time"]:.2f} s after TDC on (paper: about 2 s)')

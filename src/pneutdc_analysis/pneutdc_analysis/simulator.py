@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -32,7 +32,14 @@ from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.tdc import TimeDelayController
 from pneutdc_plant.plant import PlantSimulator
 
-__all__ = ['SIGNAL_SOURCES', 'ClosedLoop', 'SimulationResult', 'linearise']
+__all__ = [
+    'SIGNAL_SOURCES',
+    'ClosedLoop',
+    'SimulationResult',
+    'SteppedLoop',
+    'linearise',
+    'transition_matrix',
+]
 
 #: Where the TDC takes its states and its delayed (acceleration, pressure) pair from.
 SIGNAL_SOURCES = ('estimator', 'truth')
@@ -323,6 +330,24 @@ def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:
     loop.exact_pressure()  # the absolute-pressure rounding of the messages is not dynamics
     if loop.compensator is not None:
         loop.step()  # engage the compensator (its bumpless start resets the derivatives)
+    return transition_matrix(loop, epsilon)
+
+
+class SteppedLoop(Stateful, Protocol):
+    """A loop with a Stateful state that advances one sample per :meth:`step`."""
+
+    def step(self) -> Any:
+        """Advance one sample."""
+        ...
+
+
+def transition_matrix(loop: SteppedLoop, epsilon: float = 1e-6) -> np.ndarray:
+    """One-sample transition matrix of a linear loop about zero, through its Stateful state.
+
+    Every state variable is set to ``epsilon`` in turn (the others zero), the loop is
+    stepped once and the new state divided by ``epsilon`` gives that column. The loop's
+    inputs must be zero (no ground motion, no noise).
+    """
     total = len(loop.get_state())
     matrix = np.zeros((total, total))
     for column in range(total):
