@@ -332,12 +332,13 @@ def _progress(total: int, label: str, enabled: bool) -> Iterator[Callable[[int],
 
 
 def _first(result: TableResult, seconds: float) -> TableResult:
+    """The first ``seconds`` of every channel; the warp records stay whole."""
     n = int(round(seconds * result.sample_rate))
     return TableResult(
         result.sample_rate,
         {k: v[:n] for k, v in result.channels.items()},
-        result.warp_true[:n],
-        result.warp_measured[:n],
+        result.warp_true,
+        result.warp_measured,
         dict(result.meta),
     )
 

@@ -31,7 +31,7 @@ exact solution (an augmented matrix exponential computed once), with [s, s'] tak
 floor record at t_k. With identical mounts, no CoG offset and the same floor under every mount
 the heave row is the single mount's Eq. (2) with m = M / 4, and the plant equals
 :class:`~pneutdc_plant.plant.PlantSimulator` to round-off
-(``tests/pneutdc_plant/test_table.py::test_the_symmetric_table_is_the_single_mount``).
+(``tests/pneutdc_plant/test_table_plant.py::test_the_symmetric_table_is_the_single_mount``).
 
 Sensors per mount: base and payload accelerometers, the chamber pressure sensor, each with the
 single mount's noise model and its own seed. The order per sample is the single mount's:

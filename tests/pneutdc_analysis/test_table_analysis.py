@@ -57,7 +57,7 @@ def _symmetric_values(**controller):
 def test_the_symmetric_table_loops_are_the_single_mount_loop(structure):
     # Both structures on the symmetric table with b = 35 000 in heave are the paper's loop
     # (scenario all) at every mount: same order per sample, same latency, same rounding.
-    # The plant alone agrees to 1e-12 (tests/pneutdc_plant/test_table.py); in the loop the
+    # The plant alone agrees to 1e-12 (tests/pneutdc_plant/test_table_plant.py); in the loop the
     # round-off of the matrix products accumulates through the marginal static-height mode
     # (about 1e-11 after 8 s), hence 1e-10 here.
     b = 35000.0
