@@ -6,6 +6,7 @@ asserts the outcome from the recorded bag and the nodes' own answers and reports
 
 from __future__ import annotations
 
+from pathlib import Path
 import time
 
 import graphutil
@@ -74,3 +75,72 @@ def test_the_safe_state_cannot_be_made_unsafe_by_the_bias(tmp_path):
     pressure = p['/chamber/pressure'].values
     assert pressure[:500].mean() - pressure.min() > 5000.0
     assert np.all(np.isfinite(pressure))
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        text = (task / 'children').read_text().split()
+        out += [int(x) for x in text]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().split(')')[-1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != 'Z'
+
+
+@pytest.mark.parametrize('how', ['SIGKILL', 'SIGHUP'])
+def test_no_node_outlives_its_launcher(tmp_path, how):
+    """Item 2. SIGKILL of pneutdc-launch (nothing it can catch): every node sees it die
+    (PR_SET_PDEATHSIG) and stops as on Ctrl-C: the valve's last command is the bias, the
+    recorder closes a readable bag. SIGHUP (the terminal closed) is a normal stop."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from pneutdc_common.ros.domain import pick_domain_id, release_domain_id
+
+    domain = pick_domain_id()
+    logs, bag = tmp_path / 'logs', tmp_path / 'bag'
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    launcher = subprocess.Popen(
+        [
+            str(Path(sys.executable).parent / 'pneutdc-launch'),
+            *('--mode', 'active', '--clock', 'realtime', '--duration', '0'),
+            *('--record', str(bag), '--log-dir', str(logs), '--domain-id', str(domain)),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        t_end = time.monotonic() + 60.0
+        plant = logs / 'plant_sim.log'
+        while ' run, ' not in (plant.read_text() if plant.exists() else ''):
+            assert launcher.poll() is None and time.monotonic() < t_end, launcher.stderr
+            time.sleep(0.1)
+        time.sleep(2.0)
+        nodes = _children(launcher.pid)
+        assert len(nodes) == 5, nodes
+        launcher.send_signal(getattr(signal, how))
+        launcher.wait(timeout=30)
+        t_end = time.monotonic() + 15.0
+        while any(_alive(p) for p in nodes):
+            assert time.monotonic() < t_end, [p for p in nodes if _alive(p)]
+            time.sleep(0.1)
+    finally:
+        for p in _children(launcher.pid) if launcher.poll() is None else []:
+            os.kill(p, signal.SIGKILL)
+        if launcher.poll() is None:
+            launcher.kill()
+        release_domain_id(domain)
+    assert 'the last valve command was the bias' in (logs / 'actuator_compensator.log').read_text()
+    assert 'closed ' in (logs / 'recorder.log').read_text()
+    s = bags.read_series(bag, {'/payload/accel': 'imu.z', '/valve/command': 'float64'})
+    assert s['/payload/accel'].values.size > 1000
+    assert s['/valve/command'].values[-1] == BIAS

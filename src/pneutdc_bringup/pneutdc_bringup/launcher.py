@@ -32,6 +32,7 @@ from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
+from pneutdc_common.ros.spin import LAUNCHER_PID_ENV
 
 __all__ = [
     'NODES',
@@ -235,6 +236,7 @@ def graph_environment(domain_id: int | None, executor: str = 'events') -> dict[s
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PNEUTDC_EXECUTOR'] = executor
     env['PYTHONUNBUFFERED'] = '1'
+    env[LAUNCHER_PID_ENV] = str(os.getpid())  # the nodes end when the launcher is gone
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     return env
@@ -402,6 +404,7 @@ def run_single_process(spec: LaunchSpec) -> int:
     # one executor: the loop nodes activate themselves (autostart), in data-flow order
     spec = replace(spec, manage_lifecycle=False)
     os.environ.update(graph_environment(spec.domain_id, spec.executor))
+    os.environ.pop(LAUNCHER_PID_ENV)  # the nodes run in this process: nothing to outlive
     with tempfile.TemporaryDirectory(prefix='pneutdc-launch-') as tmp:
         overrides = write_overrides(spec, spec.log_dir or Path(tmp))
         return run(factories, ['pneutdc-launch', *ros_args(spec, overrides)], spec.executor)
@@ -597,8 +600,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
     if not args.single_process:
-        # SIGTERM stops the nodes like Ctrl-C does (they run in sessions of their own).
+        # SIGTERM and SIGHUP (the terminal closed) stop the nodes like Ctrl-C does (they run
+        # in sessions of their own); SIGKILL cannot be caught: the nodes see the launcher die
+        # (PR_SET_PDEATHSIG, pneutdc_common.ros.spin.die_with_launcher) and stop themselves.
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+        signal.signal(signal.SIGHUP, _sigterm_as_interrupt)
     try:
         spec = build_spec(args)
         if args.single_process:

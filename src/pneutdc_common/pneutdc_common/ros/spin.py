@@ -142,6 +142,31 @@ class SpinGuard:
             time.sleep(0.001)
 
 
+#: Set by ``pneutdc-launch`` in the environment of the processes it starts: its pid.
+LAUNCHER_PID_ENV = 'PNEUTDC_LAUNCHER_PID'
+
+
+def die_with_launcher() -> None:
+    """A node started by ``pneutdc-launch`` gets SIGTERM when the launcher is gone.
+
+    ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` (Linux), then a check that the parent is still the
+    launcher (it may have died before the call): a killed launcher leaves no node behind,
+    and each node closes as on Ctrl-C (the compensator's last command is the bias, the
+    recorder closes its bag). A node started otherwise (``ros2 run``) is not affected.
+    """
+    import ctypes
+    import signal
+
+    launcher = os.environ.get(LAUNCHER_PID_ENV)
+    if not launcher or not sys.platform.startswith('linux'):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != int(launcher):
+        raise SystemExit(f'error: pneutdc-launch (pid {launcher}) is gone: not starting')
+
+
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
@@ -166,6 +191,7 @@ def run(
 
     from rclpy.signals import SignalHandlerOptions
 
+    die_with_launcher()
     argv = list(args) if args is not None else list(sys.argv)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
