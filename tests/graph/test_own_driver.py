@@ -332,6 +332,8 @@ def session(tmp_path_factory):
             c.change_state(f'/{n}', 'deactivate') for n in ('tdc_controller', 'state_estimator')
         ]
         seen['states'] += [(n, c.get_state(f'/{n}')) for n in CHAIN]
+        # a transition that does not exist from here (a careless lifecycle manager): refused
+        seen['deactivate_inactive'] = c.change_state('/tdc_controller', 'deactivate')
         for name in CHAIN:
             lab.retry(lambda n=name: c.change_state(f'/{n}', 'activate'), 5.0, f'{name} back')
         seen['states'] += [(n, c.get_state(f'/{n}')) for n in CHAIN]
@@ -396,6 +398,7 @@ def test_the_lifecycle_takes_the_chain_inactive_to_active_and_back(session):
     level, message, values = session['tdc_after_deactivate']
     assert level == ERROR and 'actuator_compensator is inactive' in message, message
     assert session['deactivate_rest'] == [True, True]
+    assert session['deactivate_inactive'] is False  # refused, and the node lives on
 
 
 def test_a_live_integer_is_accepted_into_a_double_parameter(session):

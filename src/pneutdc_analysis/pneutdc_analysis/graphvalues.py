@@ -7,7 +7,7 @@ also reads :data:`~pneutdc_plant.config.SHARED_PARAMETERS` (the ``/**`` section)
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 import os
 from pathlib import Path
 import sys
@@ -15,7 +15,7 @@ from typing import Any
 
 from pneutdc_actuator.config import COMPENSATOR_NODE_PARAMETERS
 from pneutdc_analysis.recording import RECORDER_PARAMETERS
-from pneutdc_common.errors import ConfigurationError
+from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.paramspec import (
     ParamSpec,
     apply_overrides,
@@ -34,6 +34,7 @@ __all__ = [
     'GraphValues',
     'default_config_path',
     'graph_values',
+    'parse_set',
     'share_directory',
 ]
 
@@ -143,3 +144,75 @@ def graph_values(
         if node != '**' and node not in NODE_PARAMETERS:
             raise ConfigurationError(f'unknown node {node!r} in overrides')
     return result
+
+
+def _set_value(item: str, raw: str) -> Any:
+    """The value of one ``--set``: YAML, and ``3e4``-style numbers (text to YAML 1.1)."""
+    import yaml
+
+    if not raw.strip():
+        raise ConfigurationError(f'--set {item}: no value')
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigurationError(f'--set {item}: {raw!r} is not a value') from None
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    if value is None or isinstance(value, list | dict):
+        raise ConfigurationError(f'--set {item}: {raw!r} is not a single value')
+    return value
+
+
+def parse_set(
+    items: Sequence[str], nodes: Sequence[str] | None = None
+) -> dict[str, dict[str, Any]]:
+    """``NODE.PARAM=VALUE`` strings -> ``{node: {param: value}}``, every one checked.
+
+    The node must be one of the graph's (``nodes``, default every node of
+    :data:`NODE_PARAMETERS`), the parameter declared by it, and the value valid for it (an
+    integer for a float parameter is that float; ``3e4`` is a number).
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the item and what is wrong with it.
+
+    Examples
+    --------
+    >>> parse_set(['tdc_controller.gain=3e4', 'tdc_controller.enabled=true'])
+    {'tdc_controller': {'gain': 30000.0, 'enabled': True}}
+    >>> try:
+    ...     parse_set(['tdc_controller.gain=abc'])
+    ... except ConfigurationError as exc:
+    ...     print(exc)
+    --set tdc_controller.gain=abc: parameter 'gain' must be a number Pa s^2/m, got 'abc'
+    """
+    known = list(nodes) if nodes is not None else list(NODE_PARAMETERS)
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, raw = item.partition('=')
+        node, dot, param = key.partition('.')
+        if not sep or not dot or not node or not param:
+            raise ConfigurationError(f'--set wants NODE.PARAM=VALUE, got {item!r}')
+        if not raw.strip():
+            raise ConfigurationError(f'--set {item}: no value')
+        if node not in known:
+            raise ConfigurationError(
+                f'--set {item}: no node {node!r} in this graph (nodes: {", ".join(known)})'
+            )
+        specs = {s.name: s for s in SHARED_PARAMETERS + NODE_PARAMETERS.get(node, ())}
+        if param not in specs:
+            import difflib
+
+            close = difflib.get_close_matches(param, sorted(specs), n=3)
+            hint = f'; did you mean {", ".join(close)}?' if close else ''
+            raise ConfigurationError(f'--set {item}: {node} has no parameter {param!r}{hint}')
+        try:
+            value = specs[param].validate(_set_value(item, raw))
+        except PneutdcError as exc:
+            raise ConfigurationError(f'--set {item}: {exc}') from None
+        out.setdefault(node, {})[param] = value
+    return out

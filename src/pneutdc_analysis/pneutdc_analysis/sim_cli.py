@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphvalues import graph_values
+from pneutdc_analysis.graphvalues import graph_values, parse_set
 from pneutdc_analysis.runs import (
     RunOptions,
     band_table,
@@ -139,12 +139,9 @@ def user_overrides(args: argparse.Namespace, values: dict[str, dict[str, Any]]) 
     if args.residual_delay is not None:
         plant = {**values['plant_sim'], **out.get('plant_sim', {})}
         put('plant_sim', 'transport_delay', transport_for_residual(plant, args.residual_delay))
-    for item in args.set:
-        if '=' not in item or '.' not in item.split('=', 1)[0]:
-            raise PneutdcError(f'--set wants NODE.PARAM=VALUE, got {item!r}')
-        key, raw = item.split('=', 1)
-        node, param = key.split('.', 1)
-        put(node, param, yaml.safe_load(raw))
+    for node, given in parse_set(args.set).items():
+        for param, value in given.items():
+            put(node, param, value)
     return out
 
 

@@ -23,6 +23,8 @@
 #     wait_for_recorder: false
 #     # lockstep: comma-separated managed nodes (e.g. state_estimator,tdc_controller,actuator_compensator) that must report active on ~/get_state before the first sample (pneutdc-launch sets this)
 #     wait_for_active: ''
+#     # comma-separated managed nodes asked to deactivate (~/change_state) right after the last sample of a run with a duration, so that the end of the samples is not a silence fault (pneutdc-launch sets this)
+#     deactivate_at_end: ''
 #     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
 #     command_timeout: 1.0
 #     # write run statistics (samples, commands, missing/late, latency percentiles) as JSON to this file when the run ends

@@ -165,6 +165,7 @@ class ChainManager:
         want = 'inactive' if label == 'configure' else 'active'
         deadline = time.monotonic() + wait
         for node in self.names:
+            since = time.monotonic()  # this node's turn
             while True:
                 dead = alive() if alive is not None else None
                 if dead:
@@ -174,7 +175,7 @@ class ChainManager:
                     break
                 if state is not None and self.transition(node, label):
                     break
-                waited = time.monotonic() - (deadline - wait)
+                waited = time.monotonic() - since
                 if on_wait is not None and node in self.refused and node not in told:
                     if waited > QUIET_WAIT:  # a normal start-up takes a moment: say nothing
                         told.add(node)
@@ -188,9 +189,10 @@ class ChainManager:
 
     def bring_down(self, timeout: float = 2.0) -> dict[str, bool | None]:
         """Deactivate the active nodes, the compensator first (the valve to bias)."""
-        out = {}
+        out: dict[str, bool | None] = {}
         for node in reversed(list(self.names)):
-            out[node] = self.transition(node, 'deactivate', timeout)
+            if self.state(node, timeout) == 'active':
+                out[node] = self.transition(node, 'deactivate', timeout)
         return out
 
     def _wait(self, seconds: float) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_analysis.graphvalues import default_config_path, parse_set
 from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
@@ -379,6 +379,8 @@ def launch(
             graph.stop()
             raise
         code = graph.wait_for(until, timeout)
+        if graph.manager is not None:  # the run is over: stop driving before the drain, so
+            graph.manager.bring_down()  # the end of the samples is not a silence fault
         if code != 0:
             status = 1
         elif 'recorder' in spec.nodes:
@@ -424,18 +426,6 @@ def _factory(node: str) -> Any:
     return classes[0]
 
 
-def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """``NODE.PARAM=VALUE`` strings (values parsed as YAML) -> ``{node: {param: value}}``."""
-    out: dict[str, dict[str, Any]] = {}
-    for item in items:
-        key, sep, raw = item.partition('=')
-        node, dot, param = key.partition('.')
-        if not sep or not dot or not param:
-            raise ConfigurationError(f'--set wants NODE.PARAM=VALUE, got {item!r}')
-        out.setdefault(node, {})[param] = yaml.safe_load(raw)
-    return out
-
-
 def experiment_overrides(
     clock_mode: str,
     duration: float | None,
@@ -471,6 +461,8 @@ def experiment_overrides(
         'plant_sim': plant,
         'tdc_controller': {'enabled': tdc_enabled},
     }
+    if duration:
+        plant['deactivate_at_end'] = ','.join(CHAIN)
     if clock_mode == 'lockstep':
         plant['wait_for_active'] = ','.join(CHAIN)
         for node in CHAIN:
@@ -484,6 +476,31 @@ def experiment_overrides(
     return out
 
 
+def check_paths(args: argparse.Namespace) -> None:
+    """What can be checked before any node starts: the files, the bag, the namespace.
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the option and the value.
+    """
+    import re
+
+    if args.params is not None and not Path(args.params).is_file():
+        raise ConfigurationError(f'--params {args.params}: no such file')
+    if args.record is not None and Path(args.record).exists():
+        raise ConfigurationError(
+            f'--record {args.record}: already exists; a bag is never overwritten, choose a new '
+            'path'
+        )
+    ns = args.namespace or ''
+    if ns and not re.fullmatch(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*/?', ns):
+        raise ConfigurationError(
+            f'--namespace {ns!r}: a ROS namespace is names of letters, digits and _ (not '
+            'starting with a digit) separated by /'
+        )
+
+
 def build_spec(args: argparse.Namespace) -> LaunchSpec:
     """LaunchSpec from the command line."""
     if args.rig and args.clock == 'lockstep':
@@ -491,16 +508,6 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
             "--clock lockstep with --rig: a rig runs on its DAQ's clock (realtime)"
         )
     clock = args.clock or ('realtime' if args.rig else 'lockstep')
-    overrides = experiment_overrides(
-        clock,
-        args.duration,
-        tdc_enabled=args.mode == 'active',
-        bag=args.record or None,
-        storage=args.storage,
-        extra=parse_overrides(args.set),
-    )
-    if args.rig and args.duration is not None:
-        overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
     nodes = [
         'sensor_bridge' if args.rig else 'plant_sim',
         'state_estimator',
@@ -509,6 +516,17 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     ]
     if args.record:
         nodes.append('recorder')
+    check_paths(args)
+    overrides = experiment_overrides(
+        clock,
+        args.duration,
+        tdc_enabled=args.mode == 'active',
+        bag=args.record or None,
+        storage=args.storage,
+        extra=parse_set(args.set, nodes),
+    )
+    if args.rig and args.duration is not None:
+        overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
     domain_id = resolve_domain_id(args.domain_id)
     return LaunchSpec(
         nodes=nodes,

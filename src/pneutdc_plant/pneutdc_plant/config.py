@@ -106,6 +106,14 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=True,
     ),
     S(
+        'deactivate_at_end',
+        '',
+        'comma-separated managed nodes asked to deactivate (~/change_state) right after the '
+        'last sample of a run with a duration, so that the end of the samples is not a '
+        'silence fault (pneutdc-launch sets this)',
+        read_only=True,
+    ),
+    S(
         'command_timeout',
         1.0,
         'lockstep: wall time to wait for a valve command before holding the '

@@ -29,7 +29,6 @@ import os
 import time
 from typing import Any
 
-import rclpy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
@@ -41,7 +40,7 @@ from pneutdc_common.ros.lifecycle import ActiveWatch
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import NodeShell, run
+from pneutdc_common.ros.spin import NodeShell, run, running
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
@@ -86,6 +85,8 @@ class PlantSimNode(NodeShell):
             )
         names = [n.strip() for n in v['wait_for_active'].split(',') if n.strip()]
         self.chain = ActiveWatch(self, names) if names and self.lockstep else None
+        names = [n.strip() for n in v['deactivate_at_end'].split(',') if n.strip()]
+        self.end_chain = ActiveWatch(self, names) if names else None
         self.diagnostics = Diagnostics(self)
         self.gate = StartGate(v['start_delay'])
         self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
@@ -215,6 +216,8 @@ class PlantSimNode(NodeShell):
         return out
 
     def _finish(self) -> None:
+        if not self.done and self.end_chain is not None:
+            self.end_chain.deactivate()  # the run is over: not a silence fault downstream
         if not self.done and self.values['stats_file']:
             import json
 
@@ -293,11 +296,11 @@ class PlantSimNode(NodeShell):
         Python thread competes with the tick for the GIL. In lockstep mode the plant is
         driven by its callbacks and the ordinary spin loop is used.
         """
-        while not self.gate.started and rclpy.ok():
+        while not self.gate.started and running():
             executor.spin_once(timeout_sec=0.05)
         if not self.lockstep:
             self._realtime_loop(executor)
-        while rclpy.ok() and not self.done:
+        while running() and not self.done:
             executor.spin_once(timeout_sec=0.1)
 
     def _realtime_loop(self, executor: Any) -> None:
@@ -305,7 +308,7 @@ class PlantSimNode(NodeShell):
         ticks = self.ticks
         ticks.start()
         k = 0
-        while rclpy.ok() and (self.n_total is None or k < self.n_total):
+        while running() and (self.n_total is None or k < self.n_total):
             # Let this process's DDS threads run: under SCHED_FIFO they have the loop's own
             # priority, and a loop catching up after a pause (never blocking) would otherwise
             # keep them, and the commands they deliver, off the CPU.
@@ -324,9 +327,9 @@ class PlantSimNode(NodeShell):
         # duration reached: collect the commands still in flight for the last samples, so
         # that only a command that never came counts as lost
         t_end = time.monotonic() + 0.2
-        while rclpy.ok() and self.commands_received < self.published and time.monotonic() < t_end:
+        while running() and self.commands_received < self.published and time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.01)
-        if rclpy.ok():
+        if running():
             self._finish()
 
     def close(self) -> None:

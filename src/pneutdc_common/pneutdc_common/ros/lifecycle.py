@@ -67,6 +67,7 @@ class LoopNode(LifecycleNode):
         if missing:
             raise TypeError(f'{node_name}: a managed node declares {sorted(missing)}')
         super().__init__(node_name, **kwargs)
+        self._guard_change_state()
         self.done = False
         self.values = declare(self, specs)
         #: 'unconfigured', 'inactive' or 'active' (the primary lifecycle states).
@@ -77,6 +78,32 @@ class LoopNode(LifecycleNode):
         self._configure_error: PneutdcError | None = None
         self._errors_reported: tuple[str, ...] = ()
         self.current_errors: tuple[str, ...] = ()
+
+    def _guard_change_state(self) -> None:
+        """A transition that is not valid from the current state answers failure.
+
+        rclpy 7.1's ``~/change_state`` raises RCLError out of the executor for such a
+        request (``deactivate`` of an inactive node): any client in the domain could kill the
+        node with one call. The service's callback is wrapped (rclpy keeps the service in
+        ``_service_change_state``; checked by tests/graph/test_own_driver.py).
+        """
+        service = getattr(self, '_service_change_state', None)
+        if service is None:
+            return
+        original = service.callback
+
+        def guarded(request: Any, response: Any) -> Any:
+            try:
+                return original(request, response)
+            except RuntimeError as exc:  # RCLError: not a transition of the current state
+                self.get_logger().warning(
+                    f'refused transition {request.transition.id} '
+                    f'{request.transition.label!r} from {self.state}: {exc}'
+                )
+                response.success = False
+                return response
+
+        service.callback = guarded
 
     # -- what subclasses provide ----------------------------------------------------------
     def configure(self) -> None:
@@ -217,6 +244,11 @@ class LoopNode(LifecycleNode):
         self.state = 'unconfigured'
         return _SUCCESS
 
+    def end_of_run(self) -> None:
+        """The sample source finished (one process, one executor): deactivate if active."""
+        if self.state == 'active':
+            self.trigger_deactivate()
+
     # -- RunnableNode ---------------------------------------------------------------------
     def spin_with(self, executor: Any) -> None:
         """Loop nodes do not drive the executor."""
@@ -241,12 +273,30 @@ class ActiveWatch:
     """
 
     def __init__(self, node: Any, names: Sequence[str]) -> None:
-        from lifecycle_msgs.srv import GetState
+        from lifecycle_msgs.srv import ChangeState, GetState
 
         self._request = GetState.Request()
         self.states: dict[str, str] = dict.fromkeys(names, 'unknown')
         self._clients = {name: node.create_client(GetState, f'{name}/get_state') for name in names}
+        self._change = {
+            name: node.create_client(ChangeState, f'{name}/change_state') for name in names
+        }
         self._futures: dict[str, Any] = {}
+
+    def deactivate(self) -> int:
+        """Ask every node to deactivate, the last first (no wait); how many were asked."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        asked = 0
+        for name in reversed(list(self._change)):
+            client = self._change[name]
+            if client.service_is_ready():
+                request = ChangeState.Request()
+                request.transition.id = Transition.TRANSITION_DEACTIVATE
+                client.call_async(request)
+                asked += 1
+        return asked
 
     @property
     def all_active(self) -> bool:

@@ -22,7 +22,15 @@ from rclpy.node import Node
 from pneutdc_common.errors import ParameterError, PneutdcError
 from pneutdc_common.ros.parameters import command_line
 
-__all__ = ['NodeShell', 'RunnableNode', 'SpinGuard', 'make_executor', 'run', 'spin']
+__all__ = [
+    'NodeShell',
+    'RunnableNode',
+    'SpinGuard',
+    'make_executor',
+    'run',
+    'running',
+    'spin',
+]
 
 
 class RunnableNode(Protocol):
@@ -103,11 +111,15 @@ def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) 
     """
     deadline = None
     guard = SpinGuard()
-    while rclpy.ok():
+    while running():
         if deadline is None and any(n.done for n in nodes):
             if len(nodes) == 1:
                 return
             deadline = time.monotonic() + drain
+            for n in nodes:  # the run is over: the loop nodes stop driving (no silence trip)
+                end = getattr(n, 'end_of_run', None)
+                if end is not None:
+                    end()
         if deadline is not None and time.monotonic() > deadline:
             return
         t0 = time.perf_counter()
@@ -167,8 +179,22 @@ def die_with_launcher() -> None:
         raise SystemExit(f'error: pneutdc-launch (pid {launcher}) is gone: not starting')
 
 
+#: Set by SIGINT, SIGTERM or SIGHUP: the spin loops end at their next turn.
+_STOP: list[int] = []
+
+
+def running() -> bool:
+    """Whether the process should go on: rclpy is up and no stop signal came.
+
+    The spin loops of this package and of the nodes that drive their executor (the plant's
+    tick loop) test this at every turn: a signal ends the loop between two callbacks, never
+    inside one.
+    """
+    return not _STOP and rclpy.ok()
+
+
 def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+    _STOP.append(signum)
 
 
 def run(
