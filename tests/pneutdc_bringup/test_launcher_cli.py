@@ -1,0 +1,90 @@
+"""pneutdc-launch and pneutdc-sim refuse what they cannot honour: one line, exit 2, nothing
+started (issue "Safety holes", items 7 and 8)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+from pneutdc_analysis import sim_cli
+from pneutdc_bringup import launcher
+
+README = Path(__file__).resolve().parents[2] / 'README.md'
+
+
+@pytest.mark.parametrize(
+    ('args', 'line'),
+    [
+        (
+            ['--set', 'tdc_controller.gain=abc'],
+            "--set tdc_controller.gain=abc: parameter 'gain' must be a number Pa s^2/m, got 'abc'",
+        ),
+        (['--set', 'foo.gain=1'], "--set foo.gain=1: no node 'foo' in this graph (nodes: "),
+        (['--set', 'x.y='], '--set x.y=: no value'),
+        (['--set', 'tdc_controller.gian=1'], "tdc_controller has no parameter 'gian'; did you"),
+        (['--set', 'tdc_controller.gain=1e9'], 'tdc_controller.gain=1e9: '),
+        (['--set', 'recorder.path=x'], "no node 'recorder' in this graph"),  # not recording
+        (['--domain-id', 'abc'], '--domain-id abc: a ROS_DOMAIN_ID is an integer in 0..232'),
+        (['--domain-id', '-5'], '--domain-id -5: a ROS_DOMAIN_ID is an integer in 0..232'),
+        (['--params', '/no/such.yaml'], '--params /no/such.yaml: no such file'),
+        (['--namespace', '9bad'], "--namespace '9bad': a ROS namespace is names"),
+        (['--record', str(README)], 'already exists; a bag is never overwritten'),
+        (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
+    ],
+)
+def test_the_launcher_refuses_bad_arguments_with_one_line(args, line, capsys):
+    code = launcher.main(['--duration', '1', *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith('pneutdc-launch: error: '), err
+    assert line in err[0], err[0]
+
+
+def test_numbers_are_read_as_a_user_writes_them():
+    from pneutdc_analysis.graphvalues import parse_set
+
+    got = parse_set(['tdc_controller.gain=3e4', 'tdc_controller.ramp_time=1', 'plant_sim.seed=4'])
+    assert got == {'tdc_controller': {'gain': 30000.0, 'ramp_time': 1.0}, 'plant_sim': {'seed': 4}}
+    assert isinstance(got['tdc_controller']['ramp_time'], float)
+
+
+@pytest.mark.parametrize(
+    ('args', 'line'),
+    [
+        (['--set', 'tdc_controller.gain='], '--set tdc_controller.gain=: no value'),
+        (['--set', 'nope.gain=1'], "--set nope.gain=1: no node 'nope'"),
+    ],
+)
+def test_the_simulator_refuses_bad_sets(args, line, capsys, tmp_path):
+    code = sim_cli.main(['ideal', '--duration', '1', '--out', str(tmp_path / 'o'), *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, err
+    assert any(line in x for x in err), err
+
+
+@pytest.mark.ros
+def test_the_readme_example_with_an_integer_gain_runs(tmp_path):
+    """``--set tdc_controller.gain=30000`` (an integer for a float parameter) runs."""
+    from pneutdc_common.ros.domain import pick_domain_id, release_domain_id
+
+    domain = pick_domain_id()
+    try:
+        done = subprocess.run(
+            [
+                str(Path(sys.executable).parent / 'pneutdc-launch'),
+                *('--single-process', '--duration', '2', '--domain-id', str(domain)),
+                *('--set', 'tdc_controller.gain=30000'),
+            ],
+            env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        release_domain_id(domain)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert 'INTEGER' not in done.stderr
