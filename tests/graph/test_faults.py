@@ -69,7 +69,7 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     # here) the plant itself stalls for ~0.5 s right at the kill (Fast DDS writing to the
     # dead reader); the compensator then trips on the pressure silence, before the plant's
     # next sample. Either way the valve must be at bias within 10 samples of the last good one.
-    stalled = 'chamber/pressure: no sample' in first[3]
+    stalled = 'chamber/pressure: no message for' in first[3]
     assert 'tdc/pressure_demand stale' in first[3] or stalled, first[3]
     last_good_rx = int(demand.receive_ns[-1])
     later = np.flatnonzero(cmd.receive_ns > last_good_rx)
@@ -92,9 +92,10 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     assert stats['samples_published'] == 9000
     stamps = s['/payload/accel'].stamp_ns
     assert stamps.size == 9000 and np.all(np.diff(stamps) == 1_000_000)  # the bag is whole
-    # the TDC reported the estimate missing and switched off
+    # the TDC switched off (first, as a rule, because the compensator went to its safe state
+    # 5 ms after the last demand) and reported the estimate missing
     tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
-    assert tdc and 'payload/state_estimate' in tdc[0][3]
+    assert tdc and any('payload/state_estimate' in d[3] for d in tdc), [d[3] for d in tdc]
     limit_ns = 1_000_000_000 if stalled else 200_000_000
     assert killed_at < int(first[4]['trip_wall_ns']) < killed_at + limit_ns
 
@@ -145,7 +146,8 @@ def test_stale_input_needs_an_explicit_re_arm(tmp_path):
 def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     # Item 2: NaN, inf, out-of-range values, stamps going backwards or jumping, and garbage
     # bytes, injected on every input topic: rejected at the node boundary and counted; no
-    # non-finite command ever reaches the valve, and the loop keeps running.
+    # non-finite command ever reaches the valve. The injector is a foreign publisher: the
+    # loop trips on it and stays passive.
     from pneutdc_bringup.faults import FAULT_KINDS, FaultInjector
 
     spec = graphutil.spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
@@ -161,9 +163,16 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     ]
     per_kind = 3
     try:
-        injectors = {t: FaultInjector(client.node, t) for t in topics}
+        # follow the real streams first: once the injectors publish, the loop sees foreign
+        # publishers and stops producing estimates and demands
+        injectors = {t: FaultInjector(client.node, t, lazy=True) for t in topics}
         t_end = time.monotonic() + 20
         while not all(i.ready for i in injectors.values()):
+            client.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end and graph.failed() == {}
+        for inj in injectors.values():
+            inj.arm()
+        while not all(i.armed for i in injectors.values()):
             client.ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < t_end and graph.failed() == {}
         for topic, inj in injectors.items():
@@ -206,8 +215,11 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     assert count(comp, 'non_finite', 'demand') >= 2 * per_kind
     assert count(comp, 'out_of_range', 'demand') >= per_kind
     assert int(comp['bad_messages']) >= 2 * per_kind
-    # rejected, so nothing tripped: TDC still on at the end
-    assert tdc['enabled'] == 'True' and tdc['fault'] == 'None'
+    # the injector is a second publisher on the loop's topics (issue 9 item 4): the loop
+    # trips and names it, and nothing re-arms after the injector is gone
+    assert tdc['enabled'] == 'False' and tdc['fault'] not in ('None', ''), tdc['fault']
+    named = [m for _, _, level, m, _ in diagnostics(bag) if level == 2 and '2 publishers' in m]
+    assert named, 'no ERROR named the second publisher'
 
 
 def test_bad_parameters_are_refused_at_start_and_live_with_a_reason(tmp_path):

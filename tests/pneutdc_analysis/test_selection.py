@@ -294,15 +294,32 @@ def test_split_by_tdc_finds_the_stretches_within_one_ramp_and_analyses_both(
 
 
 def test_toggled_bag_analysed_whole_as_active_warns_and_says_so_in_the_summary(toggled, tmp_path):
-    proc = run('--active', toggled['blend'], '--out', tmp_path, '--no-plots', '--resolution', '1')
+    # TDC active for 33 % of an "active" record: the figures are written, and exit status 2
+    proc = run('--active', toggled['blend'], '--out', tmp_path / 'x', '--no-plots',
+               '--resolution', '1')  # fmt: skip
+    assert proc.returncode == 2
+    error = [x for x in proc.stderr.splitlines() if 'error:' in x]
+    assert len(error) == 1 and 'TDC active for 33.5% of the analysed time' in error[0], error
+    assert '--allow-inactive' in error[0]
+    assert (tmp_path / 'x' / 'summary.json').exists()
+    proc = run('--active', toggled['blend'], '--out', tmp_path, '--no-plots', '--resolution', '1',
+               '--allow-inactive')  # fmt: skip
     assert proc.returncode == 0
     warning = [x for x in proc.stderr.splitlines() if 'warning:' in x]
-    assert len(warning) == 1, proc.stderr
+    assert len(warning) == 3, proc.stderr
+    assert 'TDC active for 33.5% of the analysed time (< 95%, from blend)' in warning[1]
+    assert 'active: coherence down to 0.488 in 1.6-10 Hz (< 0.5)' in warning[2]
     assert 'TDC was switched 2 time(s)' in warning[0] and '--split-by-tdc' in warning[0]
     assert 'on or ramping for 33% of it' in warning[0]  # 20.1 s of 60 s
     s = json.loads((tmp_path / 'summary.json').read_text())
     assert s['data_quality']['active']['tdc']['mixed'] is True
-    assert s['warnings'] == [warning[0].split('warning: ', 1)[1]]
+    assert s['warnings'] == [w.split('warning: ', 1)[1] for w in warning]
+    assert [f['kind'] for f in s['flags']] == ['inactive', 'low_coherence']
+    # --strict: any flag is exit 2
+    proc = run('--active', toggled['blend'], '--out', tmp_path / 's', '--no-plots',
+               '--resolution', '1', '--allow-inactive', '--strict')  # fmt: skip
+    assert proc.returncode == 2
+    assert '--strict: the figures are flagged (inactive, low_coherence)' in proc.stderr
     # a window inside the active stretch is clean
     proc = run('--active', toggled['blend'], '--start', '22', '--end', '39', '--out',
                tmp_path / 'w', '--no-plots', '--resolution', '1')  # fmt: skip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 import time
@@ -44,11 +45,13 @@ def test_a_chain_that_cannot_come_up_fails_with_the_nodes_reason(tmp_path):
     assert done.returncode == 2, done.stderr
     lines = [x for x in done.stderr.splitlines() if x.startswith('pneutdc-launch: ')]
     assert lines[0].startswith('pneutdc-launch: waiting up to 3 s for state_estimator'), lines
-    assert 'payload/accel: no message yet' in lines[0]
+    # the bridge is a publisher with nothing to send (or not discovered yet, under load)
+    no_input = re.compile(r'/payload/accel: no (message yet|publisher)')
+    assert no_input.search(lines[0]), lines
     assert lines[-1].startswith(
-        'pneutdc-launch: error: state_estimator did not activate within 3 s: /payload/accel: '
-        'no message yet'
+        'pneutdc-launch: error: state_estimator did not activate within 3 s: '
     ), lines
+    assert no_input.search(lines[-1]), lines
     assert 'is the DAQ driver publishing daq/analog_in?' in lines[-1]
     assert took < 30.0, took
     overrides = yaml.safe_load((tmp_path / 'logs' / 'overrides.yaml').read_text())
@@ -74,3 +77,23 @@ def test_the_launcher_activates_the_chain_and_deactivates_it_before_stopping(tmp
         active = text.index(']: active')  # the launcher's activate
         inactive = text.index('inactive: not driving the loop', active)  # its deactivate
         assert active < inactive, text
+
+
+def test_an_active_run_that_trips_says_so_and_exits_3(tmp_path):
+    """Issue 9 item 3c: a divergence limit no table meets trips the TDC soon after it
+    engages; the launcher prints the trip and the run does not pass for an active one."""
+    done, _ = run_launch(
+        ['--mode', 'active', '--duration', '3', '--set', 'tdc_controller.divergence_accel=1e-6']
+    )
+    assert done.returncode == 3, done.stderr
+    lines = [x for x in done.stderr.splitlines() if x.startswith('pneutdc-launch: ')]
+    tripped = [x for x in lines if ' tripped ' in x and 's after the start: ' in x]
+    assert tripped and tripped[0].startswith('pneutdc-launch: tdc_controller tripped '), lines
+    assert 'diverg' in tripped[0], tripped
+    assert lines[-1].startswith('pneutdc-launch: the active run tripped '), lines
+    # the same run, passive, has nothing to trip: exit 0
+    done, _ = run_launch(
+        ['--mode', 'passive', '--duration', '2', '--set', 'tdc_controller.divergence_accel=1e-6']
+    )
+    assert done.returncode == 0, done.stderr
+    assert ' tripped ' not in done.stderr

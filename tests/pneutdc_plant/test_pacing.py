@@ -72,6 +72,23 @@ def test_a_missing_command_is_held_after_the_timeout_and_counted(clock):
     assert pacer.next_command() == 3.0  # the last command, held
 
 
+def test_the_run_ends_only_when_the_last_sample_is_answered_or_its_command_timed_out(clock):
+    # With a latency of 1 the next interval needs only the command of the sample before
+    # the newest: the last sample's own answer must still be waited for, or the chain is
+    # deactivated before it answers (a lockstep bag then ends with the bias, not the answer).
+    pacer = LockstepPacer(1, 2.5, 1.0, clock)
+    pacer.published()
+    assert pacer.next_command() == 2.5 and not pacer.answered  # ready, but not answered
+    clock.t = 0.99
+    assert not pacer.hold_last_if_late()
+    clock.t = 1.0
+    assert pacer.hold_last_if_late() and pacer.answered and pacer.missing == 1
+    assert not pacer.hold_last_if_late()  # once
+    pacer.published()
+    pacer.command(2.7)
+    assert pacer.answered and not pacer.hold_last_if_late()
+
+
 def test_realtime_ticks_count_missed_and_late_commands_and_lateness():
     t = [0]
     ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])

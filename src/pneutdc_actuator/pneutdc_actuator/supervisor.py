@@ -325,7 +325,7 @@ def bias_change_problem(old: float, new: float, engaged: bool, step_limit: float
     --------
     >>> bias_change_problem(2.5, 2.52, False, 0.05) is None
     True
-    >>> print(bias_change_problem(2.5, 2.0, False, 0.05)[:69])
+    >>> print(bias_change_problem(2.5, 2.0, False, 0.05)[:68])
     bias_voltage 2 V is 0.5 V from 2.5 V, more than bias_step_limit 0.05
     """
     if new == old:

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from datetime import datetime
 import importlib
 from pathlib import Path
+import time
 from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -40,6 +41,12 @@ __all__ = ['RecorderNode', 'main']
 
 #: Topics whose publishers the recorder does not wait for before it reports ready.
 _OPTIONAL = ('diagnostics', 'active')
+#: Seconds "ready" waits after the last subscription matched its publishers [s]. A reader
+#: that has matched a writer is not yet known to that writer: the writer learns of it from
+#: the reader's own discovery announcement, and until then it sends its samples to nobody
+#: (measured here: the first 2 valve commands of a lockstep run missing from the bag when
+#: "ready" followed the subscription at once, under load).
+READY_SETTLE = 0.5
 
 
 def _message_class(topic: str, msgtype: str) -> Any:
@@ -98,6 +105,8 @@ class RecorderNode(NodeShell):
         # a best-effort driver is recorded too; qos_overrides.<topic>.subscription.* wins.
         self._waiting: dict[str, tuple[Any, str, QoSProfile]] = {}
         self.subscribed: dict[str, QoSProfile] = {}
+        self._recorded_subs: dict[str, Any] = {}
+        self._matched_at: float | None = None  # when every wanted topic had matched
         self.incompatible: dict[str, str] = {}
         for name, spec in zip(recorded, specs, strict=True):
             self.counts[spec.name] = 0
@@ -136,6 +145,7 @@ class RecorderNode(NodeShell):
                 qos_overriding_options=QoSOverridingOptions.with_default_policies(),
             )
             self.subscribed[full] = sub.qos_profile
+            self._recorded_subs[full] = sub
             del self._waiting[full]
 
     def _incompatible_handler(self, topic: str) -> Callable[[Any], None]:
@@ -152,7 +162,17 @@ class RecorderNode(NodeShell):
     def _check_ready(self) -> None:
         if self._ready:
             return
-        if all(t in self.subscribed for t in self._wanted):
+        matched = all(
+            t in self._recorded_subs and self._recorded_subs[t].get_publisher_count() > 0
+            for t in self._wanted
+        )
+        if not matched:
+            self._matched_at = None
+            return
+        now = time.monotonic()
+        if self._matched_at is None:
+            self._matched_at = now
+        if now - self._matched_at >= READY_SETTLE:
             self._ready = True
             self._ready_timer.cancel()
             self._ready_pub.publish(Bool(data=True))

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from datetime import datetime
 import math
 from pathlib import Path
@@ -53,6 +53,7 @@ from pneutdc_analysis.selection import (
     tdc_levels,
     window_mask,
 )
+from pneutdc_analysis.trust import as_dicts, record_flags, summary_flags, trips_in_bag
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError, RecordError
 from pneutdc_common.paramspec import ParamSpec
@@ -565,6 +566,7 @@ def analyse_bags(
             q['samples'] = int(in_stretch.sum())
             q['duration'] = float(in_stretch.sum() / rec.sample_rate)
             q['tdc'] = _tdc_quality(rec, in_stretch)
+            q['trips'] = _trips(rec.path)
             quality[side] = q
             selection[side] = _selection(rec, ranges, True, settle)
         if not records:
@@ -585,6 +587,7 @@ def analyse_bags(
             records[side] = rec.record
             q = dict(rec.quality)
             q['tdc'] = _tdc_quality(rec, rec.mask)
+            q['trips'] = _trips(rec.path)
             if (w := _mixing_warning(side, rec, q['tdc'])) is not None:
                 warns.append(w)
             quality[side] = q
@@ -607,6 +610,12 @@ def analyse_bags(
         'warnings': warns,
         **analysis.summary,
     }
+    flags = [
+        f for side, r in records.items() for f in record_flags(side, r.base_accel, r.payload_accel)
+    ]
+    flags += summary_flags(summary)
+    summary['flags'] = as_dicts(flags)
+    warns.extend(f.message for f in flags)
     out = Path(out_dir)
     from pneutdc_plant.config import build_isolator
 
@@ -781,6 +790,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--config', type=Path, help='parameter YAML (default config/pneutdc.yaml)')
     p.add_argument('--no-plots', action='store_true')
     p.add_argument(
+        '--allow-inactive',
+        action='store_true',
+        help='analyse an "active" record in which TDC was active less than 95 %% of the time '
+        '(otherwise: the figures are written, and the exit status is 2)',
+    )
+    p.add_argument(
+        '--strict',
+        action='store_true',
+        help='exit 2 when any figure is flagged (inactive, trips, low coherence, gaps, absurd '
+        'values; summary.json "flags")',
+    )
+    p.add_argument(
         '--jobs', type=int, default=1, help='parallel processes for many bags (default 1)'
     )
     p.add_argument(
@@ -885,10 +906,32 @@ def _cli(args: argparse.Namespace, prog: str) -> int:
             print(f'{prog}: warning: {line}', file=sys.stderr, flush=True)
         print('\n'.join(band_lines(summary)))
         print(f'wrote {out}: {", ".join(summary["files"])}')
-        return 0
+        return _verdict(summary, args, prog)
     except (PneutdcError, ValueError, OSError) as exc:
         print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
+
+
+def _trips(path: Path) -> list[dict[str, Any]] | None:
+    trips = trips_in_bag(path)
+    return None if trips is None else [asdict(t) for t in trips]
+
+
+def _verdict(summary: dict[str, Any], args: argparse.Namespace, prog: str) -> int:
+    """Exit status from the flags: an inactive "active" record, or any flag with --strict."""
+    flags = summary.get('flags', [])
+    inactive = [f for f in flags if f['kind'] == 'inactive']
+    if inactive and not args.allow_inactive:
+        print(
+            f'{prog}: error: {inactive[0]["message"]} (--allow-inactive analyses it anyway)',
+            file=sys.stderr,
+        )
+        return 2
+    if args.strict and flags:
+        kinds = ', '.join(sorted({f['kind'] for f in flags}))
+        print(f'{prog}: error: --strict: the figures are flagged ({kinds})', file=sys.stderr)
+        return 2
+    return 0
 
 
 def main(args: list[str] | None = None) -> int:

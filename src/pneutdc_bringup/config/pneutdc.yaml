@@ -23,7 +23,7 @@
 #     wait_for_recorder: false
 #     # lockstep: comma-separated managed nodes (e.g. state_estimator,tdc_controller,actuator_compensator) that must report active on ~/get_state before the first sample (pneutdc-launch sets this)
 #     wait_for_active: ''
-#     # comma-separated managed nodes asked to deactivate (~/change_state) right after the last sample of a run with a duration, so that the end of the samples is not a silence fault (pneutdc-launch sets this)
+#     # comma-separated managed nodes asked to deactivate (~/change_state), in this order, each once the previous answered, after the last sample of a run with a duration was answered, so that the end of the samples is not a silence fault (pneutdc-launch sets this: the TDC first)
 #     deactivate_at_end: ''
 #     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
 #     command_timeout: 1.0

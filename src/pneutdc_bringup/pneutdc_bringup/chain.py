@@ -70,6 +70,10 @@ class ChainManager:
             n: self.node.create_client(GetState, f'{fq}/get_state') for n, fq in self.names.items()
         }
         self.refused: dict[str, str] = {}
+        #: (monotonic time received [s], node, fault) of each new fault a managed node
+        #: reported on /diagnostics while active (a node reports within 0.1 s of a trip)
+        self.trips: list[tuple[float, str, str]] = []
+        self._faults: dict[str, str] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
 
     def _on_diagnostics(self, msg: Any) -> None:
@@ -81,6 +85,18 @@ class ChainManager:
                     reason = values.get('activation_refused', 'None')
                     if reason not in ('None', ''):
                         self.refused[name] = reason
+                    if 'fault' in values:
+                        self._note_fault(name, values['fault'], values.get('lifecycle'))
+
+    def _note_fault(self, node: str, fault: str, lifecycle: str | None) -> None:
+        fault = '' if fault in ('None', '') else fault
+        if fault and fault != self._faults.get(node, '') and lifecycle in (None, 'active'):
+            self.trips.append((time.monotonic(), node, fault))
+        self._faults[node] = fault
+
+    def spin(self, timeout: float) -> None:
+        """Handle what has arrived (the nodes' /diagnostics), waiting up to ``timeout`` [s]."""
+        self.executor.spin_once(timeout_sec=timeout)
 
     def _call(self, client: Any, request: Any, deadline: float) -> Any:
         while not client.service_is_ready():

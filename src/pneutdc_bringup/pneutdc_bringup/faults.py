@@ -83,9 +83,14 @@ class FaultInjector:
         One of :data:`TOPIC_CODECS` (relative; the node's namespace applies).
     period_ns : int
         Sample period of the graph [ns].
+    lazy : bool
+        Create the publisher only at :meth:`arm` (or the first :meth:`inject`): the real
+        stream can be followed first, before the loop sees a foreign publisher.
     """
 
-    def __init__(self, node: Any, topic: str, period_ns: int = 1_000_000) -> None:
+    def __init__(
+        self, node: Any, topic: str, period_ns: int = 1_000_000, lazy: bool = False
+    ) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import FluidPressure, Imu, JointState
         from std_msgs.msg import Float64
@@ -109,15 +114,38 @@ class FaultInjector:
         self.last_stamp: int | None = None
         self.last_value = 0.0
         self.sent: list[tuple[float, str, int]] = []  # (wall time, kind, stamp)
-        self._pub = node.create_publisher(types[name], topic, qos)
+        self._own: set[int] = set()  # stamps of our own messages, which come back to us
+        self._node, self._type, self._qos = node, types[name], qos
+        self._pub: Any = None
+        if not lazy:
+            self.arm()
         if self._decode is not None:
             node.create_subscription(types[name], topic, self._follow, qos, raw=True)
+
+    def arm(self) -> None:
+        """Create the publisher (at once unless ``lazy``).
+
+        From now on the loop sees a second publisher on its topic (and rightly refuses to
+        drive the valve).
+        """
+        if self._pub is None:
+            self._pub = self._node.create_publisher(self._type, self.topic, self._qos)
+
+    @property
+    def armed(self) -> bool:
+        """The publisher exists and the graph's subscriber has matched it.
+
+        A message sent before that would be lost.
+        """
+        return self._pub is not None and self._pub.get_subscription_count() > 0
 
     def _follow(self, raw: bytes) -> None:
         try:
             stamp, value = self._decode(raw)
         except Exception:  # our own garbage comes back too
             return
+        if stamp in self._own:  # our own bad message, not the stream's (an out-of-range
+            return  # value followed would make every later fault out of range)
         if math.isfinite(value) and (self.last_stamp is None or stamp > self.last_stamp):
             self.last_stamp, self.last_value = stamp, value
 
@@ -130,6 +158,7 @@ class FaultInjector:
         """Publish one bad message of ``kind``; return the stamp it carried [ns]."""
         if kind not in FAULT_KINDS:
             raise ConfigurationError(f'unknown fault {kind!r}; kinds: {", ".join(FAULT_KINDS)}')
+        self.arm()
         base = (self.last_stamp or 0) + self.period
         stamp, value = base, self.last_value
         if kind == 'nan':
@@ -147,6 +176,7 @@ class FaultInjector:
         else:
             self._pub.publish(self._encode(stamp, value))
         self.sent.append((time.monotonic(), kind, stamp))
+        self._own.add(stamp)
         return stamp
 
 

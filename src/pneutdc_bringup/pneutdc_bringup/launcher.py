@@ -10,6 +10,9 @@ Examples::
     pneutdc-launch --mode active --duration 60 --record runs/active_bag
     pneutdc-launch --mode passive --clock realtime --duration 30 --domain-id auto
     pneutdc-launch --single-process --duration 10 --set tdc_controller.gain=30000
+
+Exit status: 0 the run completed as asked; 1 a node failed; 2 bad input or a chain that
+did not come up; 3 an active run tripped (each trip is printed); 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -250,9 +253,14 @@ class GraphProcess:
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list[Any] = []
         self.manager: ChainManager | None = None
+        self.started_at = time.monotonic()
+        #: (s after the start, node, fault) of each trip of the managed chain during the run
+        #: (set by :func:`launch` when the run ends; None when unknown)
+        self.trips: list[tuple[float, str, str]] | None = None
 
     def start(self) -> None:
         """Start every node in :data:`START_ORDER`."""
+        self.started_at = time.monotonic()
         env = graph_environment(self.spec.domain_id, self.spec.executor)
         if self.spec.log_dir is not None:
             self.spec.log_dir.mkdir(parents=True, exist_ok=True)
@@ -321,7 +329,10 @@ class GraphProcess:
                 return None
             if t_end is not None and time.monotonic() > t_end:
                 return None
-            time.sleep(poll)
+            if self.manager is not None:
+                self.manager.spin(poll)  # the chain's /diagnostics: its trips
+            else:
+                time.sleep(poll)
         return proc.returncode
 
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
@@ -380,7 +391,13 @@ def launch(
             raise
         code = graph.wait_for(until, timeout)
         if graph.manager is not None:  # the run is over: stop driving before the drain, so
-            graph.manager.bring_down()  # the end of the samples is not a silence fault
+            ended = time.monotonic()  # the end of the samples is not a silence fault
+            graph.trips = [
+                (t - graph.started_at, node, fault)
+                for t, node, fault in graph.manager.trips
+                if t <= ended
+            ]
+            graph.manager.bring_down()
         if code != 0:
             status = 1
         elif 'recorder' in spec.nodes:
@@ -426,6 +443,11 @@ def _factory(node: str) -> Any:
     return classes[0]
 
 
+#: The order in which the plant deactivates the chain after its last sample: the TDC first
+#: (it stops demanding), then the compensator (the valve to bias), then the estimator.
+END_ORDER = ('tdc_controller', 'actuator_compensator', 'state_estimator')
+
+
 def experiment_overrides(
     clock_mode: str,
     duration: float | None,
@@ -449,8 +471,11 @@ def experiment_overrides(
 
     Examples
     --------
-    >>> experiment_overrides('realtime', 5.0, bag='runs/b')['plant_sim']
-    {'clock_mode': 'realtime', 'wait_for_recorder': True, 'duration': 5.0}
+    >>> plant = experiment_overrides('realtime', 5.0, bag='runs/b')['plant_sim']
+    >>> plant['clock_mode'], plant['wait_for_recorder'], plant['duration']
+    ('realtime', True, 5.0)
+    >>> plant['deactivate_at_end']  # the plant ends the chain's run after its last sample
+    'tdc_controller,actuator_compensator,state_estimator'
     """
     plant: dict[str, Any] = {'clock_mode': clock_mode, 'wait_for_recorder': bag is not None}
     if duration is not None:
@@ -462,7 +487,7 @@ def experiment_overrides(
         'tdc_controller': {'enabled': tdc_enabled},
     }
     if duration:
-        plant['deactivate_at_end'] = ','.join(CHAIN)
+        plant['deactivate_at_end'] = ','.join(END_ORDER)
     if clock_mode == 'lockstep':
         plant['wait_for_active'] = ','.join(CHAIN)
         for node in CHAIN:
@@ -614,6 +639,25 @@ def _sigterm_as_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+#: Exit status of an active run in which the chain tripped (the table ended passive).
+EXIT_TRIPPED = 3
+
+
+def _report_trips(trips: list[tuple[float, str, str]] | None, mode: str, status: int) -> int:
+    """Print the run's trips; an active run that tripped exits :data:`EXIT_TRIPPED`."""
+    for at, node, fault in trips or []:
+        line = f'{node} tripped {at:.1f} s after the start: {fault}'
+        print(f'pneutdc-launch: {line}', file=sys.stderr)
+    if trips and mode == 'active' and status == 0:
+        print(
+            f'pneutdc-launch: the active run tripped {len(trips)} time(s): the table was '
+            'passive after the first (exit status 3)',
+            file=sys.stderr,
+        )
+        return EXIT_TRIPPED
+    return status
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
@@ -636,7 +680,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             tail = graph.log(node).strip().splitlines()[-5:]
             for line in tail:
                 print(f'  {node}: {line}', file=sys.stderr)
-        return status
+        return _report_trips(graph.trips, args.mode, status)
     except LifecycleError as exc:
         hint = ' (--rig: is the DAQ driver publishing daq/analog_in?)' if args.rig else ''
         print(f'pneutdc-launch: error: {exc}{hint}', file=sys.stderr)

@@ -108,9 +108,10 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'deactivate_at_end',
         '',
-        'comma-separated managed nodes asked to deactivate (~/change_state) right after the '
-        'last sample of a run with a duration, so that the end of the samples is not a '
-        'silence fault (pneutdc-launch sets this)',
+        'comma-separated managed nodes asked to deactivate (~/change_state), in this order, '
+        'each once the previous answered, after the last sample of a run with a duration '
+        'was answered, so that the end of the samples is not a silence fault '
+        '(pneutdc-launch sets this: the TDC first)',
         read_only=True,
     ),
     S(

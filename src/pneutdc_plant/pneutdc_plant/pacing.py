@@ -151,6 +151,23 @@ class LockstepPacer:
         self.command(self.applied)
         return True
 
+    @property
+    def answered(self) -> bool:
+        """True when every published sample has had its command (held ones included)."""
+        return self.received >= self.sent
+
+    def hold_last_if_late(self) -> bool:
+        """After the last sample: its command, late by ``timeout``, is held (missing).
+
+        :meth:`hold_if_late` waits only for the commands the next interval needs; the last
+        sample's command is needed by no interval, but the run is over only once it came.
+        """
+        if self.answered or not self.stalled():
+            return False
+        self.missing += 1
+        self.command(self.applied)
+        return True
+
 
 class RealtimeTicks:
     """Realtime pacing: sample k is due at ``start + k * period``; commands counted per tick.

@@ -51,6 +51,10 @@ from pneutdc_plant.sensor_topics import SensorPublishers
 __all__ = ['PlantSimNode', 'main']
 
 
+#: Seconds the plant waits, after its last sample, for the chain to answer the deactivation.
+END_DEACTIVATE_TIMEOUT = 5.0
+
+
 class PlantSimNode(NodeShell):
     """Simulated plant node; see the module docstring for topics and clock modes."""
 
@@ -87,6 +91,7 @@ class PlantSimNode(NodeShell):
         self.chain = ActiveWatch(self, names) if names and self.lockstep else None
         names = [n.strip() for n in v['deactivate_at_end'].split(',') if n.strip()]
         self.end_chain = ActiveWatch(self, names) if names else None
+        self._end_order = names
         self.diagnostics = Diagnostics(self)
         self.gate = StartGate(v['start_delay'])
         self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
@@ -186,8 +191,6 @@ class PlantSimNode(NodeShell):
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
-        if self.lockstep and self.n_total is not None and self.published >= self.n_total:
-            self._finish()
 
     def stats(self) -> dict[str, object]:
         """Run statistics (also written to ``stats_file`` at the end)."""
@@ -217,7 +220,9 @@ class PlantSimNode(NodeShell):
 
     def _finish(self) -> None:
         if not self.done and self.end_chain is not None:
-            self.end_chain.deactivate()  # the run is over: not a silence fault downstream
+            # the run is over: not a silence fault downstream; in the order given (the TDC
+            # first, so that it never sees its compensator go inactive under it)
+            self.end_chain.deactivate(self._end_order)
         if not self.done and self.values['stats_file']:
             import json
 
@@ -269,6 +274,13 @@ class PlantSimNode(NodeShell):
 
     def _advance_ready(self) -> None:
         while not self.done:
+            if self.n_total is not None and self.published >= self.n_total:
+                # the run is over once the last sample is answered (or its command timed
+                # out): only then may the chain be deactivated, or its last command would be
+                # the bias instead of the answer
+                if self.pacer.answered:
+                    self._finish()
+                return
             if self.published:
                 command = self.pacer.next_command()
                 if command is None:
@@ -278,6 +290,14 @@ class PlantSimNode(NodeShell):
 
     def _lockstep_watchdog(self) -> None:
         if not self.gate.started or self.done:
+            return
+        if self.n_total is not None and self.published >= self.n_total:
+            if self.pacer.hold_last_if_late():
+                self.get_logger().warning(
+                    f'no valve command for the last sample within '
+                    f'{self.values["command_timeout"]} s: the run ends without it'
+                )
+            self._advance_ready()
             return
         if self.pacer.hold_if_late():
             self.get_logger().warning(
@@ -302,6 +322,15 @@ class PlantSimNode(NodeShell):
             self._realtime_loop(executor)
         while running() and not self.done:
             executor.spin_once(timeout_sec=0.1)
+        # the chain's deactivation at the end, one node after the other (bounded)
+        t_end = time.monotonic() + END_DEACTIVATE_TIMEOUT
+        while (
+            running()
+            and self.end_chain is not None
+            and self.end_chain.deactivating
+            and time.monotonic() < t_end
+        ):
+            executor.spin_once(timeout_sec=0.05)
 
     def _realtime_loop(self, executor: Any) -> None:
         self._t0_ns = time.time_ns()

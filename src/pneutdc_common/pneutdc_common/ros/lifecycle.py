@@ -282,21 +282,46 @@ class ActiveWatch:
             name: node.create_client(ChangeState, f'{name}/change_state') for name in names
         }
         self._futures: dict[str, Any] = {}
+        self._deactivate_queue: list[str] = []
 
-    def deactivate(self) -> int:
-        """Ask every node to deactivate, the last first (no wait); how many were asked."""
+    def deactivate(self, order: Sequence[str] | None = None) -> int:
+        """Ask the nodes to deactivate, one after the other; how many will be asked.
+
+        Each request is sent once the previous node has answered (a future's callback: no
+        nested spinning), so the order holds: the TDC first, which then stops asking for
+        anything, before the compensator it drives (which would otherwise see its valve
+        taken away under a running TDC and report it as a trip). :attr:`deactivating` is
+        True until the last has answered.
+
+        Parameters
+        ----------
+        order : sequence of str, optional
+            The nodes, in the order to deactivate them (default: as given, last first).
+        """
+        names = list(order) if order is not None else list(reversed(list(self._change)))
+        queue = [n for n in names if n in self._change and self._change[n].service_is_ready()]
+        self._deactivate_queue = queue
+        self._deactivate_next()
+        return len(queue)
+
+    def _deactivate_next(self, _future: Any = None) -> None:
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState
 
-        asked = 0
-        for name in reversed(list(self._change)):
-            client = self._change[name]
-            if client.service_is_ready():
-                request = ChangeState.Request()
-                request.transition.id = Transition.TRANSITION_DEACTIVATE
-                client.call_async(request)
-                asked += 1
-        return asked
+        if not self._deactivate_queue:
+            return
+        name = self._deactivate_queue.pop(0)
+        request = ChangeState.Request()
+        request.transition.id = Transition.TRANSITION_DEACTIVATE
+        future = self._change[name].call_async(request)
+        self._pending = future
+        future.add_done_callback(self._deactivate_next)
+
+    @property
+    def deactivating(self) -> bool:
+        """True while a deactivation asked by :meth:`deactivate` has not been answered."""
+        pending = getattr(self, '_pending', None)
+        return bool(self._deactivate_queue) or (pending is not None and not pending.done())
 
     @property
     def all_active(self) -> bool:
