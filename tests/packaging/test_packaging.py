@@ -4,9 +4,11 @@ What ``colcon build`` / ``ros2 run`` / ``rosdep`` rely on: well-formed format-3 
 files whose exec_depends cover what the code imports, setup.cfg sections spelled with
 underscores (ros2/ros2cli#730), the ament index marker, data_files that install package.xml,
 the parameter file and the launch file, console scripts that point to real functions, and the
-launch file ``pneutdc.launch.py`` evaluated against stub ``launch``/``launch_ros`` modules
-(neither is on PyPI). Only ``pneutdc_bringup`` installs the graph's parameter file and the
-launch file, so every other package builds and installs on its own.
+launch file ``pneutdc.launch.py`` evaluated against stand-ins of ``launch``/``launch_ros``
+(neither is on PyPI) that accept exactly the constructor arguments of the real API
+(``tests/packaging/launch_api.json``, read from the ROS 2 sources). Only ``pneutdc_bringup``
+installs the graph's parameter file and the launch file, so every other package builds and
+installs on its own.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import ast
 import configparser
 import importlib
 import importlib.util
+import inspect
+import json
 from pathlib import Path
 import runpy
 import subprocess
@@ -253,43 +257,112 @@ def test_the_expected_executables_are_console_scripts(monkeypatch):
         assert not missing, f'{pkg}/setup.py lacks console scripts {sorted(missing)}'
 
 
-# -- the launch file, against stub launch / launch_ros ---------------------------------------
+# -- the launch file, against stand-ins with the real launch / launch_ros signatures -------
+
+#: Constructor signatures of the real API, read from the ROS 2 sources (each entry cites its
+#: repository, path and commit).
+LAUNCH_API = json.loads((Path(__file__).with_name('launch_api.json')).read_text())['callables']
+
+
+def api_signature(name: str) -> inspect.Signature:
+    """The signature ``name`` accepts, its own parameters and those of the classes it forwards to.
+
+    Keywords the class sets on its base itself (``sets_on_base``) cannot be passed through.
+    """
+    spec = LAUNCH_API[name]
+    params = [
+        inspect.Parameter(
+            p,
+            inspect.Parameter.POSITIONAL_OR_KEYWORD,
+            default=inspect.Parameter.empty if p in spec['required'] else None,
+        )
+        for p in spec['positional']
+    ]
+    own = set(spec['positional']) | set(spec['keyword'])
+    taken = set(spec.get('sets_on_base', ()))
+    keywords = list(spec['keyword'])
+    base = spec['forwards']
+    while base is not None:
+        parent = LAUNCH_API[base]
+        keywords += [k for k in parent['keyword'] if k not in own and k not in taken]
+        own |= set(parent['keyword'])
+        taken |= set(parent.get('sets_on_base', ()))
+        base = parent['forwards']
+    params += [
+        inspect.Parameter(
+            k,
+            inspect.Parameter.KEYWORD_ONLY,
+            default=inspect.Parameter.empty if k in spec['required'] else None,
+        )
+        for k in keywords
+    ]
+    return inspect.Signature(params)
 
 
 class _Recorded:
-    """Fake launch entity: remembers its constructor arguments."""
+    """Stand-in launch entity: takes exactly the arguments the real class takes, and keeps them.
+
+    Anything else raises TypeError, as the real constructor would (unknown keyword, a missing
+    required one, too many positional arguments).
+    """
+
+    api: str = ''
 
     def __init__(self, *args, **kwargs):
+        bound = api_signature(self.api).bind(*args, **kwargs)
         self.args = args
         self.kwargs = kwargs
+        self.arguments = bound.arguments
 
 
 class FakeLaunchDescription(_Recorded):
+    api = 'launch.LaunchDescription'
+
     @property
     def entities(self):
-        return list(self.args[0]) if self.args else []
+        return list(self.arguments.get('initial_entities') or [])
 
 
 class FakeDeclareLaunchArgument(_Recorded):
+    api = 'launch.actions.DeclareLaunchArgument'
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        choices, default = self.arguments.get('choices'), self.arguments.get('default_value')
+        if choices is not None and not choices:
+            raise RuntimeError('Provided choices arg is empty.')  # as the real one
+        if choices is not None and isinstance(default, str) and default not in choices:
+            raise RuntimeError(f'Provided default_value "{default}" is not in "{choices}".')
+
     @property
     def name(self):
-        return self.args[0] if self.args else self.kwargs['name']
+        return self.arguments['name']
 
 
 class FakeOpaqueFunction(_Recorded):
-    pass
+    api = 'launch.actions.OpaqueFunction'
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if not callable(self.arguments['function']):
+            raise TypeError("OpaqueFunction expected a callable for 'function'")
 
 
 class FakeShutdown(_Recorded):
-    pass
+    api = 'launch.actions.Shutdown'
 
 
 class FakeNode(_Recorded):
-    pass
+    api = 'launch_ros.actions.Node'
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if not isinstance(self.arguments.get('parameters', []), list):
+            raise TypeError("Node: 'parameters' must be a list")  # ensure_argument_type
 
 
 def stub_launch_modules() -> dict[str, types.ModuleType]:
-    """Minimal ``launch``, ``launch.actions``, ``launch_ros``, ``launch_ros.actions``."""
+    """The modules ``launch``, ``launch.actions``, ``launch_ros``, ``launch_ros.actions``."""
     launch = types.ModuleType('launch')
     launch.LaunchDescription = FakeLaunchDescription
     actions = types.ModuleType('launch.actions')
@@ -326,8 +399,8 @@ def evaluate_launch_file(
     description = module.generate_launch_description()
     assert isinstance(description, FakeLaunchDescription)
     declared = [e for e in description.entities if isinstance(e, FakeDeclareLaunchArgument)]
-    config = {d.name: d.kwargs.get('default_value', '') for d in declared}
-    choices = {d.name: d.kwargs.get('choices') for d in declared}
+    config = {d.name: d.arguments.get('default_value', '') for d in declared}
+    choices = {d.name: d.arguments.get('choices') for d in declared}
     for key, value in arguments.items():
         if key not in config:
             raise KeyError(f'launch argument {key!r} is not declared')
@@ -427,6 +500,69 @@ def test_launch_file_params_file_argument_and_choices(ament_prefix, monkeypatch)
         evaluate_launch_file(LAUNCH_FILE, monkeypatch, mode='fast')
     with pytest.raises(ValueError, match='clock_mode:=sim'):
         evaluate_launch_file(LAUNCH_FILE, monkeypatch, clock_mode='sim')
+
+
+def test_launch_stand_ins_take_exactly_the_real_constructor_arguments():
+    # Catches a stand-in that accepts anything: each refusal below is one the real API makes.
+    FakeNode(
+        executable='x',
+        package='p',
+        name='n',
+        namespace='ns',
+        parameters=[],
+        output='screen',
+        additional_env={},
+        on_exit=[],
+        respawn=True,
+        respawn_max_retries=2,
+        condition=None,
+    )
+    with pytest.raises(TypeError):
+        FakeNode(package='p')  # executable is required (launch_ros 0.12.0)
+    with pytest.raises(TypeError):
+        FakeNode(executable='x', node_name='n')  # removed in launch_ros 0.12.0
+    with pytest.raises(TypeError):
+        FakeNode(executable='x', cmd=['y'])  # the Node builds cmd itself
+    with pytest.raises(TypeError):
+        FakeNode('p', 'x')  # keyword-only
+    with pytest.raises(TypeError):
+        FakeNode(executable='x', parameters={'a': 1})  # parameters must be a list
+    with pytest.raises(TypeError):
+        FakeDeclareLaunchArgument('mode', 'active')  # default_value is keyword-only
+    with pytest.raises(TypeError):
+        FakeDeclareLaunchArgument(default_value='active')  # the name is required
+    with pytest.raises(RuntimeError):
+        FakeDeclareLaunchArgument('mode', default_value='fast', choices=['a', 'b'])
+    with pytest.raises(RuntimeError):
+        FakeDeclareLaunchArgument('mode', default_value='a', choices=[])
+    with pytest.raises(TypeError):
+        FakeOpaqueFunction(lambda context: [])  # function is keyword-only
+    with pytest.raises(TypeError):
+        FakeOpaqueFunction(function='launch_setup')  # not callable
+    with pytest.raises(TypeError):
+        FakeShutdown('the plant finished')  # reason is keyword-only
+    with pytest.raises(TypeError):
+        FakeLaunchDescription([], [])
+
+
+@pytest.mark.parametrize(
+    ('old', 'new'),
+    [
+        ("'name': executable,", "'node_name': executable,"),  # a pre-Foxy keyword
+        ('Shutdown(reason=', 'Shutdown(message='),  # a keyword Shutdown does not have
+        ('OpaqueFunction(function=launch_setup)', 'OpaqueFunction(launch_setup)'),
+    ],
+)
+def test_a_launch_file_that_calls_the_api_wrongly_is_refused(
+    ament_prefix, monkeypatch, tmp_path, old, new
+):
+    # Catches the launch file drifting from the real launch / launch_ros API.
+    text = LAUNCH_FILE.read_text()
+    assert old in text
+    broken = tmp_path / 'broken.launch.py'
+    broken.write_text(text.replace(old, new))
+    with pytest.raises(TypeError):
+        evaluate_launch_file(broken, monkeypatch)
 
 
 def test_node_processes_get_a_single_threaded_blas(monkeypatch):
