@@ -24,6 +24,7 @@
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <!-- rosbags (pip: rosbags>=0.11,<0.12) has no rosdep key; install it with pip. -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

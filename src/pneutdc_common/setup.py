@@ -18,7 +18,7 @@ setup(
         'scipy',
         'pyyaml',
     ],
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest', 'hypothesis']},
     zip_safe=True,
     maintainer='pneutdc developers',
     maintainer_email='maintainers@pneutdc.invalid',

@@ -1,0 +1,113 @@
+"""Property-based tests of :func:`pneutdc_analysis.alignment.align` on random streams.
+
+Two streams with gaps, duplicates, reordering (backward steps) and skew (an offset between
+their clocks, and jitter) are aligned and compared with a brute-force reference of the
+documented rule: each stream sorted, repeated times dropped, each base sample paired with its
+nearest payload sample within the tolerance, each payload sample at most once (the nearest
+base sample wins).
+"""
+
+from __future__ import annotations
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from pneutdc_analysis.alignment import align
+from pneutdc_analysis.bags.reader import Series
+from pneutdc_common.errors import RecordError
+
+PERIOD = 1e-3
+PERIOD_NS = 1_000_000
+
+
+@st.composite
+def stream(draw, skew_ns: int):
+    n = draw(st.integers(min_value=0, max_value=60))
+    t = []
+    for k in range(n):
+        if draw(st.integers(0, 7)) == 0:
+            continue  # gap
+        jitter = draw(st.integers(-200_000, 200_000)) if draw(st.booleans()) else 0
+        t.append(1_700_000_000_000_000_000 + k * PERIOD_NS + skew_ns + jitter)
+        if draw(st.integers(0, 9)) == 0:
+            t.append(t[-1])  # duplicate
+    for _ in range(draw(st.integers(0, 4))):  # reordering
+        if len(t) > 1:
+            i = draw(st.integers(0, len(t) - 2))
+            t[i], t[i + 1] = t[i + 1], t[i]
+    return np.array(t, dtype=np.int64)
+
+
+def clean(t):
+    """Reference: stable sort, drop repeats; (original index, time) of the kept samples."""
+    order = sorted(range(len(t)), key=lambda i: t[i])
+    kept = []
+    for i in order:
+        if not kept or t[i] != t[kept[-1]]:
+            kept.append(i)
+    return kept
+
+
+def reference_pairs(tb, tp, tol_ns):
+    """The documented pairing rule, by brute force on the cleaned streams."""
+    kb, kp = clean(tb), clean(tp)
+    best: dict[int, tuple[int, int]] = {}  # payload -> (error, base)
+    for b in kb:
+        if not kp:
+            break
+        errors = [(abs(int(tp[p]) - int(tb[b])), pos) for pos, p in enumerate(kp)]
+        err, pos = min(errors)  # nearest; a tie goes to the earlier payload sample
+        if err > tol_ns:
+            continue
+        p = kp[pos]
+        if p not in best or err < best[p][0]:
+            best[p] = (err, b)
+    return sorted(((b, p) for p, (_, b) in best.items()), key=lambda bp: tb[bp[0]])  # by time
+
+
+def gaps_of(t):
+    ts = np.array([t[i] for i in clean(t)], dtype=float)
+    steps = np.diff(ts)
+    big = steps > 1.5 * PERIOD_NS
+    return int(big.sum()), int(np.sum(np.maximum(np.rint(steps[big] / PERIOD_NS) - 1, 0)))
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    data=st.data(),
+    skew=st.sampled_from([0, 300_000, -450_000, 2 * PERIOD_NS, 5 * PERIOD_NS + 100_000]),
+    tol=st.sampled_from([None, 0.2e-3, 0.6e-3]),
+)
+def test_align_follows_its_rule_on_random_streams(data, skew, tol):
+    # Catches a pair beyond the tolerance, a payload sample used twice, a farther partner
+    # chosen over a nearer one, a duplicate kept, and miscounted gaps, backward steps or
+    # unmatched samples.
+    tb = data.draw(stream(0))
+    tp = data.draw(stream(skew))
+    base = Series('/base', 'sensor_msgs/msg/Imu', np.arange(tb.size) + 0.5, tb + 7, tb)
+    payload = Series('/payload', 'sensor_msgs/msg/Imu', -np.arange(tp.size) - 0.5, tp + 9, tp)
+    tol_ns = (0.5 * PERIOD if tol is None else tol) * 1e9
+    expected = reference_pairs(tb, tp, tol_ns)
+    if len(expected) < 2 or not (tb != 0).any() or not (tp != 0).any():
+        with pytest.raises(RecordError):
+            align(base, payload, PERIOD, tolerance=tol)
+        return
+    r = align(base, payload, PERIOD, tolerance=tol)
+    assert list(zip(r.base_index.tolist(), r.payload_index.tolist(), strict=True)) == expected
+    assert np.all(np.diff(r.time) > 0)
+    assert np.array_equal(r.time, tb[r.base_index].astype(np.float64) * 1e-9)
+    assert np.array_equal(r.base, base.values[r.base_index])
+    assert np.array_equal(r.payload, payload.values[r.payload_index])
+    assert r.time_source == 'stamp'
+    for t, q in ((tb, r.base_quality), (tp, r.payload_quality)):
+        unique = len(clean(t))
+        assert q.samples == t.size and q.duplicates == t.size - unique
+        assert q.backwards == int(np.count_nonzero(np.diff(t) < 0))
+        assert (q.gaps, q.missing) == gaps_of(t)
+        assert q.unmatched == unique - len(expected)
+    assert r.dropped == sum(
+        q.duplicates + q.unmatched for q in (r.base_quality, r.payload_quality)
+    )
+    assert len(r) == len(expected)
