@@ -1,0 +1,169 @@
+"""StampPairer: the exact boundaries of each rule (the mutation run found them unchecked).
+
+Each test says which broken implementation it catches.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from pneutdc_common.errors import ParameterError
+from pneutdc_common.samples import StampPairer
+
+P = 1000  # period [ns]
+
+
+def both(pairer, stamp, a=0.0, p=0.0):
+    return pairer.push('a', stamp, (a,)) + pairer.push('p', stamp, (p,))
+
+
+def test_documented_defaults():
+    # Catches a changed default of the node boundary (20 filled, 50 pending, 1000 ahead, 20).
+    pairer = StampPairer(('a', 'p'), P)
+    assert (pairer.max_fill, pairer.max_pending, pairer.max_ahead, pairer.resync) == (
+        20,
+        50,
+        1000,
+        20,
+    )
+    with pytest.raises(ParameterError, match='at least one channel'):
+        StampPairer((), P)
+    with pytest.raises(ParameterError, match='period must be > 0 ns, got 0'):
+        StampPairer(('a',), 0)
+    with pytest.raises(ParameterError, match="unknown channel 'b'"):
+        StampPairer(('a',), P).push('b', 0, (0.0,))
+
+
+def test_exactly_max_fill_missing_periods_are_filled_one_more_is_a_jump():
+    # Catches 0 < missing <= max_fill turned into < or <=, jumps or fills miscounted.
+    pairer = StampPairer(('a', 'p'), P, max_fill=3)
+    both(pairer, 0)
+    out = both(pairer, 4 * P, 1.0, 1.0)  # 3 missing: filled
+    assert [(s.stamp, s.fill, s.held) for s in out] == [
+        (P, True, ('a', 'p')),
+        (2 * P, True, ('a', 'p')),
+        (3 * P, True, ('a', 'p')),
+        (4 * P, False, ()),
+    ]
+    assert [s.values['a'] for s in out] == [(0.0,)] * 3 + [(1.0,)]
+    out = both(pairer, 9 * P)  # 4 missing: a jump, delivered alone
+    assert [(s.stamp, s.fill) for s in out] == [(9 * P, False)]
+    out = both(pairer, 10 * P)  # no gap: nothing filled
+    assert [s.stamp for s in out] == [10 * P]
+    c = pairer.counters
+    assert (c.filled, c.jumps, c.delivered, c.held_channels) == (3, 1, 7, 0)
+    both(pairer, 12 * P)
+    both(pairer, 18 * P)
+    assert (c.filled, c.jumps, c.delivered) == (4, 2, 10)
+
+
+def test_a_misaligned_stamp_is_counted_and_rounded_to_the_nearest_period():
+    # Catches a wrong rounding of a stamp between two periods, or misaligned miscounted.
+    pairer = StampPairer(('a', 'p'), P, max_fill=5)
+    both(pairer, 0)
+    out = both(pairer, 2 * P + P // 2)  # 2.5 periods on: rounds up to 3 steps, 2 filled
+    assert [s.fill for s in out] == [True, True, False]
+    out = both(pairer, 2 * P + P // 2 + 2 * P + 499)  # 2.499 on: 2 steps, 1 filled
+    assert [s.fill for s in out] == [True, False]
+    out = both(pairer, 2 * P + P // 2 + 2 * P + 499 + P + 1)  # 1.001 periods on: none filled
+    assert [s.fill for s in out] == [False]
+    assert pairer.counters.misaligned == 3
+    out = both(pairer, 2 * P + P // 2 + 2 * P + 499 + P + 1 + 2 * P)  # whole periods again
+    assert [s.fill for s in out] == [True, False] and pairer.counters.misaligned == 3
+
+
+def test_incomplete_samples_wait_until_more_than_max_pending():
+    # Catches an overflow at max_pending instead of above it (a sample given up too early).
+    pairer = StampPairer(('a', 'p'), P, max_pending=3)
+    both(pairer, 0)
+    out = []
+    for k in range(1, 4):
+        out += pairer.push('a', k * P, (1.0,))
+    assert out == []  # 3 waiting: still waiting for p
+    out = pairer.push('a', 4 * P, (1.0,))
+    assert [(s.stamp, s.held) for s in out] == [(P, ('p',))]
+    assert pairer.counters.held_channels == 1
+
+
+def test_flush_drops_an_unpairable_first_sample_and_still_delivers_the_rest():
+    # Catches a flush that stops at the first unpairable sample, or miscounts it.
+    pairer = StampPairer(('a', 'p'), P)
+    pairer.push('a', 0, (1.0,))  # p never came for stamp 0 and has no value to hold
+    pairer.push('p', P, (2.0,))
+    pairer.push('a', 2 * P, (3.0,))
+    out = pairer.flush()
+    assert pairer.counters.unpaired == 3  # nothing to hold for any of them yet
+    assert out == []
+    pairer = StampPairer(('a', 'p'), P)
+    pairer.push('p', 0, (9.0,))  # p alone at 0: cannot pair
+    both(pairer, P, 1.0, 2.0)
+    pairer.push('a', 2 * P, (3.0,))
+    out = pairer.flush()
+    assert [(s.stamp, s.held, s.values['p']) for s in out] == [(2 * P, ('p',), (2.0,))]
+    assert pairer.counters.unpaired == 1 and pairer.flush() == []
+
+
+def test_a_late_message_counts_as_alive_only_within_max_ahead_periods():
+    # Catches the late-message window off by one or mis-scaled, or newest moved backwards.
+    pairer = StampPairer(('a', 'p'), P, max_ahead=10)
+    both(pairer, 0)
+    for k in range(1, 30):  # p has gone silent: its caller flushes (a stale channel)
+        pairer.push('a', k * P, (0.0,))
+        pairer.flush()
+    assert pairer.last_stamp == 29 * P and pairer.newest == {'a': 29 * P, 'p': 0}
+    pairer.push('p', 19 * P, (0.0,))  # exactly 10 periods late: too old to show life
+    assert pairer.newest['p'] == 0
+    pairer.push('p', 19 * P + 1, (0.0,))  # within the window: alive, though rejected
+    assert pairer.newest['p'] == 19 * P + 1
+    pairer.push('p', 19 * P + 1 - 5, (0.0,))  # older than the newest: newest stays
+    assert pairer.newest['p'] == 19 * P + 1
+    assert pairer.counters.stale_stamp == {'p': 3}
+
+
+def test_far_ahead_stamps_are_refused_until_resync_in_a_row_restart_the_stream():
+    # Catches a resync after one message too few or too many, a run counter that is not
+    # reset by a normal stamp, the far-ahead window off by one, or resyncs miscounted.
+    pairer = StampPairer(('a', 'p'), P, max_ahead=10, resync=3)
+    both(pairer, 0)
+    assert both(pairer, 10 * P) != []  # exactly max_ahead periods on: not far ahead
+    assert pairer.push('a', 21 * P, (0.0,)) == []  # 11 on: far ahead
+    assert pairer.push('a', 22 * P, (0.0,)) == []
+    both(pairer, 11 * P)  # a normal stamp in between: the run starts again
+    assert pairer.push('a', 50 * P, (0.0,)) == []
+    assert pairer.push('a', 51 * P, (0.0,)) == []
+    assert pairer.counters.far_ahead == {'a': 4} and pairer.counters.resyncs == 0
+    pairer.push('a', 52 * P, (5.0,))  # the 3rd in a row: the stream restarted
+    assert pairer.counters.resyncs == 1 and pairer.last_stamp is None
+    out = pairer.push('p', 52 * P, (6.0,))
+    assert [(s.stamp, s.values) for s in out] == [(52 * P, {'a': (5.0,), 'p': (6.0,)})]
+    assert pairer.newest == {'a': 52 * P, 'p': 52 * P}
+
+
+def test_a_value_at_the_limit_is_accepted_and_tuple_limits_apply_per_value():
+    # Catches an exclusive sensor range, or one number of a tuple limit used for all values.
+    pairer = StampPairer(('a', 'p'), P, limits={'a': 2.0, 'p': (1.0, 100.0)})
+    assert pairer.value_reason('a', (2.0,)) is None
+    assert pairer.value_reason('a', (-2.0000001,)) == 'out_of_range'
+    assert pairer.value_reason('p', (1.0, 100.0)) is None
+    assert pairer.value_reason('p', (1.0, 100.5)) == 'out_of_range'
+    assert pairer.value_reason('p', (50.0, 1.0)) == 'out_of_range'
+    assert pairer.value_reason('p', (0.0, float('nan'))) == 'non_finite'
+    assert pairer.counters.rejected() == 0  # screening counts nothing
+    pairer.count_rejected('out_of_range', 'p')
+    pairer.push('a', 0, (float('inf'),))
+    pairer.push('a', 0, (0.0,))
+    pairer.push('a', 0, (1.0,))  # a second value for a pending stamp
+    assert pairer.counters.as_dict() == {
+        'delivered': 0,
+        'rejected': 3,
+        'non_finite': {'a': 1},
+        'out_of_range': {'p': 1},
+        'stale_stamp': {'a': 1},
+        'far_ahead': {},
+        'resyncs': 0,
+        'misaligned_stamps': 0,
+        'held_channels': 0,
+        'filled_samples': 0,
+        'jumps': 0,
+        'unpaired_at_start': 0,
+    }
