@@ -75,7 +75,7 @@ def test_every_stale_episode_is_counted(clock):
     # Catches events set to 1 instead of counted.
     s = StaleChannels(_pair(), 5, clock)
     k = 0
-    for episode in range(3):
+    for _episode in range(3):
         for _ in range(10):  # both channels in step
             clock.t = k * 1e-3
             s.push('accel', k * MS, (0.0,))
