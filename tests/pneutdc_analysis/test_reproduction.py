@@ -92,12 +92,18 @@ def test_ideal_tdc_follows_eq9_and_the_papers_one_percent_needs_a_short_delay(
 
 def test_all_factors_meets_the_experiment_figures_fig14_fig17(all_factors):
     # Must show 3 (Fig. 17 "all", Fig. 14): estimator + compensated valve (13 ms), b = 35 000.
+    # Bounds from the seed-to-seed spread of these 80 s records (8 seeds, docs/reproduction.md,
+    # "Seed-to-seed spread"): improvement 8.93-9.40 (1.6-10 Hz) and 7.00-7.37 (1.6-100 Hz),
+    # active rms 0.1490-0.1491 and 0.05618-0.05620, passive better in 97.4-98.0 % of the
+    # 10-40 Hz bins. Each bound sits about 3.5 standard deviations outside the spread; the
+    # paper: 9.3 / 8.3. A lost damping term, a mis-scaled gain or H2 for H1 moves them out.
     s = all_factors
-    assert s['active']['rms_1.6-10Hz'] <= 0.25
-    assert s['improvement']['rms_1.6-10Hz'] >= 6.0
-    assert s['active']['rms_1.6-100Hz'] <= 0.09
-    assert s['improvement']['rms_1.6-100Hz'] >= 5.0
-    assert s['passive_better_10-40Hz']['any']  # the lag costs isolation above 10 Hz
+    assert 0.145 <= s['active']['rms_1.6-10Hz'] <= 0.153
+    assert 0.0545 <= s['active']['rms_1.6-100Hz'] <= 0.058
+    assert 8.5 <= s['improvement']['rms_1.6-10Hz'] <= 9.9
+    assert 6.7 <= s['improvement']['rms_1.6-100Hz'] <= 7.7
+    # the lag costs isolation above 10 Hz: passive better in 97 % of the bins (the docs' share)
+    assert s['passive_better_10-40Hz']['fraction_of_bins'] >= 0.97
 
 
 def test_all_factors_is_stable_by_its_poles(values):
@@ -107,13 +113,16 @@ def test_all_factors_is_stable_by_its_poles(values):
     assert poles.stable and poles.marginal == 1
 
 
-def test_transient_resonance_dies_within_3_s_fig18(values):
-    # Must show 4 (Fig. 18): TDC switched on at 50 s while the table runs.
+def test_transient_resonance_dies_within_1_5_s_fig18(values):
+    # Must show 4 (Fig. 18): TDC switched on at 50 s while the table runs. Over 8 seeds this
+    # run settles in 0.42-1.01 s (this seed: 1.0 s), stays at 0.70-1.22 of the active level
+    # afterwards, and the passive level is 7.6-10.8x the active one (docs/reproduction.md);
+    # the paper's table took about 2 s. A slower or weaker loop fails these bounds.
     run = simulate(values, 'transient', 70.0, 5.0, enable_at=50.0)
     res = resonance_settling(run['time'], run['payload_accel'], 50.0, 1000.0)
-    assert res.settle_time < 3.0
-    assert res.residual_ratio < 2.0  # and it stays down
-    assert res.passive_level > 5 * res.active_level
+    assert res.settle_time < 1.5
+    assert res.residual_ratio < 1.5  # and it stays down
+    assert res.passive_level > 6 * res.active_level
     blend = run['tdc_blend']
     assert blend[49990] == 0.0 and blend[50200] == 1.0  # bumpless 0.1 s ramp
 

@@ -8,6 +8,7 @@ import pytest
 from pneutdc_analysis.graphvalues import graph_values
 from pneutdc_analysis.scenarios import SCENARIOS, apply_scenario
 from pneutdc_analysis.stability import closed_loop_poles, gain_sweep, stable_intervals
+from pneutdc_plant.config import transport_for_residual
 
 
 @pytest.fixture(scope='module')
@@ -20,20 +21,37 @@ def sweep(values):
     return gain_sweep(values, SCENARIOS['all'], [0.001, 0.013, 0.020], n_gains=60)
 
 
+#: Upper limit of the stable b with measured u(t-L) and the 13 ms residual delay (bisection).
+UPPER_13MS = 61010.0
+
+
+def _radius(values, gain, delay=0.013):
+    trial = apply_scenario(values, SCENARIOS['all'])
+    plant = trial['plant_sim']
+    plant['transport_delay'] = transport_for_residual(plant, delay)
+    trial['tdc_controller'].update(gain=gain, delayed_input='measured')
+    return closed_loop_poles(trial, SCENARIOS['all']).radius
+
+
 def _covers(intervals, b):
     return any(lo <= b <= hi for lo, hi in intervals)
 
 
-def test_measured_delayed_input_is_stable_at_35000_with_13ms(sweep):
+def test_measured_delayed_input_is_stable_at_35000_with_13ms(sweep, values):
     # Must show 7, decision D3: measured u(t-L) keeps b = 35 000 stable at 13 ms.
     i13 = 1
     measured = sweep.intervals('measured', i13)
     assert _covers(measured, 35000.0)
     assert len(measured) == 1
     lo, hi = measured[0]
-    assert lo < 2000.0  # stable down to small b
-    # beyond Eq. (10)'s m/Ap but inside the neutral-delay bound 2 m/Ap
-    assert sweep.mass_per_area < hi < 2 * sweep.mass_per_area
+    assert lo == sweep.gains[0]  # stable down to the smallest b of the grid
+    # The upper limit, beyond Eq. (10)'s m/Ap but below the neutral-delay bound 2 m/Ap:
+    # b = 61 010 by bisection of the poles (docs/reproduction.md). The grid's last stable
+    # point lies within one step below it, and the grid goes on unstable above it.
+    step = sweep.gains[1] - sweep.gains[0]
+    assert UPPER_13MS - step < hi <= UPPER_13MS < sweep.gains[-1]
+    assert sweep.mass_per_area < hi
+    assert _radius(values, UPPER_13MS - 50.0) < 1.0 < _radius(values, UPPER_13MS + 50.0)
 
 
 def test_commanded_delayed_input_is_only_stable_for_tiny_b(sweep):
@@ -70,7 +88,15 @@ def test_ideal_loop_is_stable_up_to_the_neutral_bound(values):
     # Ideal TDC: stable for b in (0, 2 m/Ap) (|1 - b Ap/m| < 1); Eq. (10) gives m/Ap.
     sw = gain_sweep(values, SCENARIOS['ideal'], [0.0], modes=('measured',), n_gains=40)
     ((lo, hi),) = sw.intervals('measured', 0)
-    assert lo < 0.05 * sw.mass_per_area and hi > 0.9 * 2 * sw.mass_per_area
+    assert lo == sw.gains[0] and hi == sw.gains[-1]  # the whole grid inside (0, 2 m/Ap)
+    # and the limit is the neutral bound: stable at 98 % of 2 m/Ap, unstable at 99.9 %
+    ideal = apply_scenario(values, SCENARIOS['ideal'])
+    radius = {}
+    for share in (0.98, 0.999):
+        trial = {node: dict(v) for node, v in ideal.items()}
+        trial['tdc_controller']['gain'] = share * 2 * sw.mass_per_area
+        radius[share] = closed_loop_poles(trial, SCENARIOS['ideal']).radius
+    assert radius[0.98] < 1.0 < radius[0.999]
 
 
 def test_stable_intervals_helper():
