@@ -1,6 +1,7 @@
 # pneutdc: two commands do everything on a fresh machine.
 #   make demo   the main job (creates .venv on first use)
 #   make test   the whole test suite, linters and type checker included (creates .venv on first use)
+#   make mutation  mutation testing of the core modules against the fast tests (about an hour)
 
 PYTHON ?= python3
 VENV   := .venv
@@ -11,7 +12,7 @@ STAMP  := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: venv test lint demo reproduce benchmarks colcon clean
+.PHONY: venv test lint demo reproduce benchmarks mutation colcon clean
 
 venv: $(STAMP)
 
@@ -35,6 +36,9 @@ demo: $(STAMP)
 
 reproduce: $(STAMP)
 	$(BIN)/pneutdc-sim reproduce --out runs/reproduce
+
+mutation: $(STAMP)
+	$(BIN)/python tools/mutation.py
 
 benchmarks: $(STAMP)
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
