@@ -46,7 +46,7 @@ def test_second_order_process_continues_like_stepping_and_state_round_trips():
     copy.set_state(state)
     assert copy.get_state() == state
     assert copy.step(0.3) == stepped.step(0.3)
-    with pytest.raises(ValueError, match='4 state values expected, got 3'):
+    with pytest.raises(ValueError, match=r'^4 state values expected, got 3$'):
         copy.set_state(state[:3])
 
 

@@ -57,6 +57,24 @@ def test_stale_one_period_after_its_last_arrival_not_at_exactly_one(clock):
     assert s.stale == 'pressure'
 
 
+def test_staleness_counts_the_silence_from_the_last_arrival(clock):
+    # Catches the silence measured as now + arrival (or from the clock's origin).
+    s = StaleChannels(_pair(), 5, clock)
+    clock.t = 100.0
+    for k in range(10):
+        s.push('accel', k * MS, (0.0,))
+        s.push('pressure', k * MS, (0.0,))
+    for k in range(10, 17):  # 7 samples ahead, but the pressure came just now
+        s.push('accel', k * MS, (0.0,))
+    assert s.stale is None
+    clock.t = 100.0 + 0.0009
+    s.push('accel', 17 * MS, (0.0,))
+    assert s.stale is None
+    clock.t = 100.0 + 0.002
+    s.push('accel', 18 * MS, (0.0,))
+    assert s.stale == 'pressure'
+
+
 def test_samples_completed_by_a_push_are_kept_when_the_same_push_finds_a_channel_stale(clock):
     # Catches the flushed samples replacing those the push itself delivered (a lost sample).
     s = StaleChannels(_pair(max_pending=2), 5, clock)

@@ -32,6 +32,6 @@ def test_state_round_trip_and_pass_through_filters():
     assert len(raw.get_state()) == 4  # the two integrators only
     raw.reset()
     assert raw.step(0.5, 7.0).pressure == 7.0 and raw.step(0.5, 7.0).accel == 0.5
-    with pytest.raises(ValueError, match='a pass-through filter has no state'):
+    with pytest.raises(ValueError, match=r'^a pass-through filter has no state$'):
         raw.accel_filter.set_state([1.0])
     raw.accel_filter.set_state([])

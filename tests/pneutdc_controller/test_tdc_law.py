@@ -170,6 +170,10 @@ def test_ramp_and_switch_states():
     assert tdc.blend == 1.0
     tdc.disable(immediately=True)
     assert tdc.blend == 0.0 and not tdc.active
+    tdc.enable(immediately=True)
+    tdc.trip('a node found its input stale')  # a trip ramps off unless asked otherwise
+    tdc.step(0.0, 0.0, 0.0, 0.0)
+    assert tdc.blend == pytest.approx(0.75) and tdc.fault == 'a node found its input stale'
     instant = TimeDelayController(TdcConfig(ramp_time=0.0005))  # under a sample: at once
     instant.enable()
     instant.step(0.0, 0.0, 0.0, 0.0)
@@ -190,17 +194,22 @@ def test_delay_line_state_round_trip_and_reconfigure():
     other.set_state(tdc.get_state())
     assert other.get_state() == tdc.get_state()
     assert other.step(0.0, 0.0, 0.0, 0.0) == tdc.step(0.0, 0.0, 0.0, 0.0) == 20.0 - 2000.0
-    with pytest.raises(ValueError, match='6 state values expected, got 2'):
+    with pytest.raises(ValueError, match=r'^6 state values expected, got 2$'):
         other.set_state([1.0, 2.0])
-    # a longer delay: every slot starts from the newest sample (a = 0, p = 0 here)
+    # a longer delay: every slot starts from the newest sample
+    tdc.step(0.0, 0.0, 0.5, 7.0)
     tdc.reconfigure(TdcConfig(gain=1000.0, ramp_time=0.0, divergence_time=0.0, delay_samples=5))
-    assert tdc.get_state() == [0.0] * 10
+    assert tdc.get_state() == [0.5] * 5 + [7.0] * 5
     tdc.step(0.0, 0.0, 1.0, 50.0)
     assert tdc.get_state()[4] == 1.0 and tdc.get_state()[9] == 50.0
+    tdc.reset()
+    assert tdc.get_state() == [0.0] * 10
     # same delay, new gain: the delay line is kept
     before = tdc.get_state()
     tdc.reconfigure(TdcConfig(gain=2000.0, ramp_time=0.0, divergence_time=0.0, delay_samples=5))
     assert tdc.get_state() == before and tdc.step(0.0, 0.0, 0.0, 0.0) == 0.0
+    tdc.enable(immediately=True)
+    tdc.step(0.0, 0.0, 0.0, 3.0)
     tdc.reset()
     assert tdc.get_state() == [0.0] * 10 and not tdc.active and tdc.output == 0.0
 

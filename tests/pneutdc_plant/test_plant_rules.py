@@ -88,7 +88,7 @@ def test_valve_reset_and_state_round_trip():
     copy = ValveActuator(params, 1000.0)
     copy.set_state(state)
     assert copy.get_state() == state
-    with pytest.raises(ValueError, match='5 state values expected, got 2'):
+    with pytest.raises(ValueError, match=r'^5 state values expected, got 2$'):
         copy.set_state(state[:2])
     valve.reset()
     assert valve.get_state() == [0.0] * 5 and valve.pressure == 0.0 and valve.saturations == 0
