@@ -13,6 +13,7 @@ from pneutdc_analysis.spectral import (
     FrequencyResponse,
     _initial_guess,
     delay_from_phase,
+    fit_first_order,
 )
 from pneutdc_common.errors import RecordError
 
@@ -69,3 +70,70 @@ def test_the_fits_closed_form_start_is_near_the_model(delay):
     assert start[2] == 0.0
     if delay == 0.0:
         assert start[1] == pytest.approx(0.1045, rel=0.02)
+
+
+def test_a_wrapped_model_frf_carries_what_from_arrays_says():
+    # Catches from_arrays recording averages, nperseg, overlap, window, sample rate or the
+    # output PSD wrongly, a resolution from the wrong bins, or lists kept in the wrong dtype.
+    frf = FrequencyResponse.from_arrays([0, 2, 4, 5], [1, 2, -3, 1j], [1, 0, 1, 1], sample_rate=8)
+    assert frf.frequency.dtype == float and frf.coherence.dtype == float
+    assert frf.response.dtype == complex and frf.cross_psd.dtype == complex
+    assert frf.output_psd.tolist() == [1.0, 4.0, 9.0, 1.0]
+    assert frf.input_psd.tolist() == [1.0] * 4
+    assert (frf.averages, frf.nperseg, frf.overlap, frf.window) == (0, 0, 0.0, 'none')
+    assert frf.resolution == 2.0 and frf.sample_rate == 8.0
+    one = FrequencyResponse.from_arrays([3.0], [1.0])
+    assert np.isnan(one.resolution) and np.isnan(one.sample_rate)
+    assert FrequencyResponse.from_arrays([1.0, 1.5], [1.0, 1.0]).resolution == 0.5
+    f = np.array([1.0, 2.0, 3.0])
+    h = np.exp(-2j * np.pi * f * 0.01) * np.exp(1j * np.array([0.3, 0.0, 0.0]))
+    nan_first = FrequencyResponse.from_arrays(f, h, [float('nan'), 0.5, 0.5])
+    assert delay_from_phase(nan_first, 1.0, 3.0) == pytest.approx(0.01)  # NaN weighs nothing
+
+
+def _model_frf(coherence=None, wobble=0.0):
+    f = np.linspace(0.5, 15.0, 30)
+    model = FirstOrderFit(2.718e4, 0.1045, 0.012, 0.0, 0.5, 15.0)
+    h = model.response(f) * (1 + wobble * np.sin(7 * f))
+    return FrequencyResponse.from_arrays(f, h, coherence), model, f
+
+
+def test_each_weighting_weighs_bins_as_documented_and_rms_error_is_the_residual():
+    # Catches a weighting branch taken for another, weights clipped wrongly or inverted in
+    # the residual, or an rms_error that is not sqrt(mean |H/G - 1|^2) of the fit.
+    coherence = np.linspace(0.3, 0.999, 30)
+    frf, _, f = _model_frf(coherence, wobble=0.02)
+    fits = {w: fit_first_order(frf, weighting=w) for w in ('snr', 'coherence', 'none')}
+    assert len({round(fit.gain, 3) for fit in fits.values()}) == 3  # three different fits
+    for w, fit in fits.items():
+        rel = frf.response / fit.response(f) - 1
+        assert fit.rms_error == pytest.approx(np.sqrt(np.mean(np.abs(rel) ** 2)), rel=1e-12)
+        # the fit is the weighted least-squares optimum: no nearby gain does better
+        weights = {'snr': coherence / (1 - coherence), 'coherence': coherence, 'none': 1.0}[w]
+
+        def cost(gain, fit=fit, weights=weights):
+            g = FirstOrderFit(gain, fit.pole, fit.delay, 0.0, 0.5, 15.0).response(f)
+            return np.sum(weights * np.abs(frf.response / g - 1) ** 2)
+
+        assert cost(fit.gain) <= min(cost(fit.gain * 1.001), cost(fit.gain / 1.001))
+    assert fit_first_order(frf, weighting='snr') == fits['snr']  # the default is snr
+    assert fit_first_order(frf).gain == fits['snr'].gain
+
+
+def test_fit_first_order_refusals():
+    # Catches a band with 0 Hz, three bins refused, zero coherence or a zero FRF accepted.
+    frf, _, _ = _model_frf()
+    assert fit_first_order(frf, 0.5, 1.5).gain > 0  # exactly three bins
+    with pytest.raises(RecordError, match='holds 2 bins; a first-order fit needs 3'):
+        fit_first_order(frf, 0.5, 1.0)
+    zero_hz = FrequencyResponse.from_arrays(np.arange(0.0, 5.0), np.ones(5) + 1j)
+    with pytest.raises(RecordError, match='^the fitted band must not contain 0 Hz$'):
+        fit_first_order(zero_hz, 0.0, 4.0)
+    frf0, _, _ = _model_frf(np.zeros(30))
+    with pytest.raises(RecordError, match='^coherence is zero at every bin of 0.5-15 Hz$'):
+        fit_first_order(frf0)
+    with pytest.raises(RecordError, match='^coherence is zero at every bin of 0.5-15 Hz$'):
+        fit_first_order(frf0, weighting='coherence')
+    flat = FrequencyResponse.from_arrays(np.linspace(1, 5, 5), np.zeros(5, complex))
+    with pytest.raises(RecordError, match=r'^the FRF magnitude over 1-5 Hz is zero'):
+        fit_first_order(flat, 1.0, 5.0, weighting='none')
