@@ -241,3 +241,86 @@ def test_config_limits_and_derived_values():
         with pytest.raises(ParameterError):
             TdcConfig(**bad)
     TdcConfig(reference_frequency=499.0, reference_damping=0.0, ramp_time=0.0)
+
+
+def _trip_sample(tdc, args, limit=400):
+    k = 0
+    while tdc.fault is None and k < limit:
+        k += 1
+        tdc.step(*args)
+    return k
+
+
+def _first_over_one(ratios, weight):
+    """The documented rule: ms <- (1 - w) ms + w r^2, trip at the first ms > 1."""
+    ms = 0.0
+    for k, r in enumerate(ratios, start=1):
+        ms = (1 - weight) * ms + weight * r * r
+        if ms > 1.0:
+            return k
+    return None
+
+
+def test_divergence_uses_the_demand_before_the_ramp_and_the_clamped_demand_at_the_limit():
+    # Catches the gap taken from the ramped output (blind while ramping), from the unclamped
+    # demand at the limit, or with the pressure added instead of subtracted.
+    wm2 = (2 * math.pi * 0.5) ** 2
+    x = -1000.0 / (1000.0 * wm2)  # b wm^2 |x| = 1000 Pa
+    ramping = TimeDelayController(TdcConfig(gain=1000.0, ramp_time=1.0))
+    ramping.enable()
+    assert _trip_sample(ramping, (x, 0.0, 0.0, 0.0)) == 15  # 2 margins away, ramp or not
+    clamped = TimeDelayController(TdcConfig(gain=1000.0, ramp_time=0.0, output_limit=600.0))
+    clamped.enable()
+    # the demand held at 600 Pa: ratio max(600/500, 600/600) = 1.2 from the first sample
+    assert _trip_sample(clamped, (x, 0.0, 0.0, 0.0)) == _first_over_one([1.2] * 400, 0.02)
+    offset = TimeDelayController(TdcConfig(gain=1000.0, ramp_time=0.0))
+    offset.enable()
+    # measured pressure 300 Pa: u = 0 + 1000 at the first sample, then 300 + 1000
+    ratios = [abs(1000.0 - 300.0) / 500.0] + [abs(1300.0 - 300.0) / 500.0] * 399
+    assert _trip_sample(offset, (x, 0.0, 0.0, 300.0)) == _first_over_one(ratios, 0.02)
+
+
+def test_one_sample_divergence_averaging_and_a_mean_square_of_exactly_one():
+    # Catches an averaging window of at least 2 samples, or a trip at a mean square of 1.
+    tdc = TimeDelayController(TdcConfig(gain=1.0, ramp_time=0.0, divergence_time=0.001))
+    tdc.enable()
+    for _ in range(5):
+        tdc.step(0.0, 0.0, 0.1, 0.0)  # |accel| exactly divergence_accel: ratio 1
+    assert tdc.fault is None
+    tdc.step(0.0, 0.0, 0.101, 0.0)  # 1 % above: with one sample of averaging, it trips
+    assert tdc.fault is not None
+
+
+def test_outputs_at_the_limit_are_not_counted_as_limited():
+    # Catches a clamp that counts an output exactly at the limit, or a count that is set.
+    wm2 = (2 * math.pi * 0.5) ** 2
+    tdc = TimeDelayController(
+        TdcConfig(gain=1000.0, output_limit=100.0, ramp_time=0.0, divergence_time=0.0)
+    )
+    tdc.enable()
+    at_limit = -100.0 / (1000.0 * wm2)
+    assert tdc.step(at_limit, 0.0, 0.0, 0.0) == pytest.approx(100.0)
+    assert tdc.step(-at_limit, 0.0, 0.0, 0.0) == pytest.approx(-100.0)
+    assert tdc.limited == 0
+    for _ in range(3):
+        tdc.step(-1.0, 0.0, 0.0, 0.0)
+    assert tdc.limited == 3
+    assert TimeDelayController().output == 0.0
+
+
+def test_a_ramp_of_one_and_a_half_samples_and_a_stored_command_at_the_pressure():
+    # Catches a ramp shorter than 2 samples treated as instant, and the back-calculation
+    # direction chosen wrongly when the ramped output equals the measured pressure.
+    tdc = TimeDelayController(TdcConfig(ramp_time=0.0015, divergence_time=0.0))
+    tdc.enable()
+    tdc.step(0.0, 0.0, 0.0, 0.0)
+    assert tdc.blend == pytest.approx(1 / 1.5)
+    wm2 = (2 * math.pi * 0.5) ** 2
+    cmd = TimeDelayController(
+        TdcConfig(gain=1000.0, delayed_input='commanded', ramp_time=0.002, divergence_time=0.0)
+    )
+    cmd.enable()
+    # u = 1200 Pa with the output ramped to half: 600 Pa, the measured pressure exactly;
+    # the gap 1200 - 600 is beyond the 500 Pa margin: the stored command is 600 - 500
+    assert cmd.step(-1200.0 / (1000.0 * wm2), 0.0, 0.0, 600.0) == pytest.approx(600.0)
+    assert cmd.step(0.0, 0.0, 0.0, 0.0) == pytest.approx(100.0)
