@@ -28,7 +28,8 @@ def test_valve_zoh_gain_with_a_pole_and_as_a_pure_integrator():
             else:
                 want = 2.718e4 * 0.1 * H * n
             assert got == pytest.approx(want, rel=1e-12)
-    assert ValveActuator(ValveParameters()).sample_rate == 1000.0
+    fresh = ValveActuator(ValveParameters(bias_voltage=2.25))
+    assert fresh.sample_rate == 1000.0 and fresh.last_voltage == 2.25 and fresh.pressure == 0.0
     with pytest.raises(ParameterError, match=r'^sample_rate must be > 0 Hz, got 0.0$'):
         ValveActuator(ValveParameters(), 0.0)
 
