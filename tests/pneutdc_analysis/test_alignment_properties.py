@@ -16,7 +16,7 @@ import pytest
 
 from pneutdc_analysis.alignment import align
 from pneutdc_analysis.bags.reader import Series
-from pneutdc_common.errors import RecordError
+from pneutdc_common.errors import ParameterError, RecordError
 
 PERIOD = 1e-3
 PERIOD_NS = 1_000_000
@@ -111,3 +111,41 @@ def test_align_follows_its_rule_on_random_streams(data, skew, tol):
         q.duplicates + q.unmatched for q in (r.base_quality, r.payload_quality)
     )
     assert len(r) == len(expected)
+
+
+def _ms(topic, times_ms):
+    t = np.round(np.asarray(times_ms) * 1e6).astype(np.int64) + 1_700_000_000_000_000_000
+    return Series(topic, 'sensor_msgs/msg/Imu', np.arange(t.size, dtype=float), t + 5, t)
+
+
+def test_align_refusals_name_what_was_wrong():
+    # Catches a period or tolerance check that lets 0, a negative, inf, NaN or a bool
+    # through, and a too-few-pairs message that misreports the spans or the time source.
+    a, b = _ms('/a', [0.0, 1.0, 2.0]), _ms('/b', [0.0, 1.0, 2.0])
+    for bad in (0.0, -1e-3, float('inf'), float('nan'), '1e-3', None):
+        with pytest.raises(ParameterError, match='^sample_period must be a positive number'):
+            align(a, b, bad)
+    for bad in (0.0, -1.0, float('inf')):
+        with pytest.raises(ParameterError, match='^tolerance must be a positive number of s'):
+            align(a, b, 1e-3, tolerance=bad)
+    assert len(align(a, b, 1e-3, tolerance=1e-9)) == 3
+    assert len(align(a, b, 1)) == 3  # an int period is a number of seconds
+    far = _ms('/far', [100.0, 101.0])
+    with pytest.raises(RecordError) as err:
+        align(a, far, 1e-3)
+    assert str(err.value) == (
+        'align /a with /far: only 0 sample pairs within 0.0005 s (stamp times; /a spans '
+        '1700000000.000000..1700000000.002000 s, /far spans '
+        '1700000000.100000..1700000000.101000 s); at least 2 are needed'
+    )
+    empty = Series('/e', 'sensor_msgs/msg/Imu', np.zeros(0), np.zeros(0, np.int64))
+    with pytest.raises(RecordError, match=r'/e spans empty\); at least 2'):
+        align(a, empty, 1e-3)
+
+
+def test_aligned_arrays_are_read_only():
+    # Catches result arrays that a caller could change under the report's feet.
+    r = align(_ms('/a', [0.0, 1.0, 2.0]), _ms('/b', [0.0, 1.0, 2.0]), 1e-3)
+    for arr in (r.time, r.base, r.payload, r.base_index, r.payload_index):
+        assert not arr.flags.writeable
+    assert r.sample_period == 1e-3 and isinstance(r.sample_period, float)
