@@ -9,6 +9,7 @@ import pytest
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
 from pneutdc_actuator.supervisor import ValveSupervisor
+from pneutdc_common.errors import ParameterError
 
 MS = 1_000_000
 BIAS = 2.5
@@ -76,7 +77,9 @@ def test_reconfigure_applies_a_new_saturation_time(clock):
     assert sup.fault.startswith('valve clamped at 0-5 V in more than half of the last 0.01 s')
 
 
-@pytest.mark.parametrize(('saturation_time', 'trip_at'), [(0.1, 69), (0.02, 14), (0.004, 3)])
+@pytest.mark.parametrize(
+    ('saturation_time', 'trip_at'), [(0.1, 69), (0.02, 14), (0.004, 3), (0.002, 2)]
+)
 def test_the_saturation_watchdog_trips_at_the_sample_its_mean_gives(
     clock, saturation_time, trip_at
 ):
@@ -92,3 +95,101 @@ def test_the_saturation_watchdog_trips_at_the_sample_its_mean_gives(
             break
     assert len(volts) == trip_at and volts[-1] == BIAS and set(volts[:-1]) == {5.0}
     assert sup.latch.last.time == pytest.approx((trip_at - 1) * 1e-3)
+
+
+def test_supervisor_settings_are_checked_with_their_names_and_units(clock):
+    # Catches a message without the name or unit, or a minimum off by one.
+    comp = PressureCompensator(CompensatorConfig())
+    with pytest.raises(ParameterError, match=r'^period_ns must be >= 1 ns, got 0$'):
+        ValveSupervisor(comp, 0, 5, 0.5)
+    with pytest.raises(ParameterError, match=r'^stale_samples must be >= 1 samples, got 0$'):
+        ValveSupervisor(comp, MS, 0, 0.5)
+    with pytest.raises(ParameterError, match=r'^warm_up must be >= 0 demands, got -1$'):
+        ValveSupervisor(comp, MS, 5, 0.5, warm_up=-1)
+    with pytest.raises(ParameterError, match=r'^input_timeout must be > 0 s, got 0.0$'):
+        ValveSupervisor(comp, MS, 5, 0.0)
+    sup = ValveSupervisor(comp, 1, 1, 0.5, warm_up=0, clock=clock)
+    assert (sup.period_ns, sup.stale_samples, sup.warm_up) == (1, 1, 0)
+    assert sup.state == 'passive' and sup.safe_commands == 0 and sup.demands_seen == 0
+
+
+def test_the_silence_check_runs_every_10_ms_by_default(clock):
+    # Catches a default check period other than 10 ms: a check 40 ms after the previous one
+    # is late (more than 3 periods) and gives no verdict.
+    sup = _sup(clock)
+    sup.pressure(0)
+    sup.check()
+    clock.t = 0.04
+    sup.check()
+    clock.t = 0.6  # silent for 0.6 s, but this check comes 560 ms after the last: no verdict
+    assert not sup.check() and sup.pressure_watchdog.late_checks == 2
+    clock.t = 0.61
+    assert sup.check() and sup.fault.startswith('chamber/pressure: no sample for 0.610 s')
+
+
+def test_a_demand_is_stale_one_period_after_its_arrival_not_at_exactly_one(clock):
+    # Catches a staleness that is inclusive of one period, or a period off by 1e-9.
+    sup = _sup(clock, warm_up=0)
+    clock.t = 0.0
+    for k in range(10):
+        sup.lockstep_sample(k * MS, 10.0, 1.0, 0.0)  # in one burst at t = 0
+    assert sup.pressure(15 * MS) == 'pair'  # 6 samples ahead, the demand came 0 s ago
+    clock.t = 0.001
+    assert sup.pressure(16 * MS) == 'pair'  # silent for exactly one period: not yet
+    clock.t = 0.0011
+    assert sup.pressure(17 * MS) == 'bias' and sup.state == 'tripped'
+
+
+def test_without_any_demand_the_sixth_pressure_sample_after_the_first_is_stale(clock):
+    # Catches a staleness counted from stamp 0 instead of the first pressure sample, or
+    # one that is inclusive of stale_samples.
+    sup = _sup(clock, warm_up=0)
+    t0 = 10_000 * MS
+    verdicts = []
+    for k in range(8):
+        clock.t = 10.0 + k * 1e-3
+        verdicts.append(sup.pressure(t0 + k * MS))
+    assert verdicts == ['pair'] * 6 + ['bias'] * 2
+    assert sup.safe_commands == 2
+
+
+def test_safe_commands_count_every_sample_answered_with_bias(clock):
+    # Catches safe_commands set or stepped by the wrong amount while warming or tripped.
+    sup = _sup(clock, warm_up=100)
+    for k in range(10):  # no demand yet, warming: 6th sample on is held at bias
+        clock.t = k * 1e-3
+        sup.pressure(k * MS)
+    assert sup.safe_commands == 4 and sup.fault is None
+    sup.trip('test')
+    for k in range(10, 13):
+        clock.t = k * 1e-3
+        sup.pressure(k * MS)
+    assert sup.safe_commands == 7
+
+
+def test_demands_seen_while_tripped_keep_the_staleness_clock(clock):
+    # Catches demands while tripped not recorded (the re-armed valve would find its demand
+    # stale at once), or a repeated stamp taken as a newer demand.
+    sup = _sup(clock, warm_up=5)
+    sup.trip('test')  # tripped before any demand
+    clock.t = 0.010
+    assert sup.demand(10 * MS, 1.0) == 'hold'
+    clock.t = 0.020
+    assert sup.demand(10 * MS, 0.0) == 'rearmed'  # the same stamp again: not newer
+    assert sup.last_demand == 10 * MS and sup.last_demand_time == 0.010
+    clock.t = 0.0205
+    assert sup.pressure(16 * MS) == 'bias'  # 6 behind, silent since 0.010: stale (warming)
+    sup2 = _sup(clock, warm_up=5)
+    sup2.trip('test')
+    for k in range(30, 40):
+        clock.t = k * 1e-3
+        sup2.demand(k * MS, 1.0)  # demands go on while tripped
+    sup2.demand(40 * MS, 0.0)
+    assert sup2.pressure(41 * MS) == 'pair'  # re-armed with a fresh demand
+
+
+def test_a_one_sample_saturation_window_trips_at_the_first_clamp(clock):
+    # Catches a window of one sample treated as "off".
+    sup = _sup(clock, warm_up=0, saturation_time=0.001)
+    assert sup.lockstep_sample(0, 1e6, 1.0, 0.0) == BIAS
+    assert sup.fault.startswith('valve clamped')
