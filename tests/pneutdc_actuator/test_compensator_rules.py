@@ -193,3 +193,11 @@ def test_a_one_sample_saturation_window_trips_at_the_first_clamp(clock):
     sup = _sup(clock, warm_up=0, saturation_time=0.001)
     assert sup.lockstep_sample(0, 1e6, 1.0, 0.0) == BIAS
     assert sup.fault.startswith('valve clamped')
+
+
+def test_a_new_compensator_rests_at_bias():
+    # Catches a compensator that starts marked clamped or with leftover path voltages.
+    comp = PressureCompensator(CompensatorConfig(bias_voltage=2.0))
+    assert comp.output == 2.0 and not comp.saturated
+    assert comp.feedforward_voltage == 0.0 and comp.feedback_voltage == 0.0
+    assert comp.saturations == 0 and comp.rejected == 0

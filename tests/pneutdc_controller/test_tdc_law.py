@@ -324,3 +324,37 @@ def test_a_ramp_of_one_and_a_half_samples_and_a_stored_command_at_the_pressure()
     # the gap 1200 - 600 is beyond the 500 Pa margin: the stored command is 600 - 500
     assert cmd.step(-1200.0 / (1000.0 * wm2), 0.0, 0.0, 600.0) == pytest.approx(600.0)
     assert cmd.step(0.0, 0.0, 0.0, 0.0) == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize(
+    ('bad', 'message'),
+    [
+        ({'sample_rate': 0.0}, 'sample_rate must be > 0 Hz, got 0.0'),
+        ({'payload_mass': -1.0}, 'payload_mass must be > 0 kg, got -1.0'),
+        ({'piston_area': 0.0}, 'piston_area must be > 0 m^2, got 0.0'),
+        ({'gain': math.inf}, 'gain must be finite, got inf Pa s^2/m'),
+        ({'reference_frequency': 0.0}, 'reference_frequency must be > 0 Hz, got 0.0'),
+        ({'reference_frequency': 500.0}, 'reference_frequency 500 Hz must be below Nyquist'),
+        ({'delay_samples': 1.5}, 'delay_samples must be a whole number samples, got 1.5'),
+        ({'command_gain': math.inf}, 'command_gain must be finite, got inf 1/s^2'),
+        ({'output_limit': 0.0}, 'output_limit must be > 0 Pa, got 0.0'),
+        ({'ramp_time': -1.0}, 'ramp_time must be >= 0 s, got -1.0'),
+        ({'divergence_accel': 0.0}, 'divergence_accel must be > 0 m/s^2, got 0.0'),
+        ({'divergence_time': -1.0}, 'divergence_time must be >= 0 s, got -1.0'),
+        ({'windup_margin': 0.0}, 'windup_margin must be > 0 Pa, got 0.0'),
+    ],
+)
+def test_config_refusals_name_the_parameter_and_its_unit(bad, message):
+    # Catches a refusal whose message loses the parameter's name or unit.
+    with pytest.raises(ParameterError) as err:
+        TdcConfig(**bad)
+    assert str(err.value) == message
+
+
+def test_gain_bounds_are_exact():
+    # Catches 2 m/Ap accepted, or a warning at b = m/Ap exactly.
+    bound = 87.0 / 2.518e-3
+    with pytest.raises(ParameterError, match=r'must be in \(0, 2 m/Ap\)'):
+        TdcConfig(gain=2 * bound)
+    assert not TdcConfig(gain=bound).warnings
+    assert TdcConfig(gain=bound * (1 + 1e-12)).warnings
