@@ -118,3 +118,35 @@ def test_isolator_reset_sets_the_relative_state(table1):
     iso.reset()
     assert iso.get_state() == [0.0, 0.0]
     assert isinstance(table1, IsolatorParameters)
+
+
+@pytest.mark.parametrize(
+    ('bad', 'message'),
+    [
+        ({'gain': 0.0}, 'gain must be > 0 Pa/(V s), got 0.0'),
+        ({'pole': -1.0}, 'pole must be >= 0 rad/s, got -1.0'),
+        ({'transport_delay': -1.0}, 'transport_delay must be >= 0 s, got -1.0'),
+        ({'tube_cutoff': -1.0}, 'tube_cutoff must be >= 0 Hz, got -1.0'),
+        ({'amplitude_exponent': math.inf}, 'amplitude_exponent must be finite, got inf'),
+        ({'amplitude_reference': 0.0}, 'amplitude_reference must be > 0 Pa, got 0.0'),
+        ({'min_voltage': math.nan}, 'min_voltage must be finite, got nan V'),
+        ({'max_voltage': math.inf}, 'max_voltage must be finite, got inf V'),
+        ({'bias_voltage': math.inf}, 'bias_voltage must be finite, got inf V'),
+        (
+            {'min_voltage': 1.0, 'max_voltage': 1.0, 'bias_voltage': 1.0},
+            'min_voltage (1.0 V) must be below max_voltage (1.0 V)',
+        ),
+    ],
+)
+def test_valve_parameter_refusals_name_the_parameter_and_its_unit(bad, message):
+    # Catches a refusal whose message loses the parameter's name or unit, or an empty range.
+    with pytest.raises(ParameterError) as err:
+        ValveParameters(**bad)
+    assert str(err.value) == message
+
+
+def test_valve_bias_may_sit_at_either_end_of_the_range():
+    # Catches a bias range that excludes its ends.
+    assert ValveParameters(bias_voltage=0.0).bias_voltage == 0.0
+    assert ValveParameters(bias_voltage=5.0).bias_voltage == 5.0
+    assert ValveParameters(tube_cutoff=3.0).tube_cutoff == 3.0
