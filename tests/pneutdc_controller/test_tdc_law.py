@@ -298,10 +298,10 @@ def test_outputs_at_the_limit_are_not_counted_as_limited():
         TdcConfig(gain=1000.0, output_limit=100.0, ramp_time=0.0, divergence_time=0.0)
     )
     tdc.enable()
-    at_limit = -100.0 / (1000.0 * wm2)
-    assert tdc.step(at_limit, 0.0, 0.0, 0.0) == pytest.approx(100.0)
-    assert tdc.step(-at_limit, 0.0, 0.0, 0.0) == pytest.approx(-100.0)
-    assert tdc.limited == 0
+    tdc.step(0.0, 0.0, 0.0, 100.0)
+    assert tdc.step(0.0, 0.0, 0.0, -100.0) == 100.0  # exactly the limit
+    assert tdc.step(0.0, 0.0, 0.0, 0.0) == -100.0
+    assert tdc.limited == 0 and wm2 > 0
     for _ in range(3):
         tdc.step(-1.0, 0.0, 0.0, 0.0)
     assert tdc.limited == 3
@@ -358,3 +358,20 @@ def test_gain_bounds_are_exact():
         TdcConfig(gain=2 * bound)
     assert not TdcConfig(gain=bound).warnings
     assert TdcConfig(gain=bound * (1 + 1e-12)).warnings
+
+
+def test_a_demand_pinned_at_the_limit_counts_towards_divergence():
+    # Catches the |demand|/limit term left out of the divergence ratio: pinned at the limit
+    # alone the mean square tends to 1 from below and never trips; pinned while the payload
+    # shakes at 1.05 x divergence_accel every other sample, it does (without the term the
+    # mean square would settle near 0.55).
+    def run(shake):
+        tdc = TimeDelayController(TdcConfig(gain=1000.0, ramp_time=0.0, output_limit=100.0))
+        tdc.enable()
+        for k in range(600):
+            accel = 0.105 if shake and k % 2 else 0.0
+            tdc.step(-1.0, 0.0, accel, 100.0)  # far beyond the limit; the valve delivers it
+        return tdc.fault
+
+    assert run(shake=False) is None
+    assert run(shake=True) is not None
