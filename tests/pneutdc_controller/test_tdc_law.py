@@ -375,3 +375,17 @@ def test_a_demand_pinned_at_the_limit_counts_towards_divergence():
 
     assert run(shake=False) is None
     assert run(shake=True) is not None
+
+
+@pytest.mark.parametrize('sign', [1.0, -1.0])
+def test_a_demand_exactly_at_the_limit_is_judged_by_its_clamped_ramped_output(sign):
+    # Catches a demand exactly at the limit taken as inside it: while ramping in, the gap is
+    # then taken from the unramped demand. Here u = +/-600 Pa = the limit every other sample
+    # (the measured pressure alternates +/-600 and 0 Pa, u(t-L) = the last one); the other
+    # samples have a gap of 600 Pa = 1.2 margins either way. Judged by the ramped output the
+    # mean square settles near 0.72; by the demand it would reach 1.44 and trip.
+    tdc = TimeDelayController(TdcConfig(gain=1000.0, ramp_time=1.0, output_limit=600.0))
+    tdc.enable()
+    for k in range(300):
+        tdc.step(0.0, 0.0, 0.0, sign * 600.0 if k % 2 == 0 else 0.0)
+    assert tdc.fault is None
