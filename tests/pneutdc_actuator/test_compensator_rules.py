@@ -201,3 +201,18 @@ def test_a_new_compensator_rests_at_bias():
     assert comp.output == 2.0 and not comp.saturated
     assert comp.feedforward_voltage == 0.0 and comp.feedback_voltage == 0.0
     assert comp.saturations == 0 and comp.rejected == 0
+
+
+def test_reset_starts_the_derivatives_from_the_given_constant_inputs():
+    # Catches a bumpless reset that starts a derivative from zero instead of the inputs, or
+    # from a non-zero output, or non-zero defaults.
+    cfg = CompensatorConfig(derivative_cutoff=50.0)
+    comp = PressureCompensator(cfg)
+    comp.step(300.0, -40.0)
+    comp.reset(120.0, 20.0)
+    ff = 0.1045 * 120.0 / 2.718e4  # d' = 0: only the pole term of G^-1
+    fb = 15.0 * 43e-6 * (120.0 - 20.0)  # e' = 0: only Kp e
+    assert comp.step(120.0, 20.0) == pytest.approx(2.5 + ff + fb, rel=1e-12)
+    comp.step(300.0, -40.0)
+    comp.reset()
+    assert comp.step(0.0, 0.0) == 2.5

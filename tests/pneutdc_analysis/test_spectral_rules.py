@@ -137,3 +137,12 @@ def test_fit_first_order_refusals():
     flat = FrequencyResponse.from_arrays(np.linspace(1, 5, 5), np.zeros(5, complex))
     with pytest.raises(RecordError, match=r'^the FRF magnitude over 1-5 Hz is zero'):
         fit_first_order(flat, 1.0, 5.0, weighting='none')
+
+
+def test_min_coherence_counts_a_nan_bin_as_zero():
+    # Catches a NaN bin counted as fully coherent.
+    from pneutdc_analysis.spectral import min_coherence
+
+    frf = FrequencyResponse.from_arrays(np.arange(4.0), np.ones(4), [0.9, np.nan, 0.8, 0.7])
+    assert min_coherence(frf, 0.0, 3.0) == 0.0
+    assert min_coherence(frf, 2.0, 3.0) == 0.7

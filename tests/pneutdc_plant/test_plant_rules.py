@@ -150,3 +150,42 @@ def test_valve_bias_may_sit_at_either_end_of_the_range():
     assert ValveParameters(bias_voltage=0.0).bias_voltage == 0.0
     assert ValveParameters(bias_voltage=5.0).bias_voltage == 5.0
     assert ValveParameters(tube_cutoff=3.0).tube_cutoff == 3.0
+
+
+def test_isolator_interpolations_settings_and_inputs_are_checked(table1):
+    # Catches the interpolation argument dropped, the sample period not recorded, a message
+    # without its name or unit, or base samples of the wrong count taken silently.
+    from pneutdc_plant.isolator import discretise
+
+    for name, (behind, ahead) in {'zoh': (0, 0), 'linear': (0, 1), 'cubic': (1, 2)}.items():
+        iso = Isolator(table1, 1000.0, name)
+        assert (iso.behind, iso.ahead) == (behind, ahead)
+        assert iso.model.sample_period == 1e-3
+        with pytest.raises(ValueError):
+            iso.advance([0.0] * (behind + ahead + 2), 0.0, 0.0)
+    with pytest.raises(ParameterError, match=r'^sample_rate must be > 0 Hz, got 0.0$'):
+        Isolator(table1, 0.0)
+    with pytest.raises(ParameterError, match=r'^sample_period must be > 0 s, got 0.0$'):
+        discretise(table1, 0.0)
+    with pytest.raises(
+        ParameterError, match=r"^base_interpolation must be one of cubic, linear, zoh, got 'x'$"
+    ):
+        discretise(table1, 1e-3, 'x')
+
+
+def test_isolator_pressure_ramp_over_one_step_matches_the_ode(table1):
+    # Catches a wrong pressure gain for a pressure that changes within the step (the straight
+    # line from p(t_k) to p(t_k+1)): checked against an independent ODE integration.
+    from scipy.integrate import solve_ivp
+
+    m, c, k = table1.payload_mass, table1.diaphragm_damping, table1.stiffness
+    ap = table1.piston_area
+
+    def rhs(t, y):
+        p = 1000.0 * t / H  # 0 -> 1000 Pa over the step
+        return [y[1], (-c * y[1] - k * y[0] + ap * p) / m]
+
+    ref = solve_ivp(rhs, (0.0, H), [0.0, 0.0], rtol=1e-12, atol=1e-18).y[:, -1]
+    iso = Isolator(table1, 1000.0, 'zoh')
+    iso.advance([0.0], 0.0, 1000.0)
+    assert iso.get_state() == pytest.approx(list(ref), rel=1e-7)
