@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator, ValveModel
 from pneutdc_actuator.supervisor import ValveSupervisor
 from pneutdc_common.errors import ParameterError
 
@@ -216,3 +216,60 @@ def test_reset_starts_the_derivatives_from_the_given_constant_inputs():
     comp.step(300.0, -40.0)
     comp.reset()
     assert comp.step(0.0, 0.0) == 2.5
+
+
+@pytest.mark.parametrize(
+    ('bad', 'message'),
+    [
+        ({'sample_rate': 0.0}, 'sample_rate must be > 0 Hz, got 0.0'),
+        ({'model_gain': 0.0}, 'model_gain must be > 0 Pa/(V s), got 0.0'),
+        ({'model_pole': -1.0}, 'model_pole must be >= 0 rad/s, got -1.0'),
+        ({'proportional_gain': -1.0}, 'proportional_gain must be >= 0 V/V, got -1.0'),
+        ({'derivative_gain': -1.0}, 'derivative_gain must be >= 0 V s/V, got -1.0'),
+        ({'sensor_sensitivity': 0.0}, 'sensor_sensitivity must be > 0 V/Pa, got 0.0'),
+        ({'derivative_cutoff': -1.0}, 'derivative_cutoff must be >= 0 Hz, got -1.0'),
+        ({'derivative_cutoff': 500.0}, 'derivative_cutoff 500 Hz must be below Nyquist 500 Hz'),
+        ({'min_voltage': float('nan')}, 'min_voltage must be finite, got nan V'),
+        ({'max_voltage': float('inf')}, 'max_voltage must be finite, got inf V'),
+        ({'bias_voltage': float('inf')}, 'bias_voltage must be finite, got inf V'),
+        (
+            {'min_voltage': 1.0, 'max_voltage': 1.0, 'bias_voltage': 1.0},
+            'min_voltage (1.0 V) must be below max_voltage (1.0 V)',
+        ),
+        ({'bias_voltage': 6.0}, 'bias_voltage must be in [0.0, 5.0] V, got 6.0 V'),
+        ({'saturation_time': -1.0}, 'saturation_time must be >= 0 s, got -1.0'),
+    ],
+)
+def test_compensator_config_refusals_name_the_parameter_and_its_unit(bad, message):
+    # Catches a refusal whose message loses the parameter's name or unit (or the model's).
+    with pytest.raises(ParameterError) as err:
+        CompensatorConfig(**bad)
+    assert str(err.value) == message
+
+
+def test_compensator_config_boundaries_and_valve_model_refusals():
+    # Catches a Nyquist limit tighter than fs/2, a bias range without its ends, or the model
+    # checked with its arguments swapped.
+    assert CompensatorConfig(derivative_cutoff=499.0).derivative_cutoff == 499.0
+    assert CompensatorConfig(bias_voltage=0.0).bias_voltage == 0.0
+    assert CompensatorConfig(bias_voltage=5.0).bias_voltage == 5.0
+    assert CompensatorConfig(model_gain=3.0, model_pole=0.0).model_pole == 0.0
+    with pytest.raises(ParameterError, match=r'^model_pole must be >= 0 rad/s, got -1.0$'):
+        CompensatorConfig(model_gain=3.0, model_pole=-1.0)
+    with pytest.raises(ParameterError, match=r'^model_gain must be > 0 Pa/\(V s\), got 0.0$'):
+        ValveModel(gain=0.0)
+    with pytest.raises(ParameterError, match=r'^model_pole must be >= 0 rad/s, got -1.0$'):
+        ValveModel(pole=-1.0)
+
+
+@pytest.mark.parametrize('bias', [0.0, 5.0])
+def test_a_command_exactly_at_a_range_end_is_not_a_saturation(bias):
+    # Catches a clamp (and count) of a command exactly at the valve's range end, or path
+    # voltages and output that are not recorded.
+    comp = PressureCompensator(CompensatorConfig(bias_voltage=bias))
+    assert comp.step(0.0, 0.0) == bias
+    assert not comp.saturated and comp.saturations == 0 and comp.output == bias
+    volts = comp.step(10.0, 4.0)
+    assert comp.output == volts
+    assert comp.feedforward_voltage == pytest.approx((10.0 * 1000.0 + 0.1045 * 10.0) / 2.718e4)
+    assert comp.feedback_voltage == pytest.approx(43e-6 * 6.0 * (15.0 + 0.1 * 1000.0))

@@ -149,3 +149,35 @@ def test_aligned_arrays_are_read_only():
     for arr in (r.time, r.base, r.payload, r.base_index, r.payload_index):
         assert not arr.flags.writeable
     assert r.sample_period == 1e-3 and isinstance(r.sample_period, float)
+
+
+def test_align_boundaries_ties_and_stable_duplicates():
+    # Catches a tolerance that is exclusive, a tie given to the later payload sample, a
+    # 1 ns step taken for a repeat, a gap threshold that is inclusive or mis-scaled, the
+    # first of repeated times not the one kept (an unstable sort), and the pair count of an
+    # empty stream.
+    t0 = 1_700_000_000_000_000_000
+    tb = t0 + np.array([0, 10, 20]) * 1_000_000
+    base = Series('/b', 'sensor_msgs/msg/Imu', np.arange(3.0), tb + 1, tb)
+    tp = tb + 500_000  # every error exactly the 0.5 ms tolerance
+    r = align(base, Series('/p', 'sensor_msgs/msg/Imu', np.arange(3.0), tp + 1, tp), 1e-3)
+    assert len(r) == 3
+    tie = np.array([tb[0] - 500_000, tb[0] + 500_000, tb[1], tb[2]])  # base 0 between two
+    r = align(base, Series('/p', 'sensor_msgs/msg/Imu', np.arange(4.0), tie + 1, tie), 1e-3)
+    assert r.payload_index.tolist() == [0, 2, 3]  # the tie goes to the earlier sample
+    near = t0 + np.array([0, 1, 1_000_000, 2_000_000, 3_500_001, 5_000_001])
+    s = Series('/n', 'sensor_msgs/msg/Imu', np.arange(6.0), near + 1, near)
+    r = align(s, s, 1e-3)
+    assert r.base_quality.duplicates == 0  # 1 ns apart is not a repeat
+    assert (r.base_quality.gaps, r.base_quality.missing) == (1, 1)  # 1.5 ms + 1 ns
+    exact = t0 + np.array([0, 1_000_000, 2_500_000, 3_500_000])
+    e = Series('/x', 'sensor_msgs/msg/Imu', np.arange(4.0), exact + 1, exact)
+    assert align(e, e, 1e-3).base_quality.gaps == 0  # exactly 1.5 periods: not a gap
+    n = 400
+    dup = np.repeat(t0 + np.arange(n // 2) * 1_000_000, 2)[::-1].copy()  # backwards, twice
+    d = Series('/d', 'sensor_msgs/msg/Imu', np.arange(float(n)), dup + 1, dup)
+    r = align(d, d, 1e-3)
+    assert np.all(r.base_index % 2 == 0)  # of each repeated time, the first in the record
+    empty = Series('/e', 'sensor_msgs/msg/Imu', np.zeros(0), np.zeros(0, np.int64))
+    with pytest.raises(RecordError, match='only 0 sample pairs'):
+        align(base, empty, 1e-3)

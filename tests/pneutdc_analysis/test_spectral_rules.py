@@ -146,3 +146,80 @@ def test_min_coherence_counts_a_nan_bin_as_zero():
     frf = FrequencyResponse.from_arrays(np.arange(4.0), np.ones(4), [0.9, np.nan, 0.8, 0.7])
     assert min_coherence(frf, 0.0, 3.0) == 0.0
     assert min_coherence(frf, 2.0, 3.0) == 0.7
+
+
+def test_band_errors_name_the_band_the_axis_and_the_first_bad_bin():
+    # Catches messages that misreport the axis span, the first non-finite bin, or the band.
+    from pneutdc_analysis.spectral import band_rms
+    from pneutdc_common.errors import ParameterError
+
+    frf = FrequencyResponse.from_arrays(np.arange(5.0), np.ones(5))
+    with pytest.raises(RecordError) as err:
+        band_rms(frf, 50.0, 60.0)
+    assert str(err.value) == 'no frequency bin in the band 50-60 Hz (axis 0-4 Hz, resolution 1 Hz)'
+    empty = FrequencyResponse.from_arrays(np.zeros(0), np.zeros(0))
+    with pytest.raises(RecordError, match=r'\(axis empty, resolution nan Hz\)$'):
+        band_rms(empty, 1.0, 2.0)
+    bad = FrequencyResponse.from_arrays(np.arange(5.0), [1, 1, np.nan, np.nan, 1])
+    with pytest.raises(RecordError) as err:
+        band_rms(bad, 1.0, 4.0)
+    assert str(err.value) == (
+        'frequency response is not finite at 2 Hz inside the band 1-4 Hz (zero input power there)'
+    )
+    with pytest.raises(ParameterError) as err:
+        band_rms(frf, 3.0, 2.0)
+    assert str(err.value) == 'band limits must satisfy 0 <= low <= high, got 3.0, 2.0 Hz'
+
+
+def test_the_start_removes_a_whole_turn_of_phase_and_weighs_bins():
+    # Catches a start that keeps (or adds) a 2 pi offset of the first bin's unwrapped phase,
+    # unweighted or inversely weighted phase fitting, and the delay basis used when no delay
+    # is fitted. With a 0.6 s delay the first bin's phase is past -pi: np.angle wraps it.
+    f = np.linspace(0.5, 15.0, 146)
+    omega = 2 * np.pi * f
+    model = FirstOrderFit(2.718e4, 0.1045, 0.6, 0.0, 0.5, 15.0)
+    h = model.response(f)
+    gain, pole, tau = _initial_guess(omega, h, np.ones(f.size), True)
+    assert tau == pytest.approx(0.6, abs=2e-4) and pole == pytest.approx(0.1045, rel=0.02)
+    weights = np.linspace(0.1, 10.0, f.size)
+    phase = np.unwrap(np.angle(h)) + np.pi / 2
+    phase -= 2 * np.pi * np.round(phase[0] / (2 * np.pi))
+    for fit_delay, basis in ((True, [1 / omega, -omega]), (False, [1 / omega])):
+        a = np.column_stack(basis) * np.sqrt(weights)[:, None]
+        coef = np.linalg.lstsq(a, phase * np.sqrt(weights), rcond=None)[0]
+        start = _initial_guess(omega, h, weights, fit_delay)
+        assert start[1] == pytest.approx(coef[0], rel=1e-9)
+        assert start[2] == (pytest.approx(coef[1], rel=1e-9) if fit_delay else 0.0)
+
+
+def test_fit_first_order_is_exact_on_a_model_and_accepts_what_it_should():
+    # Catches solver settings that stop short of the documented ~1e-9, a band near 0 Hz or a
+    # gain below 1 refused, and a NaN coherence bin given full weight.
+    from pneutdc_analysis.spectral import fit_first_order
+
+    f = np.linspace(0.1, 15.0, 150)
+    for gain in (2.718e4, 0.5):
+        model = FirstOrderFit(gain, 0.1045, 0.012, 0.0, 0.1, 15.0)
+        fit = fit_first_order(FrequencyResponse.from_arrays(f, model.response(f)), 0.1, 15.0)
+        assert fit.gain == pytest.approx(gain, rel=1e-9)
+        assert fit.pole == pytest.approx(0.1045, rel=1e-9)
+        assert fit.delay == pytest.approx(0.012, rel=1e-9)
+    model = FirstOrderFit(2.718e4, 0.1045, 0.012, 0.0, 0.5, 15.0)
+    g = np.linspace(0.5, 15.0, 30)
+    h = model.response(g)
+    h[0] *= 1.5  # a bad bin, with unknown (NaN) coherence
+    coherence = np.full(30, 0.99)
+    coherence[0] = np.nan
+    fit = fit_first_order(FrequencyResponse.from_arrays(g, h, coherence))
+    assert fit.gain == pytest.approx(2.718e4, rel=1e-6)
+
+
+def test_frf_defaults_and_real_responses_wrapped_as_complex():
+    # Catches a default resolution other than the paper's 0.2 Hz, and a real response kept
+    # real by from_arrays.
+    from pneutdc_analysis.spectral import frf_h1
+
+    x = np.random.default_rng(2).standard_normal(20_000)
+    frf = frf_h1(x, x, 1000.0)
+    assert frf.resolution == 0.2 and frf.nperseg == 5000
+    assert FrequencyResponse.from_arrays([1.0, 2.0], [3.0, 4.0]).response.dtype == complex

@@ -61,3 +61,55 @@ def test_reset_is_the_steady_state_of_a_constant_input(value):
     g.step(100.0)
     g.reset()
     assert g.get_state() == [0.0, 0.0]
+
+
+def test_filter_constructors_refuse_with_names_units_and_exact_limits():
+    # Catches messages without name or unit, Nyquist limits tighter or looser than fs/2, an
+    # order check that lets 0 or 1.5 through or refuses 1, and a malformed sos accepted.
+    from pneutdc_common.errors import ParameterError
+    from pneutdc_common.filters import SecondOrderSections
+
+    cases = [
+        (lambda: butterworth_lowpass(40.0, 0.0), 'sample_rate must be > 0 Hz, got 0.0'),
+        (lambda: butterworth_lowpass(0.0, 1e3), 'lowpass_cutoff must be > 0 Hz, got 0.0'),
+        (
+            lambda: butterworth_lowpass(500.0, 1e3),
+            'lowpass_cutoff 500 Hz must be below the Nyquist frequency 500 Hz',
+        ),
+        (
+            lambda: butterworth_lowpass(40.0, 1e3, 0),
+            'lowpass_order must be a whole number >= 1, got 0',
+        ),
+        (
+            lambda: butterworth_lowpass(40.0, 1e3, 1.5),
+            'lowpass_order must be a whole number >= 1, got 1.5',
+        ),
+        (lambda: realisable_derivative(5.0, 0.0), 'sample_rate must be > 0 Hz, got 0.0'),
+        (lambda: realisable_derivative(-1.0, 1e3), 'derivative_cutoff must be >= 0 Hz, got -1.0'),
+        (
+            lambda: realisable_derivative(500.0, 1e3),
+            'derivative_cutoff 500 Hz must be below Nyquist 500 Hz',
+        ),
+        (lambda: SecondOrderSections([[1.0, 2.0, 3.0]]), 'sos must have shape (n, 6), got (1, 3)'),
+        (
+            lambda: SecondOrderSections([[1.0, 0.0, 0.0, 2.0, 0.0, 0.0]]),
+            'sos sections must be normalised (a0 = 1)',
+        ),
+    ]
+    for make, message in cases:
+        with pytest.raises(ParameterError) as err:
+            make()
+        assert str(err.value) == message
+    assert len(butterworth_lowpass(499.0, 1e3, 1).get_state()) == 2
+    assert realisable_derivative(499.0, 1e3).b0 > 0
+    sos = SecondOrderSections([[1, 0, 0, 1, 0, 0]])  # ints are taken as floats
+    assert sos.step(0.5) == 0.5 and sos.sos.dtype == float
+
+
+def test_realisable_derivative_has_its_corner_where_configured():
+    # Catches a time constant other than 1 / (2 pi fc): |H| at fc is 2 pi fc / sqrt(2).
+    from scipy import signal
+
+    d = realisable_derivative(20.0, 1000.0)
+    _, h = signal.freqz([d.b0, d.b1], [1.0, d.a1], worN=[20.0], fs=1000.0)
+    assert abs(h[0]) == pytest.approx(2 * np.pi * 20.0 / np.sqrt(2), rel=0.01)

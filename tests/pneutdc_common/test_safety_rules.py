@@ -107,3 +107,15 @@ def test_every_stale_episode_is_counted(clock):
         assert s.stale == 'pressure'
         # and comes back with its next sample (the missed ones went out held)
     assert s.events == 3
+
+
+def test_watchdog_refusals_name_the_setting_and_its_unit():
+    # Catches a message without the setting's name or unit.
+    import pytest
+
+    from pneutdc_common.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r'^timeout must be > 0 s, got 0.0$'):
+        SilenceWatchdog(0.0, 0.1)
+    with pytest.raises(ParameterError, match=r'^period must be > 0 s, got 0.0$'):
+        SilenceWatchdog(1.0, 0.0)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import pytest
 
+from pneutdc_common.errors import ParameterError
 from pneutdc_controller.estimator import EstimatorConfig, StateEstimator
 
 
@@ -35,3 +36,44 @@ def test_state_round_trip_and_pass_through_filters():
     with pytest.raises(ValueError, match=r'^a pass-through filter has no state$'):
         raw.accel_filter.set_state([1.0])
     raw.accel_filter.set_state([])
+
+
+@pytest.mark.parametrize(
+    ('bad', 'message'),
+    [
+        ({'sample_rate': 0.0}, 'sample_rate must be > 0 Hz, got 0.0'),
+        ({'lowpass_cutoff': -1.0}, 'lowpass_cutoff must be >= 0 Hz, got -1.0'),
+        (
+            {'lowpass_cutoff': 500.0},
+            'lowpass_cutoff 500 Hz must be below the Nyquist frequency 500 Hz',
+        ),
+        ({'lowpass_order': 0}, 'lowpass_order must be >= 1, got 0'),
+        ({'integrator_corner': -1.0}, 'integrator_corner must be >= 0 Hz, got -1.0'),
+        (
+            {'integrator_corner': 500.0},
+            'integrator_corner 500 Hz must be below the Nyquist frequency',
+        ),
+        (
+            {'integrator_method': 'euler'},
+            "integrator_method must be one of bilinear, backward_diff, zoh, got 'euler'",
+        ),
+    ],
+)
+def test_estimator_config_refusals_name_the_parameter_and_its_unit(bad, message):
+    # Catches a refusal whose message loses the parameter's name or unit.
+    with pytest.raises(ParameterError) as err:
+        EstimatorConfig(**bad)
+    assert str(err.value) == message
+
+
+def test_estimator_uses_its_configured_order_method_and_limits():
+    # Catches the filter order or the integrator method not passed on, or Nyquist limits
+    # tighter than fs/2.
+    est = StateEstimator(EstimatorConfig(lowpass_order=4, lowpass_cutoff=499.0))
+    assert len(est.get_state()) == 4 + 4 + 2 + 2
+    assert EstimatorConfig(integrator_corner=499.0, lowpass_order=1).lowpass_order == 1
+    outs = {}
+    for method in ('bilinear', 'zoh', 'backward_diff'):
+        e = StateEstimator(EstimatorConfig(integrator_method=method))
+        outs[method] = [e.step(1.0, 0.0).velocity for _ in range(3)]
+    assert len({tuple(v) for v in outs.values()}) == 3
