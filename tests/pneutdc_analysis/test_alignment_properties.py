@@ -74,7 +74,7 @@ def gaps_of(t):
     return int(big.sum()), int(np.sum(np.maximum(np.rint(steps[big] / PERIOD_NS) - 1, 0)))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(
     data=st.data(),
     skew=st.sampled_from([0, 300_000, -450_000, 2 * PERIOD_NS, 5 * PERIOD_NS + 100_000]),

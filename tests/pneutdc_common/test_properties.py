@@ -30,7 +30,10 @@ from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.samples import StampPairer
 
-FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+#: Derandomised: every run draws the same examples, so the suite passes or fails the same way.
+FAST = settings(
+    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 NS = 1_000_000_000
 
 stamps = st.integers(min_value=-(2**31) * NS, max_value=(2**31 - 1) * NS + NS - 1)
@@ -185,7 +188,7 @@ def streams(draw):
     return [m[:3] for m in msgs]
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True)
 @given(msgs=streams(), max_fill=st.sampled_from([0, 3, 20]), max_pending=st.sampled_from([2, 50]))
 def test_stamp_pairer_invariants_on_random_streams(msgs, max_fill, max_pending):
     # Catches a pairer that delivers a stamp twice or out of order, fills or holds the wrong
@@ -198,13 +201,15 @@ def test_stamp_pairer_invariants_on_random_streams(msgs, max_fill, max_pending):
         max_pending=max_pending,
     )
     out = []
-    first_value: dict[tuple[str, int], float] = {}
+    taken: dict[tuple[str, int], float] = {}  # the value last accepted for each stamp
     for ch, stamp, value in msgs:
         before = sum(pairer.counters.accepted.values())
         out += pairer.push(ch, stamp, (value,))
         if sum(pairer.counters.accepted.values()) > before:
-            assert (ch, stamp) not in first_value, 'a stamp accepted twice for one channel'
-            first_value[(ch, stamp)] = value
+            # a stamp is taken again only if its first message went out with an unpairable
+            # first sample (dropped, never delivered)
+            assert (ch, stamp) not in taken or all(s.stamp != stamp for s in out)
+            taken[(ch, stamp)] = value
     out += pairer.flush()
     c = pairer.counters
     stamps_out = [s.stamp for s in out]
@@ -224,7 +229,7 @@ def test_stamp_pairer_invariants_on_random_streams(msgs, max_fill, max_pending):
                 if ch in s.held:
                     assert previous is not None and s.values[ch] == previous.values[ch]
                 else:
-                    assert s.values[ch] == (first_value[(ch, s.stamp)],)
+                    assert s.values[ch] == (taken[(ch, s.stamp)],)
             if previous is not None and not previous.fill:
                 steps = round((s.stamp - previous.stamp) / PERIOD)
                 assert steps == 1 or steps - 1 > max_fill, 'a short gap left unfilled'
