@@ -273,3 +273,13 @@ def test_a_command_exactly_at_a_range_end_is_not_a_saturation(bias):
     assert comp.output == volts
     assert comp.feedforward_voltage == pytest.approx((10.0 * 1000.0 + 0.1045 * 10.0) / 2.718e4)
     assert comp.feedback_voltage == pytest.approx(43e-6 * 6.0 * (15.0 + 0.1 * 1000.0))
+
+
+def test_reset_clears_the_path_voltages_the_output_and_the_clamp_flag():
+    # Catches a reset that leaves the last path voltages, output or clamped flag behind.
+    comp = PressureCompensator(CompensatorConfig())
+    comp.step(1e6, 0.0)
+    assert comp.saturated and comp.feedforward_voltage != 0.0 and comp.feedback_voltage != 0.0
+    comp.reset(5.0, 1.0)
+    assert comp.output == 2.5 and comp.saturated is False
+    assert comp.feedforward_voltage == 0.0 and comp.feedback_voltage == 0.0
