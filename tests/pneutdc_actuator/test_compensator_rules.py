@@ -127,17 +127,18 @@ def test_the_silence_check_runs_every_10_ms_by_default(clock):
     assert sup.check() and sup.fault.startswith('chamber/pressure: no sample for 0.610 s')
 
 
-def test_a_demand_is_stale_one_period_after_its_arrival_not_at_exactly_one(clock):
-    # Catches a staleness that is inclusive of one period, or a period off by 1e-9.
+def test_a_demand_is_stale_once_starved_for_one_period_not_before(clock):
+    # Catches a starvation limit that is exclusive of one period (floating-point intervals
+    # of exactly one period would then never trip at the 6th sample), or a period off.
     sup = _sup(clock, warm_up=0)
     clock.t = 0.0
     for k in range(10):
         sup.lockstep_sample(k * MS, 10.0, 1.0, 0.0)  # in one burst at t = 0
     assert sup.pressure(15 * MS) == 'pair'  # 6 samples ahead, the demand came 0 s ago
+    clock.t = 0.0009
+    assert sup.pressure(16 * MS) == 'pair'  # starved for 0.9 periods: not yet
     clock.t = 0.001
-    assert sup.pressure(16 * MS) == 'pair'  # silent for exactly one period: not yet
-    clock.t = 0.0011
-    assert sup.pressure(17 * MS) == 'bias' and sup.state == 'tripped'
+    assert sup.pressure(17 * MS) == 'bias' and sup.state == 'tripped'  # one period
 
 
 def test_without_any_demand_the_sixth_pressure_sample_after_the_first_is_stale(clock):
@@ -176,7 +177,7 @@ def test_demands_seen_while_tripped_keep_the_staleness_clock(clock):
     assert sup.demand(10 * MS, 1.0) == 'hold'
     clock.t = 0.020
     assert sup.demand(10 * MS, 0.0) == 'rearmed'  # the same stamp again: not newer
-    assert sup.last_demand == 10 * MS and sup.last_demand_time == 0.010
+    assert sup.last_demand == 10 * MS
     clock.t = 0.0205
     assert sup.pressure(16 * MS) == 'bias'  # 6 behind, silent since 0.010: stale (warming)
     sup2 = _sup(clock, warm_up=5)

@@ -107,7 +107,11 @@ def test_named_vector_codec_agrees_with_rclpy(stamp, frame, named, order):
     msg = deserialize_message(raw, JointState)
     assert stamp_of(msg.header) == stamp and msg.header.frame_id == frame
     assert tuple(msg.name) == names and [bits(v) for v in msg.position] == list(map(bits, values))
-    assert list(msg.velocity) == [] and list(msg.effort) == []
+    # velocity and effort as long as position, all NaN: rosbags and PlotJuggler read a
+    # JointState whose three arrays have the same length (issue 11)
+    n = len(names)
+    assert len(msg.velocity) == len(msg.effort) == n
+    assert all(math.isnan(v) for v in [*msg.velocity, *msg.effort])
     assert len(raw) == len(serialize_message(msg))
     # rclpy's bytes, names in another order and one more value: read by name
     extra = 'extra \u00e9'

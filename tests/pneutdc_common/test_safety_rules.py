@@ -32,8 +32,8 @@ def _pair(limit=5, max_pending=1000):
     return StampPairer(('accel', 'pressure'), MS, max_fill=limit, max_pending=max_pending)
 
 
-def test_stale_one_period_after_its_last_arrival_not_at_exactly_one(clock):
-    # Catches a staleness that is inclusive of one period, a period off by a part in 1e9,
+def test_stale_once_starved_for_one_period_not_before(clock):
+    # Catches a staleness that is exclusive of one period, a period off by a part in 1e9,
     # an arrival time that is not refreshed by a new message, or one refreshed by none.
     s = StaleChannels(_pair(), 5, clock)
     assert s.stale is None and s.events == 0
@@ -44,12 +44,12 @@ def test_stale_one_period_after_its_last_arrival_not_at_exactly_one(clock):
     for k in range(10, 16):  # the accelerometer runs ahead, all at one instant
         s.push('accel', k * MS, (0.0,))
     assert s.stale is None  # 6 samples ahead, but the pressure came 0 s ago
-    clock.t = arrived + 0.001
+    clock.t = arrived + 0.0009
     s.push('accel', 16 * MS, (0.0,))
-    assert s.stale is None  # exactly one period of silence: not yet
-    clock.t = arrived + 0.0011
+    assert s.stale is None  # starved for 0.9 periods: not yet
+    clock.t = arrived + 0.001
     s.push('accel', 17 * MS, (0.0,))
-    assert s.stale == 'pressure' and s.events == 1
+    assert s.stale == 'pressure' and s.events == 1  # one period: stale
     # a message of the stale channel far older than its newest: no sign of life
     clock.t = arrived + 0.0012
     s.push('pressure', 2 * MS, (0.0,))
