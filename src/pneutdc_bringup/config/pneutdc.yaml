@@ -27,6 +27,8 @@
 #     deactivate_at_end: ''
 #     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
 #     command_timeout: 1.0
+#     # realtime: no valve command for more than this many samples (ticks and as many periods of wall time): the valve input goes to valve_bias_voltage on every sample until commands return (the rig side goes safe without the network) [samples] (range 1 .. 100000)
+#     command_timeout_samples: 10
 #     # write run statistics (samples, commands, missing/late, latency percentiles) as JSON to this file when the run ends
 #     stats_file: ''
 #     # publish /clock every this many samples (lockstep) [samples] (range 1 .. 1000)

@@ -11,13 +11,14 @@ the valve goes to bias) before the processes get SIGINT.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+import contextlib
 import time
 from typing import Any
 
 from pneutdc_common.errors import PneutdcError
 
-__all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError']
+__all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError', 'RemoteChainManager']
 
 #: Seconds a node may refuse to activate before the launcher says what it waits for.
 QUIET_WAIT = 2.0
@@ -70,6 +71,8 @@ class ChainManager:
             n: self.node.create_client(GetState, f'{fq}/get_state') for n, fq in self.names.items()
         }
         self.refused: dict[str, str] = {}
+        self._ns = ns
+        self._enable: Any = None
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
 
     def _on_diagnostics(self, msg: Any) -> None:
@@ -195,6 +198,17 @@ class ChainManager:
                 out[node] = self.transition(node, 'deactivate', timeout)
         return out
 
+    def enable(self, on: bool, timeout: float = 5.0) -> tuple[bool, str]:
+        """The operator's explicit TDC on/off (``tdc_controller/enable``): (success, message)."""
+        from std_srvs.srv import SetBool
+
+        if self._enable is None:
+            self._enable = self.node.create_client(SetBool, f'{self._ns}/tdc_controller/enable')
+        answer = self._call(self._enable, SetBool.Request(data=on), time.monotonic() + timeout)
+        if answer is None:
+            return False, 'tdc_controller/enable: no answer'
+        return bool(answer.success), str(answer.message)
+
     def _wait(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
@@ -204,3 +218,160 @@ class ChainManager:
         """Leave the domain."""
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+class RemoteChainManager:
+    """A :class:`ChainManager` in a process of its own on another host (network namespace).
+
+    DDS in one process keeps to the network it first started in, so a launcher (or a test)
+    that manages a chain on another host runs the manager there: ``ip netns exec NS python
+    -m pneutdc_bringup.chain``, driven line by line over its stdin and stdout (the same
+    methods as :class:`ChainManager`). The agent ends when its stdin closes.
+
+    Parameters
+    ----------
+    domain_id, namespace, nodes
+        As for :class:`ChainManager`.
+    prefix : sequence of str
+        Command prefix that runs a program on the chain's host (``ip netns exec NS``).
+    env : mapping
+        Environment of the agent (discovery range, transport, domain).
+    """
+
+    def __init__(
+        self,
+        domain_id: int | None,
+        namespace: str,
+        nodes: Sequence[str],
+        prefix: Sequence[str],
+        env: Mapping[str, str],
+    ) -> None:
+        import subprocess
+        import sys
+
+        cmd = [*prefix, sys.executable, '-m', 'pneutdc_bringup.chain']
+        cmd += ['--nodes', ','.join(n for n in CHAIN if n in nodes), '--namespace', namespace]
+        if domain_id is not None:
+            cmd += ['--domain-id', str(domain_id)]
+        self.proc = subprocess.Popen(
+            cmd,
+            env=dict(env),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
+        self.names = {n: n for n in CHAIN if n in nodes}
+
+    def _ask(self, line: str, wait: float, alive: Any = None, on_wait: Any = None) -> str:
+        import select
+
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        try:
+            self.proc.stdin.write(line + '\n')
+            self.proc.stdin.flush()
+        except BrokenPipeError:
+            raise LifecycleError(f'the lifecycle manager exited ({self.proc.poll()})') from None
+        deadline = time.monotonic() + wait
+        while True:
+            dead = alive() if alive is not None else None
+            if dead:
+                raise LifecycleError(f'{dead} exited before the chain was up')
+            ready, _, _ = select.select([self.proc.stdout], [], [], 0.1)
+            if ready:
+                reply = self.proc.stdout.readline()
+                if not reply:
+                    raise LifecycleError(
+                        f'the lifecycle manager exited ({self.proc.wait()}) during {line!r}'
+                    )
+                word, _, rest = reply.rstrip('\n').partition(' ')
+                if word == 'waiting' and on_wait is not None:
+                    node, _, reason = rest.partition(' ')
+                    on_wait(node, reason)
+                elif word == 'error':
+                    raise LifecycleError(rest)
+                elif word == 'ok':
+                    return rest
+            if time.monotonic() > deadline:
+                raise LifecycleError(f'the lifecycle manager did not answer {line!r} in {wait} s')
+
+    def configure(self, alive: Any = None) -> None:
+        """As :meth:`ChainManager.configure`."""
+        self._ask('configure', START_TIMEOUT + 10.0, alive)
+
+    def activate(self, timeout: float = 30.0, alive: Any = None, on_wait: Any = None) -> None:
+        """As :meth:`ChainManager.activate`."""
+        self._ask(f'activate {timeout}', timeout + 10.0, alive, on_wait)
+
+    def bring_down(self, timeout: float = 2.0) -> dict[str, bool | None]:
+        """As :meth:`ChainManager.bring_down` (the answers are not passed back)."""
+        if self.proc.poll() is None:
+            self._ask(f'down {timeout}', 4 * timeout * len(self.names) + 5.0)
+        return {}
+
+    def enable(self, on: bool, timeout: float = 5.0) -> tuple[bool, str]:
+        """As :meth:`ChainManager.enable`."""
+        success, _, message = self._ask(f'enable {int(on)} {timeout}', timeout + 5.0).partition(
+            ' '
+        )
+        return success == '1', message
+
+    def close(self) -> None:
+        """End the agent."""
+        import subprocess
+
+        if self.proc.stdin is not None:
+            with contextlib.suppress(OSError):
+                self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+
+
+def agent(argv: Sequence[str] | None = None) -> int:
+    """``python -m pneutdc_bringup.chain``: the :class:`RemoteChainManager` agent."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog='python -m pneutdc_bringup.chain')
+    p.add_argument('--nodes', required=True)
+    p.add_argument('--namespace', default='')
+    p.add_argument('--domain-id', type=int)
+    args = p.parse_args(argv)
+    manager = ChainManager(args.domain_id, args.namespace, args.nodes.split(','))
+
+    def say(text: str) -> None:
+        print(text.replace('\n', ' '), flush=True)
+
+    try:
+        for line in sys.stdin:
+            cmd, *rest = line.split()
+            try:
+                if cmd == 'configure':
+                    manager.configure()
+                    say('ok')
+                elif cmd == 'activate':
+                    manager.activate(float(rest[0]), on_wait=lambda n, r: say(f'waiting {n} {r}'))
+                    say('ok')
+                elif cmd == 'down':
+                    manager.bring_down(float(rest[0]))
+                    say('ok')
+                elif cmd == 'enable':
+                    success, message = manager.enable(rest[0] == '1', float(rest[1]))
+                    say(f'ok {int(success)} {message}')
+                else:
+                    say(f'error unknown command {cmd!r}')
+            except LifecycleError as exc:
+                say(f'error {exc}')
+    finally:
+        manager.close()
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    raise SystemExit(agent())

@@ -10,6 +10,7 @@ Examples::
     pneutdc-launch --mode active --duration 60 --record runs/active_bag
     pneutdc-launch --mode passive --clock realtime --duration 30 --domain-id auto
     pneutdc-launch --single-process --duration 10 --set tdc_controller.gain=30000
+    pneutdc-launch --host-a NS_A --host-b NS_B --duration 10 --record runs/two_hosts
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any
 import yaml
 
 from pneutdc_analysis.graphvalues import default_config_path, parse_set
-from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError
+from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError, RemoteChainManager
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
@@ -43,6 +44,7 @@ __all__ = [
     'launch',
     'main',
     'node_command',
+    'node_environment',
     'experiment_overrides',
 ]
 
@@ -54,10 +56,14 @@ NODES: dict[str, str] = {
     'tdc_controller': 'pneutdc_controller.tdc_controller_node',
     'actuator_compensator': 'pneutdc_actuator.compensator_node',
     'recorder': 'pneutdc_analysis.recorder_node',
+    'fake_daq': 'pneutdc_plant.fake_daq',
 }
 #: The managed (lifecycle) nodes of the control chain.
 #: The sample sources pneutdc-launch can start (started once the chain is configured).
 SOURCES = ('plant_sim', 'sensor_bridge')
+#: The rig side: the sample sources and the simulated DAQ behind the bridge (realtime
+#: priority of the plant, not of the chain).
+RIG_SIDE = (*SOURCES, 'fake_daq')
 #: Start order (the recorder first so it sees the first sample; the plant last).
 START_ORDER = (
     'recorder',
@@ -65,6 +71,7 @@ START_ORDER = (
     'tdc_controller',
     'actuator_compensator',
     'sensor_bridge',
+    'fake_daq',
     'plant_sim',
 )
 #: Niceness of the recorder: it uses the CPU the control loop leaves idle and catches up
@@ -73,6 +80,7 @@ START_ORDER = (
 RECORDER_NICE = 10
 #: Stop order after the plant is done (the recorder last so it writes everything).
 STOP_ORDER = (
+    'fake_daq',
     'plant_sim',
     'sensor_bridge',
     'actuator_compensator',
@@ -118,6 +126,16 @@ class LaunchSpec:
         CPU list (``taskset -c``) for the control-loop processes, e.g. ``'1'``: on a virtual
         machine whose vCPUs the host pauses one at a time, a loop kept on one vCPU pauses as
         a whole instead of seeing one node stall while the others run on.
+    hosts : mapping
+        ``{node: network namespace}``: the node runs on that "host" (``ip netns exec NS``,
+        :mod:`pneutdc_bringup.hosts`), with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``. Empty:
+        every node on this machine's own network. When set, every node must have one, and
+        the launcher's lifecycle manager joins the namespace of the chain.
+    transport : str, optional
+        Fast DDS builtin transports of every node (``FASTDDS_BUILTIN_TRANSPORTS``:
+        ``'UDPv4'``, ``'SHM'``, ``'DEFAULT'``). None: Fast DDS's default (shared memory and
+        UDPv4) on one host; ``'UDPv4'`` across hosts, because namespaces of one machine
+        share ``/dev/shm``, and with shared memory a "pulled cable" would not cut the data.
     """
 
     nodes: Sequence[str]
@@ -132,6 +150,39 @@ class LaunchSpec:
     cpus: str | None = None
     manage_lifecycle: bool = True
     lifecycle_timeout: float = 30.0
+    hosts: Mapping[str, str] = field(default_factory=dict)
+    transport: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.transport is not None and self.transport not in TRANSPORTS:
+            raise ConfigurationError(
+                f'transport {self.transport!r}: must be one of {", ".join(TRANSPORTS)}'
+            )
+        if self.hosts:
+            missing = [n for n in self.nodes if n not in self.hosts]
+            if missing:
+                raise ConfigurationError(
+                    f'hosts: no network namespace for {", ".join(missing)} (across hosts, '
+                    'every node needs one)'
+                )
+
+    def manager_netns(self) -> str | None:
+        """The namespace the lifecycle manager joins: the chain's (None: this machine's)."""
+        if not self.hosts:
+            return None
+        where = {self.hosts[n] for n in CHAIN if n in self.nodes}
+        if len(where) > 1:
+            raise ConfigurationError(
+                'hosts: the chain nodes (state_estimator, tdc_controller, '
+                'actuator_compensator) must run on one host'
+            )
+        return next(iter(where), None)
+
+
+#: Values of ``FASTDDS_BUILTIN_TRANSPORTS`` a launch accepts.
+TRANSPORTS = ('DEFAULT', 'UDPv4', 'SHM', 'LARGE_DATA')
+#: The transport across hosts when none is given (see :class:`LaunchSpec`).
+ACROSS_HOSTS_TRANSPORT = 'UDPv4'
 
 
 def _ros_value(value: Any) -> str:
@@ -207,13 +258,18 @@ def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None
         # logging must not delay the loop; the recorder is left free to run on any CPU
         # (pinned to the other CPU, it held up the loop's DDS traffic: the plant then received
         # 3 % of its commands, measured here)
-        return ['nice', '-n', str(RECORDER_NICE), *cmd]
+        return _on_host(spec, node, ['nice', '-n', str(RECORDER_NICE), *cmd])
     if spec.rt_priority:
-        chain = node not in ('plant_sim', 'sensor_bridge')
+        chain = node not in RIG_SIDE
         cmd = ['chrt', '-f', str(spec.rt_priority + (1 if chain else 0)), *cmd]
     if spec.cpus:
         cmd = ['taskset', '-c', spec.cpus, *cmd]
-    return cmd
+    return _on_host(spec, node, cmd)
+
+
+def _on_host(spec: LaunchSpec, node: str, cmd: list[str]) -> list[str]:
+    ns = spec.hosts.get(node)
+    return ['ip', 'netns', 'exec', ns, *cmd] if ns else cmd
 
 
 #: Environment every node process gets: numpy/scipy's BLAS on one thread. A 1 kHz node does
@@ -242,6 +298,23 @@ def graph_environment(domain_id: int | None, executor: str = 'events') -> dict[s
     return env
 
 
+def node_environment(spec: LaunchSpec, node: str, env: Mapping[str, str]) -> dict[str, str]:
+    """``env`` with what ``node`` needs on its host: discovery range and transport.
+
+    On a host of its own a node discovers the others on the link (``SUBNET``) over UDPv4
+    unless ``spec.transport`` says otherwise; on this machine ``spec.transport`` (if any).
+    """
+    out = dict(env)
+    transport = spec.transport
+    if node in spec.hosts:
+        out['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+        out.pop('ROS_LOCALHOST_ONLY', None)
+        transport = transport or ACROSS_HOSTS_TRANSPORT
+    if transport is not None:
+        out['FASTDDS_BUILTIN_TRANSPORTS'] = transport
+    return out
+
+
 class GraphProcess:
     """The running node processes of one launch."""
 
@@ -249,7 +322,7 @@ class GraphProcess:
         self.spec = spec
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs: list[Any] = []
-        self.manager: ChainManager | None = None
+        self.manager: ChainManager | RemoteChainManager | None = None
 
     def start(self) -> None:
         """Start every node in :data:`START_ORDER`."""
@@ -268,20 +341,41 @@ class GraphProcess:
         for node in START_ORDER:
             if node not in self.spec.nodes:
                 continue
-            if manage and node in SOURCES:
+            if manage and node in RIG_SIDE and self.manager is None:
                 # the chain is configured first, so the compensator answers the first
                 # sample (with the bias, until it is active)
-                os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
-                self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
-                self.manager.configure(alive=self._dead)
+                self._start_manager(managed, env)
             self._spawn(node, overrides, env)
         if manage and self.manager is None:  # no sample source of ours (a lab's driver)
-            self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
-            self.manager.configure(alive=self._dead)
+            self._start_manager(managed, env)
         if self.manager is not None:
             self.manager.activate(
                 self.spec.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
             )
+
+    def _start_manager(self, managed: Sequence[str], env: Mapping[str, str]) -> None:
+        ns = self.spec.manager_netns()
+        if ns is None:
+            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+            self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
+        else:  # on the chain's host: a process of its own (DDS keeps to its first network)
+            self.manager = RemoteChainManager(
+                self.spec.domain_id,
+                self.spec.namespace,
+                managed,
+                ['ip', 'netns', 'exec', ns],
+                node_environment(self.spec, managed[0], env),
+            )
+        self.manager.configure(alive=self._dead)
+
+    def enable(self, on: bool) -> tuple[bool, str]:
+        """The operator's explicit TDC on/off (``tdc_controller/enable``): (success, message).
+
+        Sent from the chain's host (across hosts, by the manager there).
+        """
+        if self.manager is None:
+            raise LifecycleError('enable: the launcher does not manage the chain')
+        return self.manager.enable(on)
 
     def _spawn(self, node: str, overrides: Path, env: dict[str, str]) -> None:
         out: Any = None
@@ -290,7 +384,7 @@ class GraphProcess:
             self._logs.append(out)
         self.procs[node] = subprocess.Popen(
             node_command(self.spec, node, overrides),
-            env=env,
+            env=node_environment(self.spec, node, env),
             stdout=out,
             stderr=subprocess.STDOUT if out is not None else None,
             start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
@@ -507,6 +601,8 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         raise ConfigurationError(
             "--clock lockstep with --rig: a rig runs on its DAQ's clock (realtime)"
         )
+    if args.fake_daq and not args.rig:
+        raise ConfigurationError('--fake-daq: only with --rig (the simulated DAQ behind a bridge)')
     clock = args.clock or ('realtime' if args.rig else 'lockstep')
     nodes = [
         'sensor_bridge' if args.rig else 'plant_sim',
@@ -517,6 +613,11 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     if args.record:
         nodes.append('recorder')
     check_paths(args)
+    hosts = host_map(args, nodes)
+    if args.fake_daq:
+        nodes.append('fake_daq')
+        if hosts:
+            hosts['fake_daq'] = hosts['sensor_bridge']
     overrides = experiment_overrides(
         clock,
         args.duration,
@@ -527,6 +628,10 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     )
     if args.rig and args.duration is not None:
         overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
+    if args.fake_daq:
+        overrides['fake_daq'] = {'clock_mode': 'realtime'}
+        if args.duration is not None:
+            overrides['fake_daq']['duration'] = args.duration
     domain_id = resolve_domain_id(args.domain_id)
     return LaunchSpec(
         nodes=nodes,
@@ -540,7 +645,57 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         executor=args.executor,
         cpus=args.cpus,
         lifecycle_timeout=args.lifecycle_timeout,
+        hosts=hosts,
+        transport=args.transport,
     )
+
+
+def host_map(args: argparse.Namespace, nodes: Sequence[str]) -> dict[str, str]:
+    """``{node: namespace}`` from ``--host-a``, ``--host-b``, ``--host-a-nodes`` ({} without).
+
+    Raises
+    ------
+    ConfigurationError
+        One line: a missing or unknown namespace, a node not in the graph, the chain split.
+    """
+    a, b = args.host_a, args.host_b
+    if a is None and b is None:
+        if args.host_a_nodes is not None:
+            raise ConfigurationError('--host-a-nodes: only with --host-a and --host-b')
+        return {}
+    if a is None or b is None:
+        raise ConfigurationError('--host-a and --host-b: give both (two network namespaces)')
+    if args.single_process:
+        raise ConfigurationError('--host-a/--host-b: not with --single-process')
+    known = _netns_list()
+    for opt, ns in (('--host-a', a), ('--host-b', b)):
+        if ns not in known:
+            raise ConfigurationError(
+                f'{opt} {ns}: no such network namespace (ip netns list: '
+                f'{", ".join(known) or "none"})'
+            )
+    wanted = args.host_a_nodes
+    on_a = [n.strip() for n in wanted.split(',') if n.strip()] if wanted else [nodes[0]]
+    for n in on_a:
+        if n not in nodes:
+            raise ConfigurationError(
+                f'--host-a-nodes {wanted}: no node {n!r} in this graph (nodes: {", ".join(nodes)})'
+            )
+    if any(n in on_a for n in CHAIN):
+        raise ConfigurationError(
+            f'--host-a-nodes {wanted}: the chain ({", ".join(CHAIN)}) runs on host b'
+        )
+    return {n: a if n in on_a else b for n in nodes}
+
+
+def _netns_list() -> list[str]:
+    try:
+        out = subprocess.run(
+            ['ip', 'netns', 'list'], capture_output=True, text=True, timeout=10
+        ).stdout
+    except OSError as exc:
+        raise ConfigurationError(f'--host-a/--host-b: cannot run ip netns list: {exc}') from exc
+    return [line.split()[0] for line in out.splitlines() if line.strip()]
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -607,6 +762,33 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         action='store_true',
         help='use the sensor_bridge to a real DAQ instead of the simulated plant',
     )
+    p.add_argument(
+        '--fake-daq',
+        action='store_true',
+        help='with --rig: also start fake_daq (the simulated plant behind a DAQ interface, '
+        'realtime)',
+    )
+    p.add_argument(
+        '--transport',
+        choices=TRANSPORTS,
+        help='Fast DDS builtin transports of every node (FASTDDS_BUILTIN_TRANSPORTS); '
+        'default: shared memory + UDPv4 on one host, UDPv4 across hosts',
+    )
+    p.add_argument(
+        '--host-a',
+        metavar='NETNS',
+        help='network namespace of host a, the rig side (see "Running across machines" in '
+        'the README); needs --host-b',
+    )
+    p.add_argument(
+        '--host-b', metavar='NETNS', help='network namespace of host b, the controller side'
+    )
+    p.add_argument(
+        '--host-a-nodes',
+        metavar='NODE,...',
+        help='nodes on host a (default: the sample source, plant_sim or sensor_bridge, and '
+        'fake_daq); every other node runs on host b',
+    )
     return p.parse_args(argv)
 
 
@@ -630,6 +812,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if spec.domain_id is not None:
             print(f'ROS_DOMAIN_ID={spec.domain_id}', file=sys.stderr)
         until = 'sensor_bridge' if args.rig else 'plant_sim'
+        if spec.hosts:
+            print(
+                'pneutdc-launch: across hosts: '
+                + ', '.join(f'{n}@{ns}' for n, ns in spec.hosts.items()),
+                file=sys.stderr,
+            )
         status, graph = launch(spec, until=until)
         for node, code in graph.failed().items():
             print(f'pneutdc-launch: {node} exited with status {code}', file=sys.stderr)

@@ -123,6 +123,17 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         60.0,
     ),
     S(
+        'command_timeout_samples',
+        10,
+        'realtime: no valve command for more than this many samples (ticks and as many '
+        'periods of wall time): the valve input goes to valve_bias_voltage on every sample '
+        'until commands return (the rig side goes safe without the network)',
+        'samples',
+        1.0,
+        100000.0,
+        read_only=True,
+    ),
+    S(
         'stats_file',
         '',
         'write run statistics (samples, commands, missing/late, latency percentiles) as JSON '

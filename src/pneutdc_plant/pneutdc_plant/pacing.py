@@ -9,6 +9,7 @@ how that is paced:
   depends on has arrived. The command computed from sample j acts over the interval that
   starts at sample j + ``latency``, so ``latency`` + 1 samples are in flight. A command that
   does not come within ``timeout`` seconds is replaced by the last one and counted missing;
+* :class:`CommandTimeout`: in realtime, the valve goes to its bias when commands stop;
 * :class:`RealtimeTicks`: in realtime, samples are due every period on the clock; the
   commands that arrived in each period are counted (none: missed its deadline; more than
   one: the extra ones came late) and the lateness of every tick is measured.
@@ -25,7 +26,7 @@ from pneutdc_common.safety import Clock
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
 
-__all__ = ['LockstepPacer', 'RealtimeTicks', 'StartGate']
+__all__ = ['CommandTimeout', 'LockstepPacer', 'RealtimeTicks', 'StartGate']
 
 
 class StartGate:
@@ -208,3 +209,79 @@ class RealtimeTicks:
             elif self._arrived > 1:
                 self.late += self._arrived - 1
             self._arrived = 0
+
+
+class CommandTimeout:
+    """The rig side's own safe state: no valve command for too long -> the valve to bias.
+
+    A sample source that holds the latest command (realtime ``plant_sim``) must not hold a
+    driving voltage when the controller is gone (a pulled cable, a dead node): after more
+    than ``samples`` ticks *and* more than ``samples`` periods of clock time without a
+    command, :meth:`output` is the bias on every tick until a command comes. Both must pass:
+    ticks alone would trip when the source catches up a burst of ticks after a pause of the
+    machine; clock time alone would trip on the pause itself, when no node ran at all.
+
+    Parameters
+    ----------
+    samples : int
+        Ticks without a command that may pass (10 at 1 kHz: 10 ms).
+    period_ns : int
+        Sample period [ns].
+    bias : float
+        Valve input that holds the chamber.
+    clock_ns : callable
+        Clock [ns] (``time.monotonic_ns``; a test passes its own).
+
+    Examples
+    --------
+    >>> t = [0]
+    >>> guard = CommandTimeout(3, 1_000_000, 2.5, clock_ns=lambda: t[0])
+    >>> guard.command(); [guard.tick(3.1) for _ in range(3)]   # within 3 ticks: the command
+    [3.1, 3.1, 3.1]
+    >>> guard.tick(3.1)      # 4 ticks, but only 0 ms of clock time (a burst): still held
+    3.1
+    >>> t[0] = 4_000_000; guard.tick(3.1), guard.timed_out, guard.events
+    (2.5, True, 1)
+    >>> guard.command(); guard.tick(3.0), guard.timed_out, guard.bias_outputs
+    (3.0, False, 1)
+    """
+
+    def __init__(
+        self,
+        samples: int,
+        period_ns: int,
+        bias: float,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.samples = as_int_at_least('command_timeout_samples', samples, 1, 'samples')
+        self.limit_ns = self.samples * as_int_at_least('period_ns', period_ns, 1, 'ns')
+        self.bias = float(bias)
+        self._clock_ns = clock_ns
+        self._since = 0
+        self._last_ns = clock_ns()
+        self.timed_out = False
+        self.events = 0  # times it went to bias
+        self.bias_outputs = 0  # ticks answered with the bias
+        #: (clock of the last command, clock of the timeout) [ns] of the first 100 events
+        self.history: list[tuple[int, int]] = []
+
+    def command(self) -> None:
+        """A command arrived."""
+        self._since = 0
+        self._last_ns = self._clock_ns()
+        self.timed_out = False
+
+    def tick(self, latest: float) -> float:
+        """The valve input for this tick: ``latest`` (the held command) or the bias."""
+        self._since += 1
+        if not self.timed_out and self._since > self.samples:
+            now = self._clock_ns()
+            if now - self._last_ns > self.limit_ns:
+                self.timed_out = True
+                self.events += 1
+                if len(self.history) < 100:
+                    self.history.append((self._last_ns, now))
+        if self.timed_out:
+            self.bias_outputs += 1
+            return self.bias
+        return latest

@@ -19,7 +19,10 @@ Clock modes:
 * **realtime**: a 1 kHz wall-clock loop (like a DAQ): the latest command received is held
   over each interval (zero-order hold); late and missing commands are counted, and the loop
   latency from publishing sample k to receiving its command is measured. Stamps are the
-  scheduled sample times.
+  scheduled sample times. With no command for more than ``command_timeout_samples``
+  samples (and as long in wall time) the valve input goes to its bias until commands
+  return (:class:`~pneutdc_plant.pacing.CommandTimeout`): the rig side goes safe on its own
+  when the link to the controller is lost; ERROR on ``/diagnostics`` while it lasts.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from pneutdc_common.ros.spin import NodeShell, run, running
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
-from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
+from pneutdc_plant.pacing import CommandTimeout, LockstepPacer, RealtimeTicks, StartGate
 from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.sensor_topics import SensorPublishers
 
@@ -91,6 +94,7 @@ class PlantSimNode(NodeShell):
         self.gate = StartGate(v['start_delay'])
         self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
         self.ticks = RealtimeTicks(self.period_ns)
+        self.guard = CommandTimeout(v['command_timeout_samples'], self.period_ns, self.idle)
         self.published = 0
         self.non_finite_commands = 0
         self._received_rt = 0  # realtime: commands received
@@ -207,6 +211,11 @@ class PlantSimNode(NodeShell):
             'applied_command_max': self.applied_max,
             'valve_saturations': self.plant.actuator.saturations,
         }
+        if not self.lockstep:
+            out['command_timeouts'] = self.guard.events
+            out['bias_on_command_timeout'] = self.guard.bias_outputs
+            # (monotonic ns of the last command, of the timeout) of the first 100 timeouts
+            out['command_timeout_history_ns'] = self.guard.history
         lateness = self.ticks.lateness
         if lateness.count:
             out['tick_lateness_ms'] = lateness.summary_ms()
@@ -258,7 +267,19 @@ class PlantSimNode(NodeShell):
                 self.loop_latency.add(now - self._last_publish_ns)
             self._received_rt += 1
             self.ticks.arrived()
+            self.guard.command()
             self._applied = value
+
+    def _guarded(self) -> float:
+        """Realtime: the latest command, or the bias once commands stopped (CommandTimeout)."""
+        was = self.guard.timed_out
+        out = self.guard.tick(self._applied)
+        if self.guard.timed_out and not was:
+            self.get_logger().error(
+                f'valve/command: none for {self.guard.samples} samples: valve at bias '
+                f'{self.idle:g} until commands return'
+            )
+        return out
 
     def _advance(self, applied: float) -> None:
         if applied < self.applied_min:
@@ -321,7 +342,7 @@ class PlantSimNode(NodeShell):
                 executor.spin_once(timeout_sec=remaining / 1e9)
             ticks.tick(k)
             if k > 0:
-                self._advance(self._applied)
+                self._advance(self._guarded())
             self._publish_sample()
             k += 1
         # duration reached: collect the commands still in flight for the last samples, so
@@ -357,6 +378,9 @@ class PlantSimNode(NodeShell):
         if self.missing_commands or self.non_finite_commands:
             level = Diagnostics.WARN
             message = 'commands missing or non-finite'
+        if not self.lockstep and self.guard.timed_out:
+            level = Diagnostics.ERROR
+            message = 'no valve/command: valve at bias (command timeout)'
         values = {
             'clock_mode': self.values['clock_mode'],
             'samples_published': self.published,
@@ -365,6 +389,8 @@ class PlantSimNode(NodeShell):
             'late_commands': self.late_commands,
             'non_finite_commands': self.non_finite_commands,
             'valve_saturations': self.plant.actuator.saturations,
+            'command_timeouts': self.guard.events,
+            'bias_on_command_timeout': self.guard.bias_outputs,
             'sim_time_s': self.plant.time,
             **self.latency_stats(),
         }

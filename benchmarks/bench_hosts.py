@@ -1,0 +1,301 @@
+"""The realtime loop per DDS transport, on one host and across two hosts, and link faults.
+
+Two hosts are two network namespaces joined by a veth pair (:mod:`pneutdc_bringup.hosts`,
+needs root): ``plant_sim`` on host a, the chain and the recorder on host b.
+
+1. **Transports** (realtime, 1 kHz, ``--rt-priority 50 --cpus 1``, ``--seconds`` each):
+   Fast DDS shared memory and UDPv4 on one host, UDPv4 across the hosts. Loop latency p50/p99
+   (plant publishes sample k -> receives its valve command), missed cycles (no command before
+   the next tick), lost samples (no command ever), samples recorded, CPU per node.
+2. **Link faults across hosts** (realtime, 12 s each, the fault from second 4): a ``tbf``
+   rate limit below the loop's traffic for 3 s (congestion), and the link down/up every
+   200 ms for 5 s (flapping). Held samples (the plant held the valve one more sample),
+   samples without any command, trips on ``/diagnostics`` (compensator, TDC), and the
+   commands the valve got: non-finite (replaced by the bias) and the applied range.
+3. **Link down 1 s with the rig** (``sensor_bridge`` + ``fake_daq`` on host a): time from
+   the link going down to the bridge putting the valve at bias on its own command timeout
+   (its log), and its count of bias outputs.
+
+Prints its figures; asserts nothing. Usage (as root):
+``.venv/bin/python benchmarks/bench_hosts.py [--seconds 60] [--only transports|faults|rig]``
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import re
+import sys
+import tempfile
+import threading
+import time
+from typing import Any
+
+from _graphbench import GRAPH, GraphRun, run_graphs
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.hosts import TwoHosts, unavailable
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
+from pneutdc_common.ros.domain import pick_domain_id
+
+RT, CPUS = 50, '1'
+NODES = [*GRAPH, 'recorder']
+#: As the realtime graph tests: with the chain at SCHED_FIFO, 5 samples / 5 ms of staleness.
+STALE = {'stale_samples': 5, 'stale_time': 0.005}
+
+
+def realtime_spec(
+    tmp: Path, name: str, seconds: float, hosts: TwoHosts | None, transport: str | None
+) -> tuple[LaunchSpec, Path]:
+    stats = tmp / f'{name}_stats.json'
+    overrides = experiment_overrides(
+        'realtime',
+        seconds,
+        bag=tmp / f'{name}_bag',
+        stats_file=stats,
+        extra={'actuator_compensator': STALE},
+    )
+    where: dict[str, str] = {}
+    if hosts is not None:
+        where = {n: hosts.netns('a' if n == 'plant_sim' else 'b') for n in NODES}
+    spec = LaunchSpec(
+        nodes=NODES,
+        params_file=default_config_path(),
+        overrides=overrides,
+        domain_id=pick_domain_id(),
+        log_dir=tmp / f'{name}_logs',
+        rt_priority=RT,
+        cpus=CPUS,
+        hosts=where,
+        transport=transport,
+    )
+    return spec, stats
+
+
+def diag_trips(bag: Path) -> dict[str, list[str]]:
+    """ERROR messages of the compensator and the TDC on /diagnostics (each new one once)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out: dict[str, list[str]] = {'compensator': [], 'tdc': []}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _t, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
+                key = st.name.rsplit(': ', 1)[-1]
+                if key in out and level == 2:
+                    values = {kv.key: kv.value for kv in st.values}
+                    cause = values.get('fault') or st.message
+                    if not out[key] or out[key][-1] != cause:
+                        out[key].append(cause)
+    return out
+
+
+def summary(result: dict[str, Any], bag: Path) -> str:
+    n = result['samples_published']
+    lat = result['latency_ms']
+    lost = n - result['commands_received']
+    rec = {t.name: t.count for t in bags.list_topics(bag)}
+    recorded = min(rec.get(t, 0) for t in ('/payload/accel', '/valve/command'))
+    cpu = ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent_run'].items())
+    return (
+        f'latency p50 {lat["p50_ms"]:.3f} ms, p99 {lat["p99_ms"]:.3f} ms, max '
+        f'{lat["max_ms"]:.1f} ms; missed {result["missing_commands"]} of {n} '
+        f'({100.0 * result["missing_commands"] / n:.3f} %); lost {lost}; recorded '
+        f'{recorded} of {n}; CPU {cpu}'
+    )
+
+
+def transports(tmp: Path, seconds: float, repeats: int) -> None:
+    print(f'== realtime loop, {seconds:g} s at 1 kHz, SCHED_FIFO {RT}, CPU {CPUS}, recorder')
+    for i in range(repeats):
+        for label, across, transport in (
+            ('one host, shared memory (SHM)', False, 'SHM'),
+            ('one host, UDPv4', False, 'UDPv4'),
+            ('one host, Fast DDS default (SHM + UDPv4)', False, None),
+            ('across hosts, UDPv4', True, None),
+        ):
+            name = f'tr{i}_{label.split(",")[0].replace(" ", "")}_{transport}'
+            with TwoHosts() as hosts:
+                spec, stats = realtime_spec(
+                    tmp, name, seconds, hosts if across else None, transport
+                )
+                (result,) = run_graphs([GraphRun(name, spec, stats)])
+            print(f'  {label}: {summary(result, tmp / f"{name}_bag")}', flush=True)
+
+
+class Fault:
+    """Runs ``inject(hosts)`` in a thread once the plant runs (``run_graphs``'s on_running)."""
+
+    def __init__(self, hosts: TwoHosts, inject: Any) -> None:
+        self.hosts, self.inject = hosts, inject
+        self.log: list[str] = []
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        self.inject(self.hosts, self.log)
+
+    def stop(self) -> None:
+        """Wait for the injection to end."""
+        self.thread.join(timeout=30)
+
+
+def congestion(hosts: TwoHosts, log: list[str]) -> None:
+    time.sleep(4.0)
+    # the loop sends ~1000 samples/s of ~100-200 B each way (plus DDS acknowledgements):
+    # 200 kbit/s is well below it
+    for h in ('a', 'b'):
+        hosts.rate_limit(h, '200kbit', burst='4kb', latency='50ms')
+    time.sleep(3.0)
+    for h in ('a', 'b'):
+        log.append(f'tbf on {h}: ' + ' '.join(hosts.qdisc_stats(h).split('\n')[1].split()))
+        hosts.clear_qdisc(h)
+
+
+def flapping(hosts: TwoHosts, log: list[str]) -> None:
+    time.sleep(4.0)
+    t_end = time.monotonic() + 5.0
+    flips = 0
+    while time.monotonic() < t_end:
+        hosts.set_link(False)
+        time.sleep(0.2)
+        hosts.set_link(True)
+        time.sleep(0.2)
+        flips += 1
+    log.append(f'{flips} down/up cycles of 200 ms + 200 ms')
+
+
+def faults(tmp: Path) -> None:
+    print('== link faults across hosts (realtime, 12 s, plant_sim on a, chain on b)')
+    for label, inject in (
+        ('tbf 200 kbit/s on both ends for 3 s (congestion)', congestion),
+        ('link down/up every 200 ms for 5 s (flapping)', flapping),
+    ):
+        name = inject.__name__
+        with TwoHosts() as hosts:
+            spec, stats = realtime_spec(tmp, name, 12.0, hosts, None)
+            fault: list[Fault] = []
+
+            def start(
+                hosts: TwoHosts = hosts, inject: Any = inject, fault: list[Fault] = fault
+            ) -> Fault:
+                fault.append(Fault(hosts, inject))
+                return fault[0]
+
+            (result,) = run_graphs([GraphRun(name, spec, stats)], on_running=start)
+        bag = tmp / f'{name}_bag'
+        trips = diag_trips(bag)
+        n = result['samples_published']
+        print(f'  {label}:')
+        for line in fault[0].log if fault else []:
+            print(f'    {line}')
+        print(
+            f'    held samples (no command before the next tick): {result["missing_commands"]} '
+            f'of {n}; without any command: {n - result["commands_received"]}'
+        )
+        print(
+            f'    valve got: {result["non_finite_commands"]} non-finite commands (bias sent '
+            f'instead), applied range {result["applied_command_min"]:.3f} .. '
+            f'{result["applied_command_max"]:.3f} V (valve range 0 .. 5 V)'
+        )
+        for node, causes in trips.items():
+            shown = '; '.join(c[:90] for c in causes[:3])
+            print(f'    {node} trips: {len(causes)}{": " + shown if causes else ""}')
+        print(f'    recorder: {summary(result, bag).split("; recorded ")[1].split(";")[0]}')
+
+
+def _log_times(text: str, pattern: str) -> list[float]:
+    out = []
+    for line in text.splitlines():
+        m = re.match(r'\[\w+\] \[(\d+\.\d+)\]', line)
+        if m and pattern in line:
+            out.append(float(m.group(1)))
+    return out
+
+
+def rig(tmp: Path, repeats: int) -> None:
+    print('== link down 1 s, sensor_bridge + fake_daq on host a, chain + recorder on b')
+    for i in range(repeats):
+        with TwoHosts() as hosts:
+            nodes = ['sensor_bridge', 'fake_daq', *NODES[1:]]
+            overrides = experiment_overrides(
+                'realtime',
+                None,
+                bag=tmp / f'rig{i}_bag',
+                extra={
+                    'sensor_bridge': {'duration': 8.0},
+                    'fake_daq': {'clock_mode': 'realtime', 'duration': 8.0},
+                    'actuator_compensator': STALE,
+                },
+            )
+            overrides.pop('plant_sim')
+            spec = LaunchSpec(
+                nodes=nodes,
+                params_file=default_config_path(),
+                overrides=overrides,
+                domain_id=pick_domain_id(),
+                log_dir=tmp / f'rig{i}_logs',
+                rt_priority=RT,
+                cpus=CPUS,
+                hosts={
+                    n: hosts.netns('a' if n in ('sensor_bridge', 'fake_daq') else 'b')
+                    for n in nodes
+                },
+            )
+            graph = GraphProcess(spec)
+            try:
+                graph.start()
+                t_end = time.monotonic() + 60
+                while 'realtime run, ' not in graph.log('fake_daq'):
+                    if graph.failed() or time.monotonic() > t_end:
+                        raise RuntimeError(f'the fake DAQ never started: {graph.failed()}')
+                    time.sleep(0.05)
+                time.sleep(3.0)
+                down = time.time()
+                hosts.set_link(False)
+                time.sleep(1.0)
+                hosts.set_link(True)
+                graph.wait_for('sensor_bridge', timeout=60)
+                time.sleep(1.5)
+            finally:
+                graph.stop()
+        log = graph.log('sensor_bridge')
+        after = [t for t in _log_times(log, 'none for 10 scans') if t >= down - 0.05]
+        before = [t for t in _log_times(log, 'none for 10 scans') if t < down - 0.05]
+        trips = diag_trips(tmp / f'rig{i}_bag')
+        fin = [x for x in graph.log('fake_daq').splitlines() if 'finished:' in x]
+        reaction = f'{(after[0] - down) * 1e3:.1f} ms' if after else 'never'
+        print(
+            f'  run {i + 1}: link down -> valve at bias on the rig (bridge log): {reaction}; '
+            f'bridge timeouts before the fault: {len(before)}; compensator trips '
+            f'{len(trips["compensator"])}, TDC trips {len(trips["tdc"])}; '
+            f'{fin[-1].split("]: ", 1)[-1] if fin else ""}'
+        )
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--seconds', type=float, default=20.0, help='length of each transport run')
+    p.add_argument('--repeats', type=int, default=1)
+    p.add_argument('--only', choices=('transports', 'faults', 'rig'))
+    args = p.parse_args()
+    reason = unavailable()
+    if reason is not None:
+        print(f'bench_hosts: two hosts: {reason}', file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix='bench_hosts_') as tmpdir:
+        tmp = Path(tmpdir)
+        if args.only in (None, 'transports'):
+            transports(tmp, args.seconds, args.repeats)
+        if args.only in (None, 'faults'):
+            faults(tmp)
+        if args.only in (None, 'rig'):
+            rig(tmp, args.repeats)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
