@@ -12,19 +12,19 @@ needs root): ``plant_sim`` on host a, the chain and the recorder on host b.
    200 ms for 5 s (flapping). Held samples (the plant held the valve one more sample),
    samples without any command, trips on ``/diagnostics`` (compensator, TDC), and the
    commands the valve got: non-finite (replaced by the bias) and the applied range.
-3. **Link down 1 s with the rig** (``sensor_bridge`` + ``fake_daq`` on host a): time from
-   the link going down to the bridge putting the valve at bias on its own command timeout
-   (its log), and its count of bias outputs.
+3. **Link down 1 s** (3 runs): time from the link going down to the plant putting the valve
+   at bias on its own command timeout (the plant's clock), from the link coming back to
+   commands reaching the plant again (DDS retransmits the outage first), and the trips.
 
 Prints its figures; asserts nothing. Usage (as root):
-``.venv/bin/python benchmarks/bench_hosts.py [--seconds 60] [--only transports|faults|rig]``
+``.venv/bin/python benchmarks/bench_hosts.py [--seconds 60] [--repeats N]``
+``[--only transports|faults|down]``
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
-import re
 import sys
 import tempfile
 import threading
@@ -36,7 +36,7 @@ from _graphbench import GRAPH, GraphRun, run_graphs
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_bringup.hosts import TwoHosts, unavailable
-from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
+from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides
 from pneutdc_common.ros.domain import pick_domain_id
 
 RT, CPUS = 50, '1'
@@ -207,72 +207,46 @@ def faults(tmp: Path) -> None:
         print(f'    recorder: {summary(result, bag).split("; recorded ")[1].split(";")[0]}')
 
 
-def _log_times(text: str, pattern: str) -> list[float]:
-    out = []
-    for line in text.splitlines():
-        m = re.match(r'\[\w+\] \[(\d+\.\d+)\]', line)
-        if m and pattern in line:
-            out.append(float(m.group(1)))
-    return out
-
-
-def rig(tmp: Path, repeats: int) -> None:
-    print('== link down 1 s, sensor_bridge + fake_daq on host a, chain + recorder on b')
+def link_down(tmp: Path, repeats: int) -> None:
+    print('== link down 1 s (realtime, 10 s, plant_sim on a, chain + recorder on b)')
     for i in range(repeats):
+        name = f'down{i}'
+        marks: dict[str, int] = {}
+
+        def cut(hosts: TwoHosts, log: list[str], marks: dict[str, int] = marks) -> None:
+            time.sleep(3.0)
+            marks['down'] = time.monotonic_ns()
+            hosts.set_link(False)
+            time.sleep(1.0)
+            hosts.set_link(True)
+            marks['up'] = time.monotonic_ns()
+
         with TwoHosts() as hosts:
-            nodes = ['sensor_bridge', 'fake_daq', *NODES[1:]]
-            overrides = experiment_overrides(
-                'realtime',
-                None,
-                bag=tmp / f'rig{i}_bag',
-                extra={
-                    'sensor_bridge': {'duration': 8.0},
-                    'fake_daq': {'clock_mode': 'realtime', 'duration': 8.0},
-                    'actuator_compensator': STALE,
-                },
-            )
-            overrides.pop('plant_sim')
-            spec = LaunchSpec(
-                nodes=nodes,
-                params_file=default_config_path(),
-                overrides=overrides,
-                domain_id=pick_domain_id(),
-                log_dir=tmp / f'rig{i}_logs',
-                rt_priority=RT,
-                cpus=CPUS,
-                hosts={
-                    n: hosts.netns('a' if n in ('sensor_bridge', 'fake_daq') else 'b')
-                    for n in nodes
-                },
-            )
-            graph = GraphProcess(spec)
-            try:
-                graph.start()
-                t_end = time.monotonic() + 60
-                while 'realtime run, ' not in graph.log('fake_daq'):
-                    if graph.failed() or time.monotonic() > t_end:
-                        raise RuntimeError(f'the fake DAQ never started: {graph.failed()}')
-                    time.sleep(0.05)
-                time.sleep(3.0)
-                down = time.time()
-                hosts.set_link(False)
-                time.sleep(1.0)
-                hosts.set_link(True)
-                graph.wait_for('sensor_bridge', timeout=60)
-                time.sleep(1.5)
-            finally:
-                graph.stop()
-        log = graph.log('sensor_bridge')
-        after = [t for t in _log_times(log, 'none for 10 scans') if t >= down - 0.05]
-        before = [t for t in _log_times(log, 'none for 10 scans') if t < down - 0.05]
-        trips = diag_trips(tmp / f'rig{i}_bag')
-        fin = [x for x in graph.log('fake_daq').splitlines() if 'finished:' in x]
-        reaction = f'{(after[0] - down) * 1e3:.1f} ms' if after else 'never'
+            spec, stats = realtime_spec(tmp, name, 10.0, hosts, None)
+            started: list[Fault] = []
+
+            def start(hosts: TwoHosts = hosts, started: list[Fault] = started) -> Fault:
+                started.append(Fault(hosts, cut))
+                return started[0]
+
+            (result,) = run_graphs([GraphRun(name, spec, stats)], on_running=start)
+        events = [e for e in result['command_timeout_history_ns'] if e[1] > marks['down']]
+        trips = diag_trips(tmp / f'{name}_bag')
+        if not events:
+            print(f'  run {i + 1}: the plant never timed out after the link went down')
+            continue
+        last, tripped, back = events[0]
+        back_s = f'{(back - marks["up"]) / 1e9:.2f} s' if back else 'never'
         print(
-            f'  run {i + 1}: link down -> valve at bias on the rig (bridge log): {reaction}; '
-            f'bridge timeouts before the fault: {len(before)}; compensator trips '
-            f'{len(trips["compensator"])}, TDC trips {len(trips["tdc"])}; '
-            f'{fin[-1].split("]: ", 1)[-1] if fin else ""}'
+            f'  run {i + 1}: link down -> valve at bias on the rig side '
+            f'{(tripped - marks["down"]) / 1e6:.1f} ms (last command -> bias '
+            f'{(tripped - last) / 1e6:.1f} ms); link up -> commands back at the rig '
+            f'{back_s}; bias samples {result["bias_on_command_timeout"]}; timeouts '
+            f'{result["command_timeouts"]} ({len(events)} after the cut); compensator trips '
+            f'{len(trips["compensator"])}, TDC trips {len(trips["tdc"])}; applied '
+            f'{result["applied_command_min"]:.3f} .. {result["applied_command_max"]:.3f} V, '
+            f'{result["non_finite_commands"]} non-finite',
+            flush=True,
         )
 
 
@@ -280,7 +254,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--seconds', type=float, default=20.0, help='length of each transport run')
     p.add_argument('--repeats', type=int, default=1)
-    p.add_argument('--only', choices=('transports', 'faults', 'rig'))
+    p.add_argument('--only', choices=('transports', 'faults', 'down'))
     args = p.parse_args()
     reason = unavailable()
     if reason is not None:
@@ -292,8 +266,8 @@ def main() -> int:
             transports(tmp, args.seconds, args.repeats)
         if args.only in (None, 'faults'):
             faults(tmp)
-        if args.only in (None, 'rig'):
-            rig(tmp, args.repeats)
+        if args.only in (None, 'down'):
+            link_down(tmp, max(3, args.repeats))
     return 0
 
 

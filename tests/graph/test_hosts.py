@@ -266,13 +266,14 @@ def test_link_down_sends_the_valve_to_bias_on_the_rig_side_and_nothing_re_arms(
     assert graph.failed() == {}
     stats = json.loads((tmp_path / 'down_stats.json').read_text())
     # the rig side went safe on its own: its command timeout, during the outage
-    events = [(c, t) for c, t in stats['command_timeout_history_ns'] if t > down_mono]
+    events = [e for e in stats['command_timeout_history_ns'] if e[1] > down_mono]
     assert events, stats['command_timeout_history_ns']
-    last_cmd, tripped = events[0]
+    last_cmd, tripped, returned = events[0]
     reaction_ms = (tripped - down_mono) / 1e6
     print(f'link down -> valve at bias on the rig side (plant clock): {reaction_ms:.1f} ms')
     assert 0 < reaction_ms < 500  # 10 ms typically; precise figures: bench_hosts.py
     assert 9.0 < (tripped - last_cmd) / 1e6 < 500  # > 10 samples without a command
+    assert returned is not None and returned > down_mono + 0.9e9  # commands came back
     assert 500 < stats['bias_on_command_timeout'] < 5000  # ~1000 for 1 s down at 1 kHz
     assert stats['non_finite_commands'] == 0
     assert 0.0 <= stats['applied_command_min'] and stats['applied_command_max'] <= 5.0

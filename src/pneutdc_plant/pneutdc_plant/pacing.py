@@ -242,8 +242,10 @@ class CommandTimeout:
     3.1
     >>> t[0] = 4_000_000; guard.tick(3.1), guard.timed_out, guard.events
     (2.5, True, 1)
-    >>> guard.command(); guard.tick(3.0), guard.timed_out, guard.bias_outputs
+    >>> t[0] = 9_000_000; guard.command(); guard.tick(3.0), guard.timed_out, guard.bias_outputs
     (3.0, False, 1)
+    >>> guard.history      # last command, timeout, the command that ended it [ns]
+    [[0, 4000000, 9000000]]
     """
 
     def __init__(
@@ -262,13 +264,16 @@ class CommandTimeout:
         self.timed_out = False
         self.events = 0  # times it went to bias
         self.bias_outputs = 0  # ticks answered with the bias
-        #: (clock of the last command, clock of the timeout) [ns] of the first 100 events
-        self.history: list[tuple[int, int]] = []
+        #: [clock of the last command, of the timeout, of the next command (None: none
+        #: yet)] [ns] of the first 100 timeouts
+        self.history: list[list[int | None]] = []
 
     def command(self) -> None:
         """A command arrived."""
         self._since = 0
         self._last_ns = self._clock_ns()
+        if self.timed_out and self.history and self.history[-1][2] is None:
+            self.history[-1][2] = self._last_ns
         self.timed_out = False
 
     def tick(self, latest: float) -> float:
@@ -280,7 +285,7 @@ class CommandTimeout:
                 self.timed_out = True
                 self.events += 1
                 if len(self.history) < 100:
-                    self.history.append((self._last_ns, now))
+                    self.history.append([self._last_ns, now, None])
         if self.timed_out:
             self.bias_outputs += 1
             return self.bias

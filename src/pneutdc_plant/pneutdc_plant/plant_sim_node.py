@@ -214,7 +214,8 @@ class PlantSimNode(NodeShell):
         if not self.lockstep:
             out['command_timeouts'] = self.guard.events
             out['bias_on_command_timeout'] = self.guard.bias_outputs
-            # (monotonic ns of the last command, of the timeout) of the first 100 timeouts
+            # monotonic ns of the last command, of the timeout, of the command that ended it
+            # (None: none came), of the first 100 timeouts
             out['command_timeout_history_ns'] = self.guard.history
         lateness = self.ticks.lateness
         if lateness.count:
