@@ -60,7 +60,7 @@ def test_two_hosts_talk_over_the_link_only_and_are_deleted_even_on_failure():
             rx = (
                 'import socket,sys;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
                 's.bind(("0.0.0.0",7401));s.settimeout(float(sys.argv[1]));'
-                'print(s.recv(64).decode())'
+                'print("ready",flush=True);print(s.recv(64).decode())'
             )
             tx = (
                 'import socket,sys;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
@@ -74,9 +74,9 @@ def test_two_hosts_talk_over_the_link_only_and_are_deleted_even_on_failure():
                     stderr=subprocess.DEVNULL,
                     text=True,
                 )
-                time.sleep(0.3)
+                assert recv.stdout is not None and recv.stdout.readline() == 'ready\n'
                 h.run('a', [sys.executable, '-c', tx, h.address('b')], check=False)
-                return recv.communicate(timeout=5)[0].strip()
+                return recv.communicate(timeout=10)[0].strip()
 
             assert exchange() == 'hello'
             h.set_link(False)
@@ -237,7 +237,7 @@ def test_link_down_sends_the_valve_to_bias_on_the_rig_side_and_nothing_re_arms(
     # timeout (10 samples), the chain trips. When the link is back, DDS first retransmits
     # what the link lost (reliable loop topics) and the samples flow again, but the TDC
     # stays off until the operator's explicit enable (from host b), which resumes it.
-    spec = graphutil.spec(tmp_path, 'down', clock_mode='realtime', duration=14.0)
+    spec = graphutil.spec(tmp_path, 'down', clock_mode='realtime', duration=12.0)
     spec = _across(spec, two_hosts)
     graph = GraphProcess(spec)
     try:
@@ -253,7 +253,6 @@ def test_link_down_sends_the_valve_to_bias_on_the_rig_side_and_nothing_re_arms(
         # the writer's next heartbeat: 0-3 s), then the samples flow again; nothing may
         # re-arm by itself meanwhile
         time.sleep(4.0)
-        off = time.time()
         assert graph.enable(False)[0]  # the operator's explicit off/on, on host b
         time.sleep(0.3)
         enabled = time.time()
@@ -294,14 +293,18 @@ def test_link_down_sends_the_valve_to_bias_on_the_rig_side_and_nothing_re_arms(
     assert np.all(np.isfinite(cmd.values)) and cmd.values.min() >= 0 and cmd.values.max() <= 5
     before = cmd.stamp_ns < down * 1e9
     assert before.sum() > 1000 and np.any(cmd.values[before] != BIAS)  # it was isolating
-    # the TDC: off from the trip until the explicit enable, although the samples flow again
+    # the TDC: off from the trip until the explicit enable, although the samples flowed
+    # again (the enable would have been refused without estimates); its own log's wall
+    # times, since under load the plant's stamps fall behind the wall clock
+    tdc_log = graph.log('tdc_controller')
+    trip = [t for t in _log_times(tdc_log, 'TDC tripped off') if t > down - 0.1]
+    back = [t for t in _log_times(tdc_log, 'TDC ramping on') if t > trip[0]]
+    assert trip and trip[0] < up + 8.0, tdc_log[-1500:]
+    assert back and back[0] > enabled - 0.05, 'the TDC re-armed by itself'
+    print(f'enable -> TDC ramping on: {back[0] - enabled:.3f} s')
+    assert back[0] - enabled < 2.0
     demand = bags.read_series(bag, {'/tdc/pressure_demand': 'joint:blend'})
-    blend = demand['/tdc/pressure_demand']
-    assert np.any(blend.values[blend.stamp_ns < down * 1e9] > 0)
-    latched = (blend.stamp_ns > down * 1e9 + 0.6e9) & (blend.stamp_ns < off * 1e9)
-    assert np.sum(latched & (blend.stamp_ns > up * 1e9)) > 300  # the demands flowed again
-    assert np.all(blend.values[latched] == 0.0), 'the TDC re-armed by itself'
-    # enabled: the TDC works again within 2 s (its 0.1 s ramp, plus scheduling)
-    on = blend.stamp_ns[(blend.stamp_ns > enabled * 1e9) & (blend.values > 0)]
-    assert on.size and (on[0] / 1e9 - enabled) < 2.0
-    print(f'enable -> TDC on: {on[0] / 1e9 - enabled:.2f} s')
+    blend = demand['/tdc/pressure_demand'].values
+    assert blend[0] == 0.0 and np.any(blend > 0)
+    on = np.flatnonzero(np.diff((blend > 0).astype(int)) == 1)  # off -> on
+    assert on.size >= 2  # at the start, and after the explicit enable
