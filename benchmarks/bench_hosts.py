@@ -4,9 +4,10 @@ Two hosts are two network namespaces joined by a veth pair (:mod:`pneutdc_bringu
 needs root): ``plant_sim`` on host a, the chain and the recorder on host b.
 
 1. **Transports** (realtime, 1 kHz, ``--rt-priority 50 --cpus 1``, ``--seconds`` each):
-   Fast DDS shared memory and UDPv4 on one host, UDPv4 across the hosts. Loop latency p50/p99
-   (plant publishes sample k -> receives its valve command), missed cycles (no command before
-   the next tick), lost samples (no command ever), samples recorded, CPU per node.
+   Fast DDS default, UDPv4 only and shared memory only on one host, UDPv4 across the hosts.
+   Loop latency p50/p99 (plant publishes sample k -> receives its valve command), missed
+   cycles (no command before the next tick), lost samples (no command ever), samples
+   recorded, CPU per node (over its lifetime, start-up included).
 2. **Link faults across hosts** (realtime, 12 s each, the fault from second 4): a ``tbf``
    rate limit below the loop's traffic for 3 s (congestion), and the link down/up every
    200 ms for 5 s (flapping). Held samples (the plant held the valve one more sample),
@@ -24,6 +25,7 @@ Prints its figures; asserts nothing. Usage (as root):
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 import sys
 import tempfile
@@ -31,12 +33,12 @@ import threading
 import time
 from typing import Any
 
-from _graphbench import GRAPH, GraphRun, run_graphs
+from _graphbench import GRAPH, GraphRun, cpu_seconds, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_bringup.hosts import TwoHosts, unavailable
-from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides
+from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overrides
 from pneutdc_common.ros.domain import pick_domain_id
 
 RT, CPUS = 50, '1'
@@ -99,31 +101,55 @@ def summary(result: dict[str, Any], bag: Path) -> str:
     lost = n - result['commands_received']
     rec = {t.name: t.count for t in bags.list_topics(bag)}
     recorded = min(rec.get(t, 0) for t in ('/payload/accel', '/valve/command'))
-    cpu = ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent_run'].items())
+    cpu = ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent'].items())
     return (
         f'latency p50 {lat["p50_ms"]:.3f} ms, p99 {lat["p99_ms"]:.3f} ms, max '
         f'{lat["max_ms"]:.1f} ms; missed {result["missing_commands"]} of {n} '
         f'({100.0 * result["missing_commands"] / n:.3f} %); lost {lost}; recorded '
-        f'{recorded} of {n}; CPU {cpu}'
+        f'{recorded} of {n}; {result["real_time_factor"]:.2f}x real time; CPU {cpu}'
     )
+
+
+def run_one(spec: LaunchSpec, stats: Path, seconds: float) -> dict[str, Any] | str:
+    """Run one realtime graph; its stats with the CPU per node, or why there are none."""
+    graph = GraphProcess(spec)
+    t0 = time.monotonic()
+    cpu: dict[str, float] = {}
+    try:
+        graph.start()
+        code = graph.wait_for('plant_sim', timeout=3 * seconds + 60)
+        wall = time.monotonic() - t0
+        for n, p in graph.procs.items():
+            c = cpu_seconds(p.pid)
+            cpu[n] = 100.0 * c / wall if c is not None else float('nan')
+        time.sleep(1.5)  # the recorder drains
+    finally:
+        graph.stop()
+    if code != 0 or not stats.exists():
+        tail = ' | '.join(graph.log('plant_sim').strip().splitlines()[-2:])[:300]
+        return f'no result: the plant did not finish ({code}, failed {graph.failed()}): {tail}'
+    result = json.loads(stats.read_text())
+    result['cpu_percent'] = cpu
+    return result
 
 
 def transports(tmp: Path, seconds: float, repeats: int) -> None:
     print(f'== realtime loop, {seconds:g} s at 1 kHz, SCHED_FIFO {RT}, CPU {CPUS}, recorder')
     for i in range(repeats):
         for label, across, transport in (
-            ('one host, shared memory (SHM)', False, 'SHM'),
-            ('one host, UDPv4', False, 'UDPv4'),
             ('one host, Fast DDS default (SHM + UDPv4)', False, None),
+            ('one host, UDPv4', False, 'UDPv4'),
             ('across hosts, UDPv4', True, None),
+            ('one host, shared memory only (SHM)', False, 'SHM'),
         ):
-            name = f'tr{i}_{label.split(",")[0].replace(" ", "")}_{transport}'
+            name = f'tr{i}_{"across" if across else "one"}_{transport}'
             with TwoHosts() as hosts:
                 spec, stats = realtime_spec(
                     tmp, name, seconds, hosts if across else None, transport
                 )
-                (result,) = run_graphs([GraphRun(name, spec, stats)])
-            print(f'  {label}: {summary(result, tmp / f"{name}_bag")}', flush=True)
+                result = run_one(spec, stats, seconds)
+            text = result if isinstance(result, str) else summary(result, tmp / f'{name}_bag')
+            print(f'  {label}: {text}', flush=True)
 
 
 class Fault:
@@ -204,7 +230,11 @@ def faults(tmp: Path) -> None:
         for node, causes in trips.items():
             shown = '; '.join(c[:90] for c in causes[:3])
             print(f'    {node} trips: {len(causes)}{": " + shown if causes else ""}')
-        print(f'    recorder: {summary(result, bag).split("; recorded ")[1].split(";")[0]}')
+        rec = {t.name: t.count for t in bags.list_topics(bag)}
+        print(
+            f'    recorder: {min(rec.get(t, 0) for t in ("/payload/accel", "/valve/command"))} '
+            f'of {n} samples recorded (payload/accel, valve/command)'
+        )
 
 
 def link_down(tmp: Path, repeats: int) -> None:
