@@ -120,8 +120,9 @@ def run_one(spec: LaunchSpec, stats: Path, seconds: float) -> dict[str, Any] | s
         code = graph.wait_for('plant_sim', timeout=3 * seconds + 60)
         wall = time.monotonic() - t0
         for n, p in graph.procs.items():
-            c = cpu_seconds(p.pid)
-            cpu[n] = 100.0 * c / wall if c is not None else float('nan')
+            c = cpu_seconds(p.pid)  # (None: the process has ended, the plant at its end)
+            if c is not None:
+                cpu[n] = 100.0 * c / wall
         time.sleep(1.5)  # the recorder drains
     finally:
         graph.stop()
@@ -245,8 +246,9 @@ def link_down(tmp: Path, repeats: int) -> None:
 
         def cut(hosts: TwoHosts, log: list[str], marks: dict[str, int] = marks) -> None:
             time.sleep(3.0)
+            marks['asked'] = time.monotonic_ns()
+            hosts.set_link(False)  # (starting ip takes milliseconds: the link is down after)
             marks['down'] = time.monotonic_ns()
-            hosts.set_link(False)
             time.sleep(1.0)
             hosts.set_link(True)
             marks['up'] = time.monotonic_ns()
@@ -260,17 +262,18 @@ def link_down(tmp: Path, repeats: int) -> None:
                 return started[0]
 
             (result,) = run_graphs([GraphRun(name, spec, stats)], on_running=start)
-        events = [e for e in result['command_timeout_history_ns'] if e[1] > marks['down']]
+        events = [e for e in result['command_timeout_history_ns'] if e[1] > marks['asked']]
         trips = diag_trips(tmp / f'{name}_bag')
         if not events:
             print(f'  run {i + 1}: the plant never timed out after the link went down')
             continue
-        last, tripped, back = events[0]
+        last, tripped, _ = events[0]
+        back = events[-1][2]  # the end of the last timeout: commands flow steadily again
         back_s = f'{(back - marks["up"]) / 1e9:.2f} s' if back else 'never'
         print(
-            f'  run {i + 1}: link down -> valve at bias on the rig side '
-            f'{(tripped - marks["down"]) / 1e6:.1f} ms (last command -> bias '
-            f'{(tripped - last) / 1e6:.1f} ms); link up -> commands back at the rig '
+            f'  run {i + 1}: link down (ip link set returned) -> valve at bias on the rig side '
+            f'{(tripped - marks["down"]) / 1e6:.1f} ms; last command -> bias '
+            f'{(tripped - last) / 1e6:.1f} ms; link up -> commands steady at the rig again '
             f'{back_s}; bias samples {result["bias_on_command_timeout"]}; timeouts '
             f'{result["command_timeouts"]} ({len(events)} after the cut); compensator trips '
             f'{len(trips["compensator"])}, TDC trips {len(trips["tdc"])}; applied '
