@@ -249,9 +249,8 @@ def test_link_down_sends_the_valve_to_bias_on_the_rig_side_and_nothing_re_arms(
         time.sleep(1.0)
         two_hosts.set_link(True)
         up = time.time()
-        # DDS retransmits what the link lost first (a reliable reader learns of the gap from
-        # the writer's next heartbeat: 0-3 s), then the samples flow again; nothing may
-        # re-arm by itself meanwhile
+        # DDS retransmits what the link lost first (reliable loop topics; 0.1-1 s in
+        # bench_hosts.py), then the samples flow again; nothing may re-arm by itself
         time.sleep(4.0)
         assert graph.enable(False)[0]  # the operator's explicit off/on, on host b
         time.sleep(0.3)
