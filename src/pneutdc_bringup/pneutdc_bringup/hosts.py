@@ -22,8 +22,11 @@ Usage::
         hosts.clear_qdisc('a')
 
 :meth:`TwoHosts.prefix` is the ``ip netns exec NS`` a command is started with on one host;
-:meth:`TwoHosts.entered` moves the calling thread into a host's network for a while, so an
-rclpy context created there (a lifecycle manager, a test client) talks to that host's nodes.
+:meth:`TwoHosts.entered` moves the calling thread into a host's network for a while. An rclpy
+context created there talks to that host's nodes only in a process that has not used DDS
+before (Fast DDS keeps to the network it first started in, measured): a process that has,
+such as the launcher or a test, runs its rclpy on the other host as a process of its own
+(:class:`~pneutdc_bringup.chain.RemoteChainManager`).
 """
 
 from __future__ import annotations
