@@ -31,6 +31,7 @@ setup(
         'console_scripts': [
             'state_estimator = pneutdc_controller.state_estimator_node:main',
             'tdc_controller = pneutdc_controller.tdc_controller_node:main',
+            'table_controller = pneutdc_controller.table_controller_node:main',
         ],
     },
 )

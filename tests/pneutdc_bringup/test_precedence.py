@@ -29,6 +29,7 @@ CLASSES = {
     'actuator_compensator': 'pneutdc_actuator.compensator_node:CompensatorNode',
     'recorder': 'pneutdc_analysis.recorder_node:RecorderNode',
     'sensor_bridge': 'pneutdc_plant.sensor_bridge_node:SensorBridgeNode',
+    'table_controller': 'pneutdc_controller.table_controller_node:TableControllerNode',
 }
 
 
@@ -37,13 +38,8 @@ def node_class(name: str):
     return getattr(importlib.import_module(module), cls)
 
 
-#: Sections of the graph's parameters that no node of its own reads yet (the four-mount
-#: table's controller side: the offline table simulator, docs/table.md).
-NOT_A_NODE = {'table_controller'}
-
-
 def test_every_node_of_the_graph_is_covered():
-    assert set(CLASSES) == set(NODE_PARAMETERS) - NOT_A_NODE
+    assert set(CLASSES) == set(NODE_PARAMETERS)
 
 
 #: Per node: a parameter, the value a lab's file gives it, the value -p gives it.
@@ -54,6 +50,7 @@ SETTABLE = {
     'actuator_compensator': ('pressure_dc_limit', 15000.0, 18000.0),
     'recorder': ('flush_period', 0.5, 0.7),
     'sensor_bridge': ('pressure_noise', 0.02, 0.03),
+    'table_controller': ('pitch_reference_damping', 0.8, 0.9),
 }
 
 
@@ -67,6 +64,10 @@ def settable(name: str):
 def build(name, ctx, tmp_path, cli_args, monkeypatch):
     monkeypatch.setattr(parameters, 'command_line', ['prog', *cli_args])
     kwargs = {'context': ctx, 'cli_args': cli_args}
+    if name == 'table_controller':  # each mount's static pressure must be given
+        cli_args += [
+            x for m in ('fl', 'fr', 'rl', 'rr') for x in ('-p', f'static_pressure_{m}:=3.5e5')
+        ]
     if name == 'recorder':  # a new bag each time: a bag is never overwritten
         bags = len(list(tmp_path.glob('bag*')))
         cli_args += ['-p', f'path:={tmp_path / f"bag{bags}"}']

@@ -58,14 +58,17 @@ def test_each_modal_gain_is_eq10_with_the_modal_mass_over_the_effective_area(tab
     assert symmetric.effective_areas[0] == pytest.approx(4 * table1.piston_area, rel=1e-12)
     model = TableModel()
     base = TdcConfig()
-    configs = modal_tdc_configs(model, base, _values())
+    at_bound = {f'{mode}_gain_fraction': 1.0 for mode in ('heave', 'pitch', 'roll')}
+    configs = modal_tdc_configs(model, base, _values(**at_bound))
     for j, cfg in enumerate(configs):
         assert cfg.gain == pytest.approx(model.gain_bounds[j], rel=1e-12)
         assert cfg.mass_per_area == pytest.approx(model.gain_bounds[j], rel=1e-12)
         assert cfg.reference_frequency == 0.5 and cfg.reference_damping == 1.0
     # a rotation trips at the same acceleration of its farthest mount as heave
     assert configs[1].divergence_accel * model.arms[1] == pytest.approx(base.divergence_accel)
-    own = modal_tdc_configs(model, base, _values(gain_fraction=0.5, roll_reference_frequency=1.5))
+    own = modal_tdc_configs(
+        model, base, _values(roll_gain_fraction=0.5, roll_reference_frequency=1.5)
+    )
     assert own[2].gain == pytest.approx(0.5 * model.gain_bounds[2])
     assert own[2].reference_frequency == 1.5 and own[0].reference_frequency == 0.5
 
@@ -89,6 +92,8 @@ def test_a_centre_of_gravity_outside_the_mounts_is_refused():
         TableModel(cog_x=0.45, cog_y=0.1)
     with pytest.raises(ParameterError, match="'gain_fraction' must be <= 1.999"):
         _values(gain_fraction=2.0)
+    with pytest.raises(ParameterError, match="'pitch_gain_fraction' must be <= 1.999"):
+        _values(pitch_gain_fraction=2.0)
 
 
 def _modal_controller(model=None):

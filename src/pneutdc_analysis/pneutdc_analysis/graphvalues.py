@@ -24,7 +24,7 @@ from pneutdc_common.paramspec import (
 )
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_controller.config import ESTIMATOR_NODE_PARAMETERS, TDC_NODE_PARAMETERS
-from pneutdc_controller.modal import TABLE_CONTROLLER_PARAMETERS
+from pneutdc_controller.modal import TABLE_CONTROLLER_NODE_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS
 from pneutdc_plant.config import PLANT_PARAMETERS
 
@@ -48,9 +48,9 @@ NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'actuator_compensator': COMPENSATOR_NODE_PARAMETERS,
     'recorder': RECORDER_PARAMETERS,
     'sensor_bridge': BRIDGE_PARAMETERS,
-    # the four-mount table's controller side (structure, knowledge of the top, modal TDCs);
-    # the offline table simulator reads it (docs/table.md)
-    'table_controller': TABLE_CONTROLLER_PARAMETERS,
+    # the four-mount table's controller side (structure, knowledge of the top, the modal
+    # TDCs): the table_controller node and the offline table simulator (docs/table.md)
+    'table_controller': TABLE_CONTROLLER_NODE_PARAMETERS,
 }
 
 GraphValues = dict[str, dict[str, Any]]

@@ -41,9 +41,8 @@ from pneutdc_controller.estimator import StateEstimator
 from pneutdc_controller.modal import (
     STRUCTURES,
     ModalController,
-    ModalDecomposition,
     PerMountController,
-    modal_tdc_configs,
+    build_modal_controller,
     per_mount_tdc_config,
     table_model,
 )
@@ -327,23 +326,23 @@ def _supervisors(values: GraphValues, plant: TablePlant) -> list[ValveSupervisor
 
 
 def build_controller(values: GraphValues, structure: str) -> Controller:
-    """The control structure ``structure`` ('modal' or 'per_mount') for ``values``."""
+    """The control structure ``structure`` ('modal' or 'per_mount') for ``values``.
+
+    Modal: the ``table_controller`` section alone (the node of that name reads only it).
+    Per mount: four copies of ``state_estimator`` and ``tdc_controller`` (the nodes the
+    per-mount graph runs), with the gain of ``table_controller`` (``gain_fraction`` or
+    ``per_mount_gain``, decision T4).
+    """
     if structure not in STRUCTURES:
         raise ParameterError(
             f'structure must be one of {", ".join(STRUCTURES)}, got {structure!r}'
         )
     knowledge = values['table_controller']
-    model = table_model(knowledge)
-    base = tdc_config(values['tdc_controller'])
-    est = estimator_config(values['state_estimator'])
     if structure == 'modal':
-        configs = modal_tdc_configs(model, base, knowledge)
-        return ModalController(
-            ModalDecomposition(model),
-            [StateEstimator(est) for _ in range(3)],
-            [TimeDelayController(c) for c in configs],
-        )
-    config = per_mount_tdc_config(model, base, knowledge)
+        return build_modal_controller(knowledge)
+    model = table_model(knowledge)
+    config = per_mount_tdc_config(model, tdc_config(values['tdc_controller']), knowledge)
+    est = estimator_config(values['state_estimator'])
     return PerMountController(
         [StateEstimator(est) for _ in range(4)], [TimeDelayController(config) for _ in range(4)]
     )

@@ -11,6 +11,8 @@
 
 # '/**/plant_sim':
 #   ros__parameters:
+#     # single: one isolator (the paper's), topics base/accel, payload/accel, chamber/pressure, valve/command; table: a rigid top on four isolators, the same topics under mount_fl, mount_fr, mount_rl, mount_rr (docs/table.md) (single | table)
+#     plant: single
 #     # lockstep: deterministic, publishes /clock; realtime: 1 kHz wall clock (lockstep | realtime)
 #     clock_mode: lockstep
 #     # samples from reading sample k to its valve command taking effect (lockstep; realtime is 1 by construction) [samples] (range 0 .. 100)
@@ -369,7 +371,7 @@
 #     mount_y: 0.35
 #     # controller's value of Ap of every mount [m^2] (range 1e-06 .. 10)
 #     piston_area: 0.002518
-#     # b of each TDC over its Eq. (10) bound: M_j / D_j per mode (modal), m_min / Ap per mount (per_mount); stable range (0, 2) (range 0.001 .. 1.999)
+#     # per_mount: b of every mount TDC over its Eq. (10) bound m_min / Ap (the modal gains are heave/pitch/roll_gain_fraction); stable range (0, 2) (range 0.001 .. 1.999)
 #     gain_fraction: 1.0
 #     # per_mount: b of every mount TDC; 0: gain_fraction x m_min / Ap (Eq. 10 for the lightest mode a mount takes part in) [Pa s^2/m] (range 0 .. 1e+07)
 #     per_mount_gain: 0.0
@@ -377,14 +379,100 @@
 #     heave_reference_frequency: 0.5
 #     # modal: zeta of the heave reference model (range 0 .. 10)
 #     heave_reference_damping: 1.0
+#     # modal: b of the heave TDC over its Eq. (10) bound M_j / D_j; stable range (0, 2) (range 0.001 .. 1.999)
+#     heave_gain_fraction: 1.0
+#     # modal: Butterworth cut-off of the heave estimator on its (acceleration, pressure) pair; 0 disables it (docs/table.md: the trade-off) [Hz] (range 0 .. 10000)
+#     heave_lowpass_cutoff: 40.0
+#     # modal: Butterworth order of the heave estimator (range 1 .. 8)
+#     heave_lowpass_order: 2
 #     # modal: fm of the pitch reference model [Hz] (range 0.001 .. 100)
 #     pitch_reference_frequency: 0.5
 #     # modal: zeta of the pitch reference model (range 0 .. 10)
 #     pitch_reference_damping: 1.0
+#     # modal: b of the pitch TDC over its Eq. (10) bound M_j / D_j; stable range (0, 2) (range 0.001 .. 1.999)
+#     pitch_gain_fraction: 1.1
+#     # modal: Butterworth cut-off of the pitch estimator on its (acceleration, pressure) pair; 0 disables it (docs/table.md: the trade-off) [Hz] (range 0 .. 10000)
+#     pitch_lowpass_cutoff: 0.0
+#     # modal: Butterworth order of the pitch estimator (range 1 .. 8)
+#     pitch_lowpass_order: 2
 #     # modal: fm of the roll reference model [Hz] (range 0.001 .. 100)
 #     roll_reference_frequency: 0.5
 #     # modal: zeta of the roll reference model (range 0 .. 10)
 #     roll_reference_damping: 1.0
+#     # modal: b of the roll TDC over its Eq. (10) bound M_j / D_j; stable range (0, 2) (range 0.001 .. 1.999)
+#     roll_gain_fraction: 1.25
+#     # modal: Butterworth cut-off of the roll estimator on its (acceleration, pressure) pair; 0 disables it (docs/table.md: the trade-off) [Hz] (range 0 .. 10000)
+#     roll_lowpass_cutoff: 40.0
+#     # modal: Butterworth order of the roll estimator (range 1 .. 8)
+#     roll_lowpass_order: 1
+#     # a/2pi of the modified integrator 1/(s+a), Eq. (12); 0 = ideal integrator [Hz] (range 0 .. 100)
+#     integrator_corner: 0.5
+#     # discretisation of the integrators (bilinear | backward_diff | zoh)
+#     integrator_method: bilinear
+#     # apply the same low-pass to the chamber pressure so the delayed (acceleration, pressure) pair stays consistent
+#     filter_pressure: true
+#     # L, time delay of the TDC in samples [samples] (range 1 .. 1000)
+#     delay_samples: 1
+#     # source of u(t-L): measured chamber pressure or the controller's own past command (measured | commanded)
+#     delayed_input: measured
+#     # clamp of the desired dynamic pressure [Pa] (range 0.001 .. 1e+06)
+#     output_limit: 5000.0
+#     # bumpless enable/disable ramp [s] (range 0 .. 60)
+#     ramp_time: 0.1
+#     # |payload acceleration| that counts as diverging [m/s^2] (range 1e-06 .. 100)
+#     divergence_accel: 0.1
+#     # averaging time of the divergence detector (acceleration over divergence_accel, demand windup_margin from the measured pressure, or at output_limit); 0 disables it [s] (range 0 .. 10)
+#     divergence_time: 0.05
+#     # delayed_input commanded: the stored command stays within this of the measured pressure (anti-windup) [Pa] (range 0.001 .. 1e+06)
+#     windup_margin: 500.0
+#     # absolute static pressure P0 of mount fl: its chamber/pressure minus this is its dynamic pressure (pneutdc-launch --table sets it from the plant; 0: not given, the node does not configure) [Pa] (range 0 .. 2e+06)
+#     static_pressure_fl: 0.0
+#     # absolute static pressure P0 of mount fr: its chamber/pressure minus this is its dynamic pressure (pneutdc-launch --table sets it from the plant; 0: not given, the node does not configure) [Pa] (range 0 .. 2e+06)
+#     static_pressure_fr: 0.0
+#     # absolute static pressure P0 of mount rl: its chamber/pressure minus this is its dynamic pressure (pneutdc-launch --table sets it from the plant; 0: not given, the node does not configure) [Pa] (range 0 .. 2e+06)
+#     static_pressure_rl: 0.0
+#     # absolute static pressure P0 of mount rr: its chamber/pressure minus this is its dynamic pressure (pneutdc-launch --table sets it from the plant; 0: not given, the node does not configure) [Pa] (range 0 .. 2e+06)
+#     static_pressure_rr: 0.0
+#     # a mount channel missing for more than this many samples is stale: the modal TDCs trip off (valves to bias) and diagnostics say which topic [samples] (range 1 .. 1000)
+#     stale_samples: 5
+#     # a channel more than stale_samples behind is stale once the other channel has kept arriving this long without it (a pause of the whole machine does not count) [s] (range 0 .. 10)
+#     stale_time: 0.05
+#     # no input at all for this long (wall clock, once running): diagnostics ERROR [s] (range 0.001 .. 60)
+#     input_timeout: 0.5
+#     # largest accepted |payload acceleration|; beyond it a sample is rejected (PCB 393B05: +/-0.5 g) [m/s^2] (range 1e-06 .. 10000)
+#     accel_range: 4.9
+#     # largest accepted |dynamic chamber pressure|; beyond it a sample is rejected (PCB 106B at 43 mV/kPa: +/-5 V = +/-116 kPa) [Pa] (range 0.001 .. 1e+07)
+#     pressure_range: 116000.0
+#     # TDC on at start (otherwise switch on with the ~/enable service)
+#     enabled: false
+#     # what the payload accelerometer reads at rest on z, subtracted (REP-145 IMUs that report the specific force: 9.80665; seismic accelerometers: 0) [m/s^2] (range -20 .. 20)
+#     accel_gravity: 0.0
+#     # DC offset of the payload accelerometer, subtracted [m/s^2] (range -10 .. 10)
+#     accel_offset: 0.0
+#     # largest plausible mean of the payload acceleration over a quarter second; beyond it the input is refused with an ERROR (gravity not removed, a large offset) [m/s^2] (range 0.001 .. 100)
+#     accel_dc_limit: 0.5
+#     # frame_id expected on payload/accel ('' accepts any); others are rejected
+#     payload_frame_id: payload
+#     # what chamber/pressure carries: absolute pressure (sensor_msgs/FluidPressure) or gauge pressure (above the atmosphere) (absolute | gauge)
+#     pressure_reference: absolute
+#     # added to a gauge pressure to make it absolute [Pa] (range 50000 .. 120000)
+#     atmospheric_pressure: 101325.0
+#     # DC offset of the pressure sensor, subtracted [Pa] (range -100000 .. 100000)
+#     pressure_offset: 0.0
+#     # largest plausible mean of the dynamic chamber pressure over a quarter second; beyond it the input is refused with an ERROR (gauge and absolute pressure swapped, a wrong static_pressure) [Pa] (range 1 .. 1e+06)
+#     pressure_dc_limit: 20000.0
+#     # largest change of the chamber pressure from one sample to the next; a larger step (no valve can make it: a driver that switched between gauge and absolute pressure, a sensor re-zeroed) is rejected with an ERROR until the pressure is back [Pa] (range 1 .. 1e+06)
+#     pressure_step_limit: 5000.0
+#     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
+#     chamber_frame_id: chamber
+#     # largest distance of a stamp from its sample time, in sample periods: inputs stamped this close to one sample pair; further off, they are rejected and reported [periods] (range 0 .. 0.5)
+#     pair_tolerance: 0.4
+#     # how much later chamber/pressure is stamped than payload/accel for the same sample (two drivers, a multiplexed ADC); subtracted before pairing [s] (range -0.1 .. 0.1)
+#     pressure_stamp_offset: 0.0
+#     # configure at start and activate once the inputs allow it (false: wait for a lifecycle manager to drive ~/change_state)
+#     autostart: true
+#     # activation needs every input flowing (false for a lockstep plant that starts only once the chain is active)
+#     activation_requires_input: true
 
 # Every node. Keep a '/**' section after the node sections: before them, it
 # makes every -p lose to them (see the precedence above).

@@ -17,7 +17,7 @@ from typing import Any
 
 from pneutdc_common.errors import PneutdcError
 
-__all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError']
+__all__ = ['CHAIN', 'START_TIMEOUT', 'ChainManager', 'LifecycleError', 'NodesManager']
 
 #: Seconds a node may refuse to activate before the launcher says what it waits for.
 QUIET_WAIT = 2.0
@@ -202,3 +202,29 @@ class ChainManager:
         """Leave the domain."""
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
+
+
+class NodesManager(ChainManager):
+    """A :class:`ChainManager` of managed nodes given by their fully qualified names.
+
+    For graphs whose loop nodes live in several namespaces (the four-mount table: one chain
+    per ``mount_xx`` namespace, or the ``table_controller`` and four compensators). The
+    nodes are configured, activated and deactivated in the order given, exactly as
+    :class:`ChainManager` does for one chain.
+
+    Parameters
+    ----------
+    domain_id : int or None
+        ROS_DOMAIN_ID of the graph (None: the environment's).
+    nodes : sequence of str
+        Fully qualified names (``/mount_fl/state_estimator``), in data-flow order.
+    """
+
+    def __init__(self, domain_id: int | None, nodes: Sequence[str]) -> None:
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        super().__init__(domain_id, '', ())
+        self.names = {n: n for n in nodes}
+        client = self.node.create_client
+        self._change = {n: client(ChangeState, f'{n}/change_state') for n in nodes}
+        self._get = {n: client(GetState, f'{n}/get_state') for n in nodes}

@@ -586,6 +586,26 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         action='store_true',
         help='use the sensor_bridge to a real DAQ instead of the simulated plant',
     )
+    table = p.add_argument_group('the four-mount table (docs/table.md)')
+    table.add_argument(
+        '--table',
+        action='store_true',
+        help='run the four-mount table (plant_sim plant: table, one chain per mount namespace)',
+    )
+    table.add_argument(
+        '--structure',
+        choices=('per-mount', 'modal'),
+        default='modal',
+        help='per-mount: four copies of the chain; modal: table_controller and four '
+        'compensators (default modal)',
+    )
+    table.add_argument(
+        '--compose',
+        choices=('none', 'per-mount', 'all'),
+        default='per-mount',
+        help='processes: one per node, one per mount (default), or one for everything; the '
+        'recorder always runs in its own',
+    )
     return p.parse_args(argv)
 
 
@@ -596,6 +616,11 @@ def _sigterm_as_interrupt(signum: int, frame: Any) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
+    if args.table:
+        from pneutdc_bringup.table_launch import table_main
+
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+        return table_main(args)
     if not args.single_process:
         # SIGTERM stops the nodes like Ctrl-C does (they run in sessions of their own).
         signal.signal(signal.SIGTERM, _sigterm_as_interrupt)

@@ -28,6 +28,7 @@ __all__ = [
     'DEMAND_NAMES',
     'DIAGNOSTICS',
     'LOOP_TOPICS',
+    'MOUNT_NAMESPACES',
     'PAYLOAD_ACCEL',
     'PRESSURE_DEMAND',
     'RECORDER_READY',
@@ -40,6 +41,7 @@ __all__ = [
     'VALVE_COMMAND_STAMPED',
     'VALVE_NAMES',
     'VALVE_STATE',
+    'mount_topic',
 ]
 
 #: Base (floor) acceleration, sensor_msgs/Imu ``linear_acceleration.z`` [m/s^2].
@@ -106,3 +108,21 @@ LOOP_TOPICS: dict[str, str] = {
     VALVE_STATE: 'diagnostic_msgs/msg/DiagnosticStatus',
     DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }
+
+
+#: The four-mount table: each mount's topics live under its own namespace, in the mount order
+#: of :data:`pneutdc_common.rigid.MOUNT_NAMES` (front left, front right, rear left, rear
+#: right). ``mount_fl/payload/accel`` is the accelerometer on the top above the front-left
+#: mount; ``mount_fl/valve/command`` drives its valve.
+MOUNT_NAMESPACES: tuple[str, ...] = ('mount_fl', 'mount_fr', 'mount_rl', 'mount_rr')
+
+
+def mount_topic(mount: int, topic: str) -> str:
+    """The relative name of ``topic`` of mount number ``mount`` (0-3) of the table.
+
+    Examples
+    --------
+    >>> mount_topic(0, PAYLOAD_ACCEL)
+    'mount_fl/payload/accel'
+    """
+    return f'{MOUNT_NAMESPACES[mount]}/{topic}'

@@ -30,12 +30,13 @@ gain checks of Eq. (10) hold in modal units.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 import math
 from typing import Any
 
 import numpy as np
 
+from pneutdc_common.conventions import ACCEL_PARAMETERS, PRESSURE_PARAMETERS, STAMP_PARAMETERS
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.rigid import (
@@ -46,20 +47,30 @@ from pneutdc_common.rigid import (
     sensing_matrix,
     warp_combination,
 )
+from pneutdc_common.shared import MANAGED_PARAMETERS
 from pneutdc_common.state import Stateful, concat_state, split_state
 from pneutdc_common.validation import as_finite, as_positive
-from pneutdc_controller.estimator import StateEstimator
+from pneutdc_controller.config import ESTIMATOR_PARAMETERS, TDC_PARAMETERS
+from pneutdc_controller.estimator import EstimatorConfig, StateEstimator
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
 
 __all__ = [
+    'MODAL_DEFAULTS',
+    'MODAL_ONLY',
+    'PER_MOUNT_ONLY',
     'STRUCTURES',
+    'TABLE_CONTROLLER_NODE_PARAMETERS',
     'TABLE_CONTROLLER_PARAMETERS',
     'ModalController',
     'ModalDecomposition',
     'PerMountController',
     'TableModel',
+    'build_modal_controller',
+    'modal_base_tdc_config',
+    'modal_estimator_configs',
     'modal_tdc_configs',
     'per_mount_tdc_config',
+    'structure_parameter_problem',
     'table_model',
 ]
 
@@ -67,6 +78,16 @@ __all__ = [
 STRUCTURES = ('modal', 'per_mount')
 
 S = ParamSpec
+
+#: The modal structure's defaults per mode: (gain fraction, low-pass cut-off [Hz], low-pass
+#: order). Heave keeps the paper's settings (Eq. 10 at its bound, the 40 Hz second-order
+#: Butterworth); pitch and roll take the setting measured to meet 6x and 5x with the least
+#: motion above 40 Hz (docs/table.md, "Pitch and roll: the modal settings").
+MODAL_DEFAULTS: dict[str, tuple[float, float, int]] = {
+    'heave': (1.0, 40.0, 2),
+    'pitch': (1.1, 0.0, 2),
+    'roll': (1.25, 40.0, 1),
+}
 
 #: Parameters of the four-mount table's controller side: the structure, the controller's
 #: knowledge of the top (defaults equal the plant's), the modal reference models and gains.
@@ -131,8 +152,8 @@ TABLE_CONTROLLER_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'gain_fraction',
         1.0,
-        'b of each TDC over its Eq. (10) bound: M_j / D_j per mode (modal), m_min / Ap per '
-        'mount (per_mount); stable range (0, 2)',
+        'per_mount: b of every mount TDC over its Eq. (10) bound m_min / Ap (the modal gains '
+        'are heave/pitch/roll_gain_fraction); stable range (0, 2)',
         '',
         1e-3,
         1.999,
@@ -170,8 +191,94 @@ TABLE_CONTROLLER_PARAMETERS: tuple[ParamSpec, ...] = (
                 10.0,
                 read_only=True,
             ),
+            S(
+                f'{mode}_gain_fraction',
+                MODAL_DEFAULTS[mode][0],
+                f'modal: b of the {mode} TDC over its Eq. (10) bound M_j / D_j; stable '
+                'range (0, 2)',
+                '',
+                1e-3,
+                1.999,
+                read_only=True,
+            ),
+            S(
+                f'{mode}_lowpass_cutoff',
+                MODAL_DEFAULTS[mode][1],
+                f'modal: Butterworth cut-off of the {mode} estimator on its (acceleration, '
+                'pressure) pair; 0 disables it (docs/table.md: the trade-off)',
+                'Hz',
+                0.0,
+                1e4,
+                read_only=True,
+            ),
+            S(
+                f'{mode}_lowpass_order',
+                MODAL_DEFAULTS[mode][2],
+                f'modal: Butterworth order of the {mode} estimator',
+                '',
+                1.0,
+                8.0,
+                read_only=True,
+            ),
         )
     ),
+)
+
+
+def _named(specs: Sequence[ParamSpec], *names: str) -> tuple[ParamSpec, ...]:
+    by_name = {s.name: s for s in specs}
+    return tuple(by_name[n] for n in names)
+
+
+#: The modal structure's estimator and TDC settings shared by its three modes (the same
+#: names and defaults as ``state_estimator``'s and ``tdc_controller``'s, but its own: the
+#: modal controller is one node, ``table_controller``, and reads only its own section).
+MODAL_PARAMETERS: tuple[ParamSpec, ...] = _named(
+    ESTIMATOR_PARAMETERS, 'integrator_corner', 'integrator_method', 'filter_pressure'
+) + _named(
+    TDC_PARAMETERS,
+    'delay_samples',
+    'delayed_input',
+    'output_limit',
+    'ramp_time',
+    'divergence_accel',
+    'divergence_time',
+    'windup_margin',
+)
+
+#: What only the ``table_controller`` node reads (its inputs, its safety, its lifecycle);
+#: the offline table simulator does not use these.
+MODAL_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    *(
+        S(
+            f'static_pressure_{mount}',
+            0.0,
+            f'absolute static pressure P0 of mount {mount}: its chamber/pressure minus this is '
+            'its dynamic pressure (pneutdc-launch --table sets it from the plant; 0: not '
+            'given, the node does not configure)',
+            'Pa',
+            0.0,
+            2.0e6,
+            read_only=True,
+        )
+        for mount in MOUNT_NAMES
+    ),
+    S(
+        'stale_samples',
+        5,
+        'a mount channel missing for more than this many samples is stale: the modal TDCs '
+        'trip off (valves to bias) and diagnostics say which topic',
+        'samples',
+        1.0,
+        1000.0,
+        read_only=True,
+    ),
+    *_named(ESTIMATOR_PARAMETERS, 'stale_time', 'input_timeout', 'accel_range', 'pressure_range'),
+    _named(TDC_PARAMETERS, 'enabled')[0],
+    *ACCEL_PARAMETERS,
+    *PRESSURE_PARAMETERS,
+    *STAMP_PARAMETERS,
+    *MANAGED_PARAMETERS,
 )
 
 
@@ -394,11 +501,46 @@ class ModalController:
         """Samples at the output limit, summed over the modes."""
         return sum(t.limited for t in self.tdcs)
 
+    @property
+    def enabled(self) -> bool:
+        """True when the three TDCs are switched on (the output may still be ramping)."""
+        return all(t.enabled for t in self.tdcs)
+
+    @property
+    def active(self) -> bool:
+        """True while any mode's output is not identically zero."""
+        return any(t.active for t in self.tdcs)
+
+    @property
+    def trips(self) -> int:
+        """Trips recorded by the modes' fault latches (one fault trips all three: T6)."""
+        return sum(len(t.latch.trips) for t in self.tdcs)
+
     def enable(self, immediately: bool = False) -> None:
         """Switch all three TDCs on (bumpless unless ``immediately``); clears a fault."""
         self._origin = None
         for t in self.tdcs:
             t.enable(immediately)
+
+    def trip(self, reason: str, stamp_ns: int | None = None) -> None:
+        """Switch all three off at once for ``reason`` (latched until :meth:`enable`).
+
+        For what the node finds (a stale or silent input, a compensator in its safe state);
+        the divergence of a mode trips the others in :meth:`step`.
+        """
+        if self._origin is None:
+            self._origin = reason
+        for t in self.tdcs:
+            t.trip(reason, immediately=True, stamp_ns=stamp_ns)
+        self.modal_demand = [0.0, 0.0, 0.0]
+
+    def reset(self) -> None:
+        """Start from rest: estimators and delay lines cleared, the TDCs off."""
+        for est in self.estimators:
+            est.reset()
+        for t in self.tdcs:
+            t.reset()
+        self.modal_demand = [0.0, 0.0, 0.0]
 
     def disable(self, immediately: bool = False) -> None:
         """Switch all three off."""
@@ -530,16 +672,16 @@ def modal_tdc_configs(
 ) -> list[TdcConfig]:
     """Heave, pitch and roll TDC configs: ``base`` with each mode's gain and reference model.
 
-    b_j = gain_fraction x M_j / D_j; ``payload_mass`` and ``piston_area`` become M_j and D_j
-    (Eq. 10 in modal units); the divergence threshold of a rotation is ``base``'s divided by
-    the mode's arm, so the same acceleration at the farthest mount trips it.
+    b_j = ``<mode>_gain_fraction`` x M_j / D_j; ``payload_mass`` and ``piston_area`` become
+    M_j and D_j (Eq. 10 in modal units); the divergence threshold of a rotation is ``base``'s
+    divided by the mode's arm, so the same acceleration at the farthest mount trips it.
     """
-    fraction = float(values['gain_fraction'])
-    if not 0.0 < fraction < 2.0:
-        raise ParameterError(f'gain_fraction must be in (0, 2), got {fraction:g}')
     out = []
     masses, areas, arms = model.modal_masses, model.effective_areas, model.arms
     for j, mode in enumerate(MODE_NAMES):
+        fraction = float(values[f'{mode}_gain_fraction'])
+        if not 0.0 < fraction < 2.0:
+            raise ParameterError(f'{mode}_gain_fraction must be in (0, 2), got {fraction:g}')
         out.append(
             replace(
                 base,
@@ -552,6 +694,59 @@ def modal_tdc_configs(
             )
         )
     return out
+
+
+def modal_estimator_configs(values: Mapping[str, Any]) -> list[EstimatorConfig]:
+    """Heave, pitch and roll estimator configs from ``table_controller`` values.
+
+    Each mode has its own low-pass (``<mode>_lowpass_cutoff``, ``<mode>_lowpass_order``) on
+    its (acceleration, pressure) pair (decision D4); the modified integrator (Eq. 12) and the
+    pressure filtering are common.
+    """
+    return [
+        EstimatorConfig(
+            sample_rate=values['sample_rate'],
+            lowpass_cutoff=values[f'{mode}_lowpass_cutoff'],
+            lowpass_order=int(values[f'{mode}_lowpass_order']),
+            integrator_corner=values['integrator_corner'],
+            integrator_method=values['integrator_method'],
+            filter_pressure=values['filter_pressure'],
+        )
+        for mode in MODE_NAMES
+    ]
+
+
+def modal_base_tdc_config(values: Mapping[str, Any]) -> TdcConfig:
+    """The TDC settings the three modes share (delay, limits, ramp, divergence), Eq. (9).
+
+    The gain, reference model and Eq. (10) bound of each mode come on top of it
+    (:func:`modal_tdc_configs`).
+    """
+    return TdcConfig(
+        gain=1.0,  # (each mode's own, below)
+        delay_samples=int(values['delay_samples']),
+        delayed_input=values['delayed_input'],
+        output_limit=values['output_limit'],
+        ramp_time=values['ramp_time'],
+        divergence_accel=values['divergence_accel'],
+        divergence_time=values['divergence_time'],
+        windup_margin=values['windup_margin'],
+        sample_rate=values['sample_rate'],
+    )
+
+
+def build_modal_controller(values: Mapping[str, Any]) -> ModalController:
+    """The modal structure of ``table_controller`` values (with the shared ``sample_rate``).
+
+    The object both the ``table_controller`` node and the offline table simulator step.
+    """
+    model = table_model(values)
+    configs = modal_tdc_configs(model, modal_base_tdc_config(values), values)
+    return ModalController(
+        ModalDecomposition(model),
+        [StateEstimator(c) for c in modal_estimator_configs(values)],
+        [TimeDelayController(c) for c in configs],
+    )
 
 
 def per_mount_tdc_config(
@@ -569,3 +764,46 @@ def per_mount_tdc_config(
     if not math.isfinite(gain) or gain <= 0.0:
         raise ParameterError(f'per_mount_gain must be > 0 Pa s^2/m, got {gain:g}')
     return replace(base, gain=gain, payload_mass=m_min, piston_area=model.piston_area)
+
+
+#: Every parameter of the ``table_controller`` section and node: the structure, the
+#: knowledge of the top, the modal settings, and what only the node reads.
+TABLE_CONTROLLER_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    TABLE_CONTROLLER_PARAMETERS + MODAL_PARAMETERS + MODAL_NODE_PARAMETERS
+)
+
+#: ``table_controller`` parameters that only the per-mount structure reads (its gain).
+PER_MOUNT_ONLY: tuple[str, ...] = ('gain_fraction', 'per_mount_gain')
+#: ``table_controller`` parameters that only the modal structure reads.
+MODAL_ONLY: tuple[str, ...] = tuple(
+    s.name
+    for s in TABLE_CONTROLLER_NODE_PARAMETERS
+    if s.name not in PER_MOUNT_ONLY
+    and s.name not in ('structure', *(f.name for f in fields(TableModel)))
+)
+
+
+def structure_parameter_problem(structure: str, given: Sequence[str]) -> str | None:
+    """Why ``table_controller`` parameters given by name do not fit ``structure`` (None: fit).
+
+    The knowledge of the top serves both structures; the gain of the four mount TDCs only
+    the per-mount one (it runs today's ``tdc_controller`` nodes), the modal settings only the
+    modal one. A value the chosen structure does not read would be silently ignored.
+
+    Examples
+    --------
+    >>> structure_parameter_problem('modal', ['mass', 'pitch_gain_fraction']) is None
+    True
+    >>> print(structure_parameter_problem('modal', ['per_mount_gain'])[:61])
+    table_controller.per_mount_gain is read by the per_mount stru
+    """
+    if structure not in STRUCTURES:
+        return f'structure must be one of {", ".join(STRUCTURES)}, got {structure!r}'
+    other = MODAL_ONLY if structure == 'per_mount' else PER_MOUNT_ONLY
+    wrong = [name for name in given if name in other]
+    if not wrong:
+        return None
+    names = ', '.join(f'table_controller.{n}' for n in wrong)
+    which = 'modal' if structure == 'per_mount' else 'per_mount'
+    verb = 'is' if len(wrong) == 1 else 'are'
+    return f'{names} {verb} read by the {which} structure only, and the structure is {structure}'

@@ -8,7 +8,7 @@ into the same :class:`~pneutdc_plant.plant.PlantSimulator` for the node and the 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,7 @@ __all__ = [
     'build_table_parameters',
     'build_valve',
     'plant_values',
+    'table_parameter_problem',
     'residual_delay',
     'transport_for_residual',
 ]
@@ -52,8 +53,20 @@ S = ParamSpec
 _TABLE1 = IsolatorParameters()
 _VALVE = ValveParameters()
 
+#: What ``plant_sim`` simulates: the paper's one isolator, or the four-mount table.
+PLANT_KINDS = ('single', 'table')
+
 #: Parameters of the simulated plant (node ``plant_sim``).
 PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
+    S(
+        'plant',
+        'single',
+        "single: one isolator (the paper's), topics base/accel, payload/accel, "
+        'chamber/pressure, valve/command; table: a rigid top on four isolators, the same '
+        'topics under mount_fl, mount_fr, mount_rl, mount_rr (docs/table.md)',
+        choices=PLANT_KINDS,
+        read_only=True,
+    ),
     S(
         'clock_mode',
         'lockstep',
@@ -411,6 +424,32 @@ def transport_for_residual(values: Mapping[str, Any], residual: float) -> float:
     """Transport delay [s] that gives the residual delay ``residual`` [s] (inverse of above)."""
     latency = int(values['command_latency']) + HOLD_AND_DERIVATIVE_SAMPLES
     return max(0.0, float(residual) - latency / float(values['sample_rate']))
+
+
+def table_parameter_problem(plant: str, given: Iterable[str]) -> str | None:
+    """Why a set of given parameter names does not fit ``plant`` (None: it does).
+
+    The four-mount table's parameters (:data:`~pneutdc_plant.table.TABLE_PARAMETERS`) mean
+    nothing to the one-isolator plant: given to it, they would be silently ignored.
+
+    Examples
+    --------
+    >>> print(table_parameter_problem('single', ['seed', 'table_mass'])[:61])
+    plant_sim: table_mass is a parameter of the four-mount table,
+    >>> table_parameter_problem('table', ['table_mass']) is None
+    True
+    """
+    if plant == 'table':
+        return None
+    table = {s.name for s in TABLE_PARAMETERS}
+    wrong = [name for name in given if name in table]
+    if not wrong:
+        return None
+    names = ', '.join(wrong)
+    return (
+        f'plant_sim: {names} {"is a parameter" if len(wrong) == 1 else "are parameters"} of '
+        f'the four-mount table, but plant is {plant!r}: set plant: table, or leave {names} out'
+    )
 
 
 def build_isolator(values: Mapping[str, Any]) -> IsolatorParameters:

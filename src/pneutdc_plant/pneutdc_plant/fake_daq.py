@@ -338,7 +338,7 @@ class FakeDaqNode(NodeShell):
             if self.pacer.hold_if_late():
                 self.get_logger().warning(
                     f'no reply on {self._output_topic} within '
-                    f'{self.values["command_timeout"]} s: holding {self.pacer.applied:.4f} V',
+                    f'{self.values["command_timeout"]} s: holding {self.pacer.latest:.4f} V',
                     throttle_duration_sec=5.0,
                 )
                 self._advance_ready()

@@ -18,6 +18,7 @@ Each takes an injected clock, so the rules are tested without a graph and withou
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 import time
 
@@ -107,8 +108,12 @@ class LockstepPacer:
         self.sent = 0
         self.received = 0
         self.missing = 0
-        #: The command acting now (the latest received, or the idle one).
+        #: The command acting now (the idle one before the first has acted).
         self.applied = float(idle)
+        #: The latest command received (what a missing one is replaced by).
+        self.latest = float(idle)
+        self._waiting: deque[float] = deque()  # received, not acted on yet
+        self._acted = 0  # commands taken out of _waiting
 
     def published(self) -> None:
         """A sample that expects a command went out."""
@@ -116,7 +121,8 @@ class LockstepPacer:
 
     def command(self, value: float) -> None:
         """A command arrived (the n-th answers the n-th published sample)."""
-        self.applied = value
+        self._waiting.append(value)
+        self.latest = value
         self.received += 1
         self._progress = self._clock()
 
@@ -130,8 +136,20 @@ class LockstepPacer:
         return self.sent - self.received <= self.latency
 
     def next_command(self) -> float | None:
-        """The command for the interval after the newest sample; None until it arrived."""
-        return self.applied if self.ready else None
+        """The command for the interval after the newest sample; None until it arrived.
+
+        That is the command answering sample ``sent - 1 - latency`` (the idle one before
+        it exists), even when later commands have come already: a source that waits for
+        several commands per sample (the four-mount table) must not apply one mount's next
+        command early.
+        """
+        if not self.ready:
+            return None
+        due = self.sent - self.latency  # commands that have acted once this interval starts
+        while self._acted < due and self._waiting:
+            self.applied = self._waiting.popleft()
+            self._acted += 1
+        return self.applied
 
     def stalled(self) -> bool:
         """True when no command came for ``timeout`` seconds (since the last or the start)."""
@@ -148,7 +166,7 @@ class LockstepPacer:
         if self.ready:
             return False
         self.missing += 1
-        self.command(self.applied)
+        self.command(self.latest)
         return True
 
 

@@ -1,6 +1,15 @@
-"""``plant_sim``: the simulated table as a ROS 2 node (a thin shell around PlantSimulator).
+"""``plant_sim``: the simulated table as a ROS 2 node (a thin shell around the plant objects).
 
-Publishes, per sample k, with ``header.stamp`` = the sample time:
+``plant: single`` (default) runs :class:`~pneutdc_plant.plant.PlantSimulator`, the paper's one
+isolator; ``plant: table`` runs :class:`~pneutdc_plant.table.TablePlant`, the rigid top on four
+isolators (``docs/table.md``), the same object the offline table simulator steps. The table's
+topics are each mount's, under ``mount_fl``, ``mount_fr``, ``mount_rl``, ``mount_rr``
+(:data:`pneutdc_common.topics.MOUNT_NAMESPACES`): ``mount_fl/payload/accel`` and so on, and it
+takes one ``mount_xx/valve/command`` per mount. The chamber pressure of mount i is published
+about its own static pressure P0_i (decision T1). A ``table_*``, ``floor_*`` or
+``atmospheric_pressure`` parameter given to the one-isolator plant is refused (exit 2).
+
+Publishes, per sample k and mount, with ``header.stamp`` = the sample time:
 
 * ``base/accel``, ``payload/accel`` (sensor_msgs/Imu, vertical acceleration in
   ``linear_acceleration.z`` [m/s^2]);
@@ -24,6 +33,7 @@ Clock modes:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 import os
 import time
@@ -36,20 +46,128 @@ from std_msgs.msg import Bool, Float64
 from pneutdc_common import topics
 from pneutdc_common.cdr import decode_float64
 from pneutdc_common.errors import ParameterError, RecordError
+from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.lifecycle import ActiveWatch
 from pneutdc_common.ros.messages import stamp_from_ns
-from pneutdc_common.ros.parameters import declare
+from pneutdc_common.ros.parameters import declare, given_parameters
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
 from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
-from pneutdc_plant.config import PLANT_PARAMETERS, build_plant
+from pneutdc_plant.config import (
+    PLANT_PARAMETERS,
+    build_plant,
+    build_table,
+    table_parameter_problem,
+)
 from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
 from pneutdc_plant.parameters import absolute_static_pressure
+from pneutdc_plant.plant import PlantSample
 from pneutdc_plant.sensor_topics import SensorPublishers
 
 __all__ = ['PlantSimNode', 'main']
+
+
+class _Mount:
+    """One isolator's side of ``plant_sim``: its sensor topics, its valve command, its pacing.
+
+    Parameters
+    ----------
+    node : PlantSimNode
+        The node.
+    prefix : str
+        Namespace of the mount's topics ('' for the one isolator, ``'mount_fl/'``...).
+    p0 : float
+        Its static pressure [Pa, absolute]: the chamber pressure is published as P0 + p.
+    """
+
+    def __init__(self, node: PlantSimNode, prefix: str, p0: float) -> None:
+        v = node.values
+        self.node = node
+        self.p0 = p0
+        self.sensors = SensorPublishers(node, v, prefix)
+        sub = node.create_subscription(
+            Float64, prefix + topics.VALVE_COMMAND, self._on_command, CONTROL_QOS, raw=True
+        )
+        self.command_topic = sub.topic_name
+        self.pacer = LockstepPacer(int(v['command_latency']), node.idle, v['command_timeout'])
+        self.ticks = RealtimeTicks(node.period_ns)
+        self.loop_latency = LatencyHistogram()
+        self.non_finite_commands = 0
+        self.received_rt = 0  # realtime: commands received
+        self.applied = node.idle  # realtime: the latest command received
+        self.publish_wall: dict[int, int] = {}  # lockstep: sample -> publish time
+        self.last_publish_ns: int | None = None  # realtime: newest sample's publish time
+
+    @property
+    def commands_received(self) -> int:
+        """Commands received (in lockstep, a held missing command counts as received)."""
+        return self.pacer.received if self.node.lockstep else self.received_rt
+
+    @property
+    def missing_commands(self) -> int:
+        """Commands that never came in time: held (lockstep) or missed deadlines (realtime)."""
+        return self.pacer.missing if self.node.lockstep else self.ticks.missing
+
+    def ready(self) -> bool:
+        """The estimator (or modal controller) and the compensator are there."""
+        node = self.node
+        return (
+            node.count_subscribers(self.sensors.payload.topic_name) > 0
+            and node.count_subscribers(self.sensors.pressure.topic_name) > 1
+            and node.count_publishers(self.command_topic) > 0
+        )
+
+    def publish(self, t_ns: int, meas: PlantSample) -> None:
+        """Publish one sample of this mount."""
+        self.sensors.publish(
+            t_ns, meas.base_accel, meas.payload_accel, self.p0 + meas.chamber_pressure
+        )
+        now = time.perf_counter_ns()
+        if self.node.lockstep:
+            self.publish_wall[meas.index] = now
+            self.pacer.published()
+        else:
+            self.last_publish_ns = now
+
+    def _on_command(self, raw: bytes) -> None:
+        now = time.perf_counter_ns()
+        node = self.node
+        try:
+            value = decode_float64(raw)
+        except RecordError:
+            value = math.nan
+        if not math.isfinite(value):
+            self.non_finite_commands += 1
+            value = self.pacer.latest if node.lockstep else self.applied  # never NaN
+        if node.lockstep:
+            # Lockstep delivers every command, in order: the n-th answers sample n.
+            sent = self.publish_wall.pop(self.pacer.received, None)
+            if sent is not None:
+                self.loop_latency.add(now - sent)
+            self.pacer.command(value)
+            if node.gate.started:
+                node.advance_ready()
+        else:
+            # Realtime: a command answers the newest sample published before it arrived
+            # (exact while the loop latency is below one period; a lower bound beyond).
+            if self.last_publish_ns is not None:
+                self.loop_latency.add(now - self.last_publish_ns)
+            self.received_rt += 1
+            self.ticks.arrived()
+            self.applied = value
+
+    def stats(self, saturations: int) -> dict[str, object]:
+        """The run statistics of the mount."""
+        return {
+            'commands_received': self.commands_received,
+            'missing_commands': self.missing_commands,
+            'late_commands': self.ticks.late,
+            'non_finite_commands': self.non_finite_commands,
+            'latency_ms': self.loop_latency.summary_ms(),
+            'valve_saturations': saturations,
+        }
 
 
 class PlantSimNode(NodeShell):
@@ -61,24 +179,44 @@ class PlantSimNode(NodeShell):
         super().__init__('plant_sim', **kwargs)
         self.values = declare(self, SHARED_PARAMETERS + PLANT_PARAMETERS)
         v = self.values
+        problem = table_parameter_problem(v['plant'], given_parameters(self))
+        if problem is not None:
+            raise ParameterError(problem)
         fs = v['sample_rate']
         period_ns = 1e9 / fs
         if abs(period_ns - round(period_ns)) > 1e-6:
             raise ParameterError(f'sample_rate {fs} Hz does not give a whole number of ns')
         self.period_ns = int(round(period_ns))
-        self.plant = build_plant(v)
+        self.table = v['plant'] == 'table'
         self.idle = v['valve_bias_voltage'] if v['actuator'] == 'valve' else 0.0
-        self.p0 = absolute_static_pressure(v['static_pressure'], 'plant_sim')
+        p0 = absolute_static_pressure(v['static_pressure'], 'plant_sim')
         self.lockstep = v['clock_mode'] == 'lockstep'
         if not self.lockstep and int(v['command_latency']) != 1:
             self.get_logger().warning('realtime mode holds the latest command: latency is 1')
         self.n_total = int(round(v['duration'] * fs)) if v['duration'] > 0 else None
-        self.sensors = SensorPublishers(self, v)
+        self.gate = StartGate(v['start_delay'])
+        if self.table:
+            self.table_plant = build_table(v)
+            self.actuators = self.table_plant.actuators
+            self.description = self.table_plant.floor.description
+            self.mounts = [
+                _Mount(self, f'{ns}/', p0_i)
+                for ns, p0_i in zip(
+                    topics.MOUNT_NAMESPACES, self.table_plant.params.static_pressures, strict=True
+                )
+            ]
+        else:
+            self.plant = build_plant(v)
+            self.actuators = [self.plant.actuator]
+            self.description = self.plant.ground.description
+            self.mounts = [_Mount(self, '', p0)]
+        mount = self.mounts[0]
+        self.sensors = mount.sensors  # the one isolator's (the first mount's with the table)
+        self.pacer = mount.pacer
+        self.ticks = mount.ticks
+        self.loop_latency = mount.loop_latency
+        self.p0 = mount.p0
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.lockstep else None
-        sub = self.create_subscription(
-            Float64, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS, raw=True
-        )
-        self._command_topic = sub.topic_name
         self._recorder_ready = False
         if v['wait_for_recorder']:
             self.create_subscription(
@@ -87,56 +225,56 @@ class PlantSimNode(NodeShell):
         names = [n.strip() for n in v['wait_for_active'].split(',') if n.strip()]
         self.chain = ActiveWatch(self, names) if names and self.lockstep else None
         self.diagnostics = Diagnostics(self)
-        self.gate = StartGate(v['start_delay'])
-        self.pacer = LockstepPacer(int(v['command_latency']), self.idle, v['command_timeout'])
-        self.ticks = RealtimeTicks(self.period_ns)
         self.published = 0
-        self.non_finite_commands = 0
-        self._received_rt = 0  # realtime: commands received
-        self._applied = self.idle  # realtime: the latest command received
         self.applied_min = self.applied_max = self.idle
-        self._publish_wall: dict[int, int] = {}  # lockstep: sample -> publish time
-        self._last_publish_ns: int | None = None  # realtime: newest sample's publish time
         self._t0_ns = 0
         self._t_run = 0.0
-        self.loop_latency = LatencyHistogram()
         self.create_timer(1.0, self._publish_diagnostics)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         self._start_timer = self.create_timer(0.05, self._try_start)
 
     @property
+    def time(self) -> float:
+        """Simulated time of the current sample [s]."""
+        return self.table_plant.time if self.table else self.plant.time
+
+    @property
     def commands_received(self) -> int:
-        """Commands received (in lockstep, a held missing command counts as received)."""
-        return self.pacer.received if self.lockstep else self._received_rt
+        """Commands received (the fewest of any mount)."""
+        return min(m.commands_received for m in self.mounts)
 
     @property
     def missing_commands(self) -> int:
-        """Commands that never came in time: held (lockstep) or missed deadlines (realtime)."""
-        return self.pacer.missing if self.lockstep else self.ticks.missing
+        """Commands that never came in time (the most of any mount)."""
+        return max(m.missing_commands for m in self.mounts)
 
     @property
     def late_commands(self) -> int:
-        """Realtime: commands that came after their deadline."""
-        return self.ticks.late
+        """Realtime: commands that came after their deadline (the most of any mount)."""
+        return max(m.ticks.late for m in self.mounts)
+
+    @property
+    def non_finite_commands(self) -> int:
+        """Non-finite commands received (replaced by the last good one), all mounts."""
+        return sum(m.non_finite_commands for m in self.mounts)
+
+    def _saturations(self) -> list[int]:
+        return [a.saturations for a in self.actuators]
 
     # -- start-up -------------------------------------------------------------------------
     def _on_recorder_ready(self, msg: Bool) -> None:
         self._recorder_ready = bool(msg.data)
 
     def _graph_ready(self) -> bool:
-        # The estimator reads payload/accel; the compensator publishes valve/command (and
-        # reads chamber/pressure, as the estimator does); the recorder, when waited for,
-        # says when every recorded topic has a publisher.
+        # Per mount: the estimator (or the modal controller) reads payload/accel; the
+        # compensator publishes valve/command (and reads chamber/pressure, as the estimator
+        # does); the recorder, when waited for, says when every recorded topic has a publisher.
         if self.values['wait_for_recorder'] and not self._recorder_ready:
             return False
         if self.chain is not None and not self.chain.poll():
             return False
-        return (
-            self.count_subscribers(self.sensors.payload.topic_name) > 0
-            and self.count_subscribers(self.sensors.pressure.topic_name) > 1
-            and self.count_publishers(self._command_topic) > 0
-        )
+        return all(m.ready() for m in self.mounts)
 
     def _try_start(self) -> None:
         outcome = self.gate.poll(self._graph_ready())
@@ -158,30 +296,28 @@ class PlantSimNode(NodeShell):
             time.sleep(0.5)  # let the remaining endpoint matching settle
         self._start_timer.cancel()
         self._t_run = time.monotonic()
+        what = 'four-mount table, ' if self.table else ''
         self.get_logger().info(
             f'{self.values["clock_mode"]} run, {self.values["sample_rate"]:g} Hz, '
-            f'ground: {self.plant.ground.description}'
+            f'{what}ground: {self.description}'
         )
         if self.lockstep:
-            self.pacer.restart_wait()
-            self._advance_ready()
+            for m in self.mounts:
+                m.pacer.restart_wait()
+            self.advance_ready()
 
     # -- publishing -----------------------------------------------------------------------
+    def _measure(self) -> Sequence[PlantSample]:
+        return self.table_plant.measure() if self.table else (self.plant.measure(),)
+
     def _publish_sample(self) -> None:
-        meas = self.plant.measure()
-        k = meas.index
+        samples = self._measure()
+        k = samples[0].index
         t_ns = k * self.period_ns
         if not self.lockstep:
             t_ns += self._t0_ns
-        self.sensors.publish(
-            t_ns, meas.base_accel, meas.payload_accel, self.p0 + meas.chamber_pressure
-        )
-        now = time.perf_counter_ns()
-        if self.lockstep:
-            self._publish_wall[k] = now
-            self.pacer.published()
-        else:
-            self._last_publish_ns = now
+        for mount, meas in zip(self.mounts, samples, strict=True):
+            mount.publish(t_ns, meas)
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
@@ -189,23 +325,34 @@ class PlantSimNode(NodeShell):
             self._finish()
 
     def stats(self) -> dict[str, object]:
-        """Run statistics (also written to ``stats_file`` at the end)."""
+        """Run statistics (also written to ``stats_file`` at the end).
+
+        With the table, ``mounts`` holds each mount's figures; the top-level ones are the
+        worst mount's (fewest commands, most missing, highest percentiles).
+        """
         wall = time.monotonic() - self._t_run if self.gate.started else 0.0
+        saturations = self._saturations()
         out: dict[str, object] = {
             'clock_mode': self.values['clock_mode'],
+            'plant': self.values['plant'],
             'samples_published': self.published,
             'commands_received': self.commands_received,
             'missing_commands': self.missing_commands,
             'late_commands': self.late_commands,
             'non_finite_commands': self.non_finite_commands,
             'wall_time_s': wall,
-            'sim_time_s': self.plant.time,
-            'real_time_factor': self.plant.time / wall if wall > 0 else None,
+            'sim_time_s': self.time,
+            'real_time_factor': self.time / wall if wall > 0 else None,
             'latency_ms': self.latency_stats(),
             'applied_command_min': self.applied_min,
             'applied_command_max': self.applied_max,
-            'valve_saturations': self.plant.actuator.saturations,
+            'valve_saturations': saturations[0] if not self.table else sum(saturations),
         }
+        if self.table:
+            out['mounts'] = {
+                name: m.stats(sat)
+                for name, m, sat in zip(MOUNT_NAMES, self.mounts, saturations, strict=True)
+            }
         lateness = self.ticks.lateness
         if lateness.count:
             out['tick_lateness_ms'] = lateness.summary_ms()
@@ -224,65 +371,49 @@ class PlantSimNode(NodeShell):
             wall = time.monotonic() - self._t_run
             self.get_logger().info(
                 f'finished: {self.published} samples in {wall:.2f} s wall '
-                f'({self.plant.time / wall:.2f}x real time), {self.commands_received} commands, '
+                f'({self.time / wall:.2f}x real time), {self.commands_received} commands, '
                 f'{self.missing_commands} missing, {self.late_commands} late, '
                 f'latency {self.latency_stats()}'
             )
         self.done = True
 
     # -- commands -------------------------------------------------------------------------
-    def _on_command(self, raw: bytes) -> None:
-        now = time.perf_counter_ns()
-        try:
-            value = decode_float64(raw)
-        except RecordError:
-            value = math.nan
-        if not math.isfinite(value):
-            self.non_finite_commands += 1
-            value = self.pacer.applied if self.lockstep else self._applied  # never NaN
-        if self.lockstep:
-            # Lockstep delivers every command, in order: the n-th answers sample n.
-            sent = self._publish_wall.pop(self.pacer.received, None)
-            if sent is not None:
-                self.loop_latency.add(now - sent)
-            self.pacer.command(value)
-            if self.gate.started:
-                self._advance_ready()
+    def _advance(self, applied: Sequence[float]) -> None:
+        for a in applied:
+            if a < self.applied_min:
+                self.applied_min = a
+            elif a > self.applied_max:
+                self.applied_max = a
+        if self.table:
+            self.table_plant.advance(applied)
         else:
-            # Realtime: a command answers the newest sample published before it arrived
-            # (exact while the loop latency is below one period; a lower bound beyond).
-            if self._last_publish_ns is not None:
-                self.loop_latency.add(now - self._last_publish_ns)
-            self._received_rt += 1
-            self.ticks.arrived()
-            self._applied = value
+            self.plant.advance(applied[0])
 
-    def _advance(self, applied: float) -> None:
-        if applied < self.applied_min:
-            self.applied_min = applied
-        elif applied > self.applied_max:
-            self.applied_max = applied
-        self.plant.advance(applied)
-
-    def _advance_ready(self) -> None:
+    def advance_ready(self) -> None:
+        """Lockstep: advance and publish as long as every mount's command is there."""
         while not self.done:
             if self.published:
-                command = self.pacer.next_command()
-                if command is None:
+                commands = [m.pacer.next_command() for m in self.mounts]
+                if any(c is None for c in commands):
                     return
-                self._advance(command)
+                self._advance(commands)  # type: ignore[arg-type]  # (no None left)
             self._publish_sample()
 
     def _lockstep_watchdog(self) -> None:
         if not self.gate.started or self.done:
             return
-        if self.pacer.hold_if_late():
-            self.get_logger().warning(
-                f'no valve command for sample {self.pacer.received - 1} within '
-                f'{self.values["command_timeout"]} s: holding {self.pacer.applied:.4f}',
-                throttle_duration_sec=5.0,
-            )
-            self._advance_ready()
+        held = False
+        for prefix, m in zip(topics.MOUNT_NAMESPACES, self.mounts, strict=False):
+            if m.pacer.hold_if_late():
+                held = True
+                where = f' ({prefix})' if self.table else ''
+                self.get_logger().warning(
+                    f'no valve command{where} for sample {m.pacer.received - 1} within '
+                    f'{self.values["command_timeout"]} s: holding {m.pacer.latest:.4f}',
+                    throttle_duration_sec=5.0,
+                )
+        if held:
+            self.advance_ready()
 
     # -- realtime -------------------------------------------------------------------------
     def spin_with(self, executor: Any) -> None:
@@ -302,8 +433,10 @@ class PlantSimNode(NodeShell):
 
     def _realtime_loop(self, executor: Any) -> None:
         self._t0_ns = time.time_ns()
+        mounts = self.mounts
         ticks = self.ticks
-        ticks.start()
+        for m in mounts:
+            m.ticks.start()
         k = 0
         while rclpy.ok() and (self.n_total is None or k < self.n_total):
             # Let this process's DDS threads run: under SCHED_FIFO they have the loop's own
@@ -316,9 +449,10 @@ class PlantSimNode(NodeShell):
                 if remaining <= 0:
                     break
                 executor.spin_once(timeout_sec=remaining / 1e9)
-            ticks.tick(k)
+            for m in mounts:
+                m.ticks.tick(k)
             if k > 0:
-                self._advance(self._applied)
+                self._advance([m.applied for m in mounts])
             self._publish_sample()
             k += 1
         # duration reached: collect the commands still in flight for the last samples, so
@@ -340,13 +474,22 @@ class PlantSimNode(NodeShell):
 
         if not self.context.ok():
             return
-        for pub in self.sensors.publishers:
-            pub.wait_for_all_acked(Duration(seconds=1.0))
+        for m in self.mounts:
+            for pub in m.sensors.publishers:
+                pub.wait_for_all_acked(Duration(seconds=1.0))
 
     # -- diagnostics ----------------------------------------------------------------------
     def latency_stats(self) -> dict[str, float]:
-        """Loop latency percentiles [ms], sample published to its command received."""
-        return self.loop_latency.summary_ms()
+        """Loop latency percentiles [ms], sample published to its command received.
+
+        With the table: each figure is the worst mount's.
+        """
+        if len(self.mounts) == 1:
+            return self.loop_latency.summary_ms()
+        per = [m.loop_latency.summary_ms() for m in self.mounts]
+        if not all(per):
+            return {}
+        return {key: max(p[key] for p in per) for key in per[0]}
 
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK
@@ -354,17 +497,25 @@ class PlantSimNode(NodeShell):
         if self.missing_commands or self.non_finite_commands:
             level = Diagnostics.WARN
             message = 'commands missing or non-finite'
+        saturations = self._saturations()
         values = {
             'clock_mode': self.values['clock_mode'],
+            'plant': self.values['plant'],
             'samples_published': self.published,
             'commands_received': self.commands_received,
             'missing_commands': self.missing_commands,
             'late_commands': self.late_commands,
             'non_finite_commands': self.non_finite_commands,
-            'valve_saturations': self.plant.actuator.saturations,
-            'sim_time_s': self.plant.time,
+            'valve_saturations': sum(saturations),
+            'sim_time_s': self.time,
             **self.latency_stats(),
         }
+        if self.table:
+            for name, m, sat in zip(MOUNT_NAMES, self.mounts, saturations, strict=True):
+                values[f'{name} commands_received'] = m.commands_received
+                values[f'{name} missing_commands'] = m.missing_commands
+                values[f'{name} valve_saturations'] = sat
+                values[f'{name} p99_ms'] = m.loop_latency.summary_ms().get('p99_ms')
         self.diagnostics.publish([(level, 'plant', message, values)])
 
 

@@ -23,13 +23,17 @@ class SensorPublishers:
 
     Messages are serialized by the raw CDR codecs of :mod:`pneutdc_common.cdr` (the same
     bytes as :func:`imu` and :func:`fluid_pressure`, at half the cost). Frame ids and
-    variances come from the node's ``*_frame_id`` and ``*_noise`` parameters.
+    variances come from the node's ``*_frame_id`` and ``*_noise`` parameters. ``prefix``
+    puts the three topics under a namespace of their own (``'mount_fl/'``: one mount of the
+    four-mount table).
     """
 
-    def __init__(self, node: Node, values: Mapping[str, Any]) -> None:
-        self.base = node.create_publisher(Imu, topics.BASE_ACCEL, CONTROL_QOS)
-        self.payload = node.create_publisher(Imu, topics.PAYLOAD_ACCEL, CONTROL_QOS)
-        self.pressure = node.create_publisher(FluidPressure, topics.CHAMBER_PRESSURE, CONTROL_QOS)
+    def __init__(self, node: Node, values: Mapping[str, Any], prefix: str = '') -> None:
+        self.base = node.create_publisher(Imu, prefix + topics.BASE_ACCEL, CONTROL_QOS)
+        self.payload = node.create_publisher(Imu, prefix + topics.PAYLOAD_ACCEL, CONTROL_QOS)
+        self.pressure = node.create_publisher(
+            FluidPressure, prefix + topics.CHAMBER_PRESSURE, CONTROL_QOS
+        )
         self._base = ImuCodec(values['base_frame_id'], values['base_accel_noise'] ** 2)
         self._payload = ImuCodec(values['payload_frame_id'], values['payload_accel_noise'] ** 2)
         self._pressure = PressureCodec(values['chamber_frame_id'], values['pressure_noise'] ** 2)
