@@ -22,7 +22,15 @@ from rclpy.node import Node
 from pneutdc_common.errors import ParameterError, PneutdcError
 from pneutdc_common.ros.parameters import command_line
 
-__all__ = ['NodeShell', 'RunnableNode', 'SpinGuard', 'make_executor', 'run', 'spin']
+__all__ = [
+    'NodeShell',
+    'RunnableNode',
+    'SpinGuard',
+    'make_executor',
+    'run',
+    'running',
+    'spin',
+]
 
 
 class RunnableNode(Protocol):
@@ -103,11 +111,15 @@ def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) 
     """
     deadline = None
     guard = SpinGuard()
-    while rclpy.ok():
+    while running():
         if deadline is None and any(n.done for n in nodes):
             if len(nodes) == 1:
                 return
             deadline = time.monotonic() + drain
+            for n in nodes:  # the run is over: the loop nodes stop driving (no silence trip)
+                end = getattr(n, 'end_of_run', None)
+                if end is not None:
+                    end()
         if deadline is not None and time.monotonic() > deadline:
             return
         t0 = time.perf_counter()
@@ -142,8 +154,47 @@ class SpinGuard:
             time.sleep(0.001)
 
 
+#: Set by ``pneutdc-launch`` in the environment of the processes it starts: its pid.
+LAUNCHER_PID_ENV = 'PNEUTDC_LAUNCHER_PID'
+
+
+def die_with_launcher() -> None:
+    """A node started by ``pneutdc-launch`` gets SIGTERM when the launcher is gone.
+
+    ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` (Linux), then a check that the parent is still the
+    launcher (it may have died before the call): a killed launcher leaves no node behind,
+    and each node closes as on Ctrl-C (the compensator's last command is the bias, the
+    recorder closes its bag). A node started otherwise (``ros2 run``) is not affected.
+    """
+    import ctypes
+    import signal
+
+    launcher = os.environ.get(LAUNCHER_PID_ENV)
+    if not launcher or not sys.platform.startswith('linux'):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != int(launcher):
+        raise SystemExit(f'error: pneutdc-launch (pid {launcher}) is gone: not starting')
+
+
+#: Set by SIGINT, SIGTERM or SIGHUP: the spin loops end at their next turn.
+_STOP: list[int] = []
+
+
+def running() -> bool:
+    """Whether the process should go on: rclpy is up and no stop signal came.
+
+    The spin loops of this package and of the nodes that drive their executor (the plant's
+    tick loop) test this at every turn: a signal ends the loop between two callbacks, never
+    inside one.
+    """
+    return not _STOP and rclpy.ok()
+
+
 def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+    _STOP.append(signum)
 
 
 def run(
@@ -166,6 +217,7 @@ def run(
 
     from rclpy.signals import SignalHandlerOptions
 
+    die_with_launcher()
     argv = list(args) if args is not None else list(sys.argv)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
