@@ -62,7 +62,9 @@ def test_the_symmetric_table_loops_are_the_single_mount_loop(structure):
     # (about 1e-11 after 8 s), hence 1e-10 here.
     b = 35000.0
     fraction = b / (87.0 / 2.518e-3)
-    values = _symmetric_values(per_mount_gain=b, gain_fraction=fraction, heave_gain_fraction=fraction)
+    values = _symmetric_values(
+        per_mount_gain=b, gain_fraction=fraction, heave_gain_fraction=fraction
+    )
     single = build_loop(apply_scenario(values, SCENARIOS['all']), SCENARIOS['all'])
     table = build_table_loop(values, structure)
     assert [t.config.gain for t in table.controller.tdcs][0] == pytest.approx(b, rel=1e-12)

@@ -432,8 +432,13 @@ class CompensatorNode(LoopNode):
     def close(self) -> None:
         """The last command is the bias (called by :func:`~pneutdc_common.ros.spin.run`)."""
         if self.context.ok():
+            from rclpy.duration import Duration
+
             self.pub.publish(FloatCodec.encode(self.core.hold()))
             self.get_logger().info('stopped: the last valve command was the bias')
+            # a reliable subscriber that lags (the recorder of four mounts) gets every
+            # command before the process ends
+            self.pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -392,9 +392,9 @@
 #     # modal: zeta of the pitch reference model (range 0 .. 10)
 #     pitch_reference_damping: 1.0
 #     # modal: b of the pitch TDC over its Eq. (10) bound M_j / D_j; stable range (0, 2) (range 0.001 .. 1.999)
-#     pitch_gain_fraction: 1.1
+#     pitch_gain_fraction: 1.0
 #     # modal: Butterworth cut-off of the pitch estimator on its (acceleration, pressure) pair; 0 disables it (docs/table.md: the trade-off) [Hz] (range 0 .. 10000)
-#     pitch_lowpass_cutoff: 0.0
+#     pitch_lowpass_cutoff: 40.0
 #     # modal: Butterworth order of the pitch estimator (range 1 .. 8)
 #     pitch_lowpass_order: 2
 #     # modal: fm of the roll reference model [Hz] (range 0.001 .. 100)
@@ -402,11 +402,11 @@
 #     # modal: zeta of the roll reference model (range 0 .. 10)
 #     roll_reference_damping: 1.0
 #     # modal: b of the roll TDC over its Eq. (10) bound M_j / D_j; stable range (0, 2) (range 0.001 .. 1.999)
-#     roll_gain_fraction: 1.25
+#     roll_gain_fraction: 1.0
 #     # modal: Butterworth cut-off of the roll estimator on its (acceleration, pressure) pair; 0 disables it (docs/table.md: the trade-off) [Hz] (range 0 .. 10000)
 #     roll_lowpass_cutoff: 40.0
 #     # modal: Butterworth order of the roll estimator (range 1 .. 8)
-#     roll_lowpass_order: 1
+#     roll_lowpass_order: 2
 #     # a/2pi of the modified integrator 1/(s+a), Eq. (12); 0 = ideal integrator [Hz] (range 0 .. 100)
 #     integrator_corner: 0.5
 #     # discretisation of the integrators (bilinear | backward_diff | zoh)

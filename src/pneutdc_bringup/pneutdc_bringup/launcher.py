@@ -273,21 +273,18 @@ class GraphProcess:
                 # sample (with the bias, until it is active)
                 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
                 self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
-                self.manager.configure(alive=self._dead)
+                self.manager.configure(alive=self.first_failed)
             self._spawn(node, overrides, env)
         if manage and self.manager is None:  # no sample source of ours (a lab's driver)
             self.manager = ChainManager(self.spec.domain_id, self.spec.namespace, managed)
-            self.manager.configure(alive=self._dead)
+            self.manager.configure(alive=self.first_failed)
         if self.manager is not None:
             self.manager.activate(
-                self.spec.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
+                self.spec.lifecycle_timeout, alive=self.first_failed, on_wait=self.say_waiting
             )
 
     def _spawn(self, node: str, overrides: Path, env: dict[str, str]) -> None:
-        out: Any = None
-        if self.spec.log_dir is not None:
-            out = open(self.spec.log_dir / f'{node}.log', 'w')
-            self._logs.append(out)
+        out = self.open_log(node)
         self.procs[node] = subprocess.Popen(
             node_command(self.spec, node, overrides),
             env=env,
@@ -296,7 +293,8 @@ class GraphProcess:
             start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
         )
 
-    def _waiting(self, node: str, reason: str) -> None:
+    def say_waiting(self, node: str, reason: str) -> None:
+        """Tell the user what a node waits for before it activates (one line)."""
         print(
             f'pneutdc-launch: waiting up to {self.spec.lifecycle_timeout:g} s for {node} to '
             f'become active: {reason}',
@@ -304,7 +302,8 @@ class GraphProcess:
             flush=True,
         )
 
-    def _dead(self) -> str | None:
+    def first_failed(self) -> str | None:
+        """The first process that has exited with a non-zero status (None: none)."""
         failed = self.failed()
         return next(iter(failed), None)
 
@@ -345,9 +344,22 @@ class GraphProcess:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        self.close_logs()
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def open_log(self, name: str) -> Any:
+        """The log file of process ``name`` opened for writing (None without a log directory)."""
+        if self.spec.log_dir is None:
+            return None
+        out = open(self.spec.log_dir / f'{name}.log', 'w')
+        self._logs.append(out)
+        return out
+
+    def close_logs(self) -> None:
+        """Close every log file opened by :meth:`open_log`."""
         for f in self._logs:
             f.close()
-        return {n: p.returncode for n, p in self.procs.items()}
+        self._logs.clear()
 
     def log(self, node: str) -> str:
         """Text of a node's log (empty without a log directory)."""

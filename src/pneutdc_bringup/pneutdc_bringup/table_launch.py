@@ -43,14 +43,19 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphvalues import GraphValues, default_config_path, graph_values
+from pneutdc_analysis.graphvalues import (
+    GraphValues,
+    default_config_path,
+    graph_values,
+    parse_set,
+)
 from pneutdc_bringup.chain import LifecycleError, NodesManager
 from pneutdc_bringup.launcher import (
     RECORDER_NICE,
     GraphProcess,
     LaunchSpec,
+    check_paths,
     graph_environment,
-    parse_overrides,
 )
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
@@ -80,6 +85,15 @@ STRUCTURES = {'per-mount': 'per_mount', 'modal': 'modal'}
 COMPOSE = ('none', 'per-mount', 'all')
 #: The single-mount chain, run per mount by the per-mount structure.
 CHAIN = ('state_estimator', 'tdc_controller', 'actuator_compensator')
+#: The nodes a table graph may run (``--set`` names one of them).
+TABLE_NODES = (
+    'plant_sim',
+    'table_controller',
+    'state_estimator',
+    'tdc_controller',
+    'actuator_compensator',
+    'recorder',
+)
 #: Name of the process holding the plant with ``--compose all``.
 ALL = 'table'
 
@@ -310,6 +324,10 @@ def table_parameters(spec: TableSpec) -> dict[str, dict[str, Any]]:
     }
     if spec.duration is not None:
         plant['duration'] = spec.duration
+    if spec.duration and spec.compose != 'all':
+        # the run is over: the chain stops driving (not a silence fault); in one process
+        # the executor's end of run deactivates the nodes (pneutdc_common.ros.spin.spin)
+        plant['deactivate_at_end'] = ','.join(managed)
     if spec.stats_file is not None:
         plant['stats_file'] = str(spec.stats_file)
     if lockstep:
@@ -421,11 +439,8 @@ class TableGraph(GraphProcess):
             if self.table.managed and name == self.plant_process:
                 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
                 self.manager = NodesManager(launch.domain_id, managed)
-                self.manager.configure(alive=self._dead)
-            out: Any = None
-            if launch.log_dir is not None:
-                out = open(launch.log_dir / f'{name}.log', 'w')
-                self._logs.append(out)
+                self.manager.configure(alive=self.first_failed)
+            out = self.open_log(name)
             self.procs[name] = subprocess.Popen(
                 self.command(name, members, overrides),
                 env=env,
@@ -435,7 +450,7 @@ class TableGraph(GraphProcess):
             )
         if self.manager is not None:
             self.manager.activate(
-                launch.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
+                launch.lifecycle_timeout, alive=self.first_failed, on_wait=self.say_waiting
             )
 
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
@@ -459,8 +474,7 @@ class TableGraph(GraphProcess):
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        for f in self._logs:
-            f.close()
+        self.close_logs()
         return {n: p.returncode for n, p in self.procs.items()}
 
 
@@ -481,6 +495,8 @@ def launch_table(
             graph.stop()
             raise
         code = graph.wait_for(graph.plant_process, timeout)
+        if graph.manager is not None:  # the run is over: stop driving before the drain
+            graph.manager.bring_down()
         if code != 0:
             status = 1
         elif spec.bag is not None:
@@ -505,6 +521,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         if given:
             hint = ' (--compose all: one process)' if option == '--single-process' else ''
             raise ConfigurationError(f'{option} with --table: not for the table{hint}')
+    check_paths(args)
     structure = STRUCTURES[args.structure]
     launch = LaunchSpec(
         nodes=(),
@@ -526,7 +543,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         tdc_enabled=args.mode == 'active',
         bag=args.record or None,
         storage=args.storage,
-        user=parse_overrides(args.set),
+        user=parse_set(args.set, TABLE_NODES),
     )
 
 

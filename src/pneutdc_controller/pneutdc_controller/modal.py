@@ -80,13 +80,13 @@ STRUCTURES = ('modal', 'per_mount')
 S = ParamSpec
 
 #: The modal structure's defaults per mode: (gain fraction, low-pass cut-off [Hz], low-pass
-#: order). Heave keeps the paper's settings (Eq. 10 at its bound, the 40 Hz second-order
-#: Butterworth); pitch and roll take the setting measured to meet 6x and 5x with the least
-#: motion above 40 Hz (docs/table.md, "Pitch and roll: the modal settings").
+#: order). Every mode keeps the paper's settings: Eq. (10) at its bound and the 40 Hz
+#: second-order Butterworth of ``state_estimator`` (docs/table.md: what changes pitch and
+#: roll).
 MODAL_DEFAULTS: dict[str, tuple[float, float, int]] = {
     'heave': (1.0, 40.0, 2),
-    'pitch': (1.1, 0.0, 2),
-    'roll': (1.25, 40.0, 1),
+    'pitch': (1.0, 40.0, 2),
+    'roll': (1.0, 40.0, 2),
 }
 
 #: Parameters of the four-mount table's controller side: the structure, the controller's

@@ -146,7 +146,9 @@ class _Mount:
             if sent is not None:
                 self.loop_latency.add(now - sent)
             self.pacer.command(value)
-            if node.gate.started:
+            if node.all_published:
+                node.finish_when_answered()
+            elif node.gate.started:
                 node.advance_ready()
         else:
             # Realtime: a command answers the newest sample published before it arrived
@@ -227,6 +229,8 @@ class PlantSimNode(NodeShell):
         self.end_chain = ActiveWatch(self, names) if names else None
         self.diagnostics = Diagnostics(self)
         self.published = 0
+        self.all_published = False  # lockstep: the last sample is out
+        self._last_sample_wall = 0.0
         self.applied_min = self.applied_max = self.idle
         self._t0_ns = 0
         self._t_run = 0.0
@@ -323,6 +327,19 @@ class PlantSimNode(NodeShell):
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
         if self.lockstep and self.n_total is not None and self.published >= self.n_total:
+            self.all_published = True
+            self._last_sample_wall = time.monotonic()
+            self.finish_when_answered()
+
+    def finish_when_answered(self) -> None:
+        """Lockstep, every sample published: finish once each sample has its command.
+
+        The chain is deactivated only then (``deactivate_at_end``, or the one executor's
+        end of run): the commands answering the last samples are the controller's, not the
+        bias (within ``command_timeout``; a command that never comes does not hold the end).
+        """
+        late = time.monotonic() - self._last_sample_wall > self.values['command_timeout']
+        if self.commands_received >= self.published or late:
             self._finish()
 
     def stats(self) -> dict[str, object]:
@@ -394,7 +411,7 @@ class PlantSimNode(NodeShell):
 
     def advance_ready(self) -> None:
         """Lockstep: advance and publish as long as every mount's command is there."""
-        while not self.done:
+        while not self.done and not self.all_published:
             if self.published:
                 commands = [m.pacer.next_command() for m in self.mounts]
                 if any(c is None for c in commands):
@@ -404,6 +421,9 @@ class PlantSimNode(NodeShell):
 
     def _lockstep_watchdog(self) -> None:
         if not self.gate.started or self.done:
+            return
+        if self.all_published:
+            self.finish_when_answered()
             return
         held = False
         for prefix, m in zip(topics.MOUNT_NAMESPACES, self.mounts, strict=False):

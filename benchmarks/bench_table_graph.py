@@ -1,0 +1,158 @@
+"""The four-mount table's node graph at 1 kHz, realtime: each process grouping measured.
+
+For each ``--compose`` grouping (``none``: one process per node, ``per-mount``: one per mount,
+``all``: the plant and every controller node in one process) the table's graph
+(``pneutdc-launch --table``, :mod:`pneutdc_bringup.table_launch`) runs realtime for
+``--seconds`` (60) with the recorder on, and this prints, per mount, the loop latency from the
+plant publishing sample k to it receiving that mount's valve command (p50/p99/max), the
+cycles whose command missed the next tick (the 1 ms deadline), commands lost, samples
+recorded, and the CPU of every process over the run (100 % = one core) and of every other
+process on the machine.
+
+Targets (issue 13): with the recommended grouping and ``--rt-priority``, every mount's p99
+< 1 ms, < 0.1 % of cycles missed, 0 samples lost over 60 s. Prints its figures; asserts
+nothing.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_table_graph.py [--seconds 60] [--structure modal]
+        [--compose none per-mount all] [--rt-priority 50 --cpus 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import tempfile
+import time
+
+from _graphbench import CpuSampler
+
+from pneutdc_analysis import bags
+from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_bringup.launcher import LaunchSpec
+from pneutdc_bringup.table_launch import COMPOSE, STRUCTURES, TableGraph, TableSpec
+from pneutdc_common import topics
+from pneutdc_common.rigid import MOUNT_NAMES
+from pneutdc_common.ros.domain import pick_domain_id
+
+#: The realtime settings of the graph tests (tests/graph/graphutil.py): the staleness checks
+#: tightened for SCHED_FIFO (a 5 ms silent demand is a dead node, not scheduling).
+STALE = {'stale_samples': 5, 'stale_time': 0.005}
+
+
+def run_grouping(
+    tmp: Path, structure: str, compose: str, seconds: float, rt_priority: int, cpus: str | None
+) -> dict:
+    """One realtime run; the plant's stats, the CPU per process, the recorded counts."""
+    name = f'{structure}_{compose}'
+    stats = tmp / f'{name}_stats.json'
+    user = {'actuator_compensator': dict(STALE)}
+    if structure == 'per_mount':
+        user['state_estimator'] = dict(STALE)
+    else:
+        user['table_controller'] = dict(STALE)
+    spec = TableSpec(
+        structure=structure,
+        compose=compose,
+        clock_mode='realtime',
+        duration=seconds,
+        launch=LaunchSpec(
+            nodes=(),
+            params_file=default_config_path(),
+            domain_id=pick_domain_id(),
+            log_dir=tmp / f'{name}_logs',
+            rt_priority=rt_priority,
+            cpus=cpus,
+        ),
+        bag=tmp / f'{name}_bag',
+        stats_file=stats,
+        user=user,
+    )
+    graph = TableGraph(spec)
+    sampler = CpuSampler()
+    plant_exit = None
+    try:
+        graph.start()
+        for n, p in graph.procs.items():
+            sampler.add(n, p.pid)
+        plant = graph.procs[graph.plant_process]
+        while plant.poll() is None:
+            sampler.sample()
+            if graph.failed():
+                raise RuntimeError(f'{name}: {graph.failed()}')
+            time.sleep(0.5)
+        plant_exit = time.monotonic()
+        if graph.manager is not None:
+            graph.manager.bring_down()
+        time.sleep(2.0)  # the recorder drains
+    finally:
+        sampler.sample()
+        graph.stop()
+    if not stats.exists():
+        tail = graph.log(graph.plant_process).strip().splitlines()[-5:]
+        raise RuntimeError('\n    '.join([f'{name}: no stats file; the plant log ends:', *tail]))
+    result = json.loads(stats.read_text())
+    t1 = plant_exit or time.monotonic()
+    t0 = t1 - float(result.get('wall_time_s') or 0.0)
+    result['cpu_percent_run'] = {n: sampler.percent(n, t0, t1) for n in graph.procs}
+    result['others_cpu_percent'] = sampler.others_percent(t0, t1)
+    result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
+    return result
+
+
+def report(structure: str, compose: str, r: dict, seconds: float) -> None:
+    """Print one grouping's figures."""
+    n = r['samples_published']
+    print(f'{structure}, --compose {compose}: {n} samples in {r["wall_time_s"]:.1f} s')
+    for i, mount in enumerate(MOUNT_NAMES):
+        m = r['mounts'][mount]
+        lat = m['latency_ms']
+        lost = n - m['commands_received']
+        rec = r['recorded']
+        recorded = min(
+            rec.get('/' + topics.mount_topic(i, t), 0)
+            for t in (topics.PAYLOAD_ACCEL, topics.VALVE_COMMAND)
+        )
+        print(
+            f'  {mount}: latency p50 {lat["p50_ms"]:.3f} ms, p99 {lat["p99_ms"]:.3f} ms, '
+            f'max {lat["max_ms"]:.1f} ms; missed {m["missing_commands"]} of {n} cycles '
+            f'({100.0 * m["missing_commands"] / n:.3f} %), late {m["late_commands"]}; '
+            f'lost {lost}; recorded {recorded} of {n}'
+        )
+    tl = r.get('tick_lateness_ms', {})
+    print(
+        f'  plant tick lateness p99 {tl.get("p99_ms", 0):.3f} ms, max {tl.get("max_ms", 0):.1f} '
+        f'ms; ticks > 1 ms late: {r.get("late_ticks", 0)}'
+    )
+    cpu = r['cpu_percent_run']
+    print(
+        '  CPU per process: '
+        + ', '.join(f'{k} {v:.0f} %' for k, v in cpu.items())
+        + f'; total {sum(cpu.values()):.0f} %; other processes {r["others_cpu_percent"]:.0f} %'
+    )
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--seconds', type=float, default=60.0)
+    p.add_argument('--structure', choices=tuple(STRUCTURES), default='modal')
+    p.add_argument('--compose', nargs='+', choices=COMPOSE, default=list(COMPOSE))
+    p.add_argument('--rt-priority', type=int, default=0, help='SCHED_FIFO priority (0: normal)')
+    p.add_argument('--cpus', default=None, help="CPU list of the loop processes, e.g. '1'")
+    args = p.parse_args()
+    structure = STRUCTURES[args.structure]
+    rt = f', SCHED_FIFO {args.rt_priority}' if args.rt_priority else ''
+    pinned = f', pinned to CPU {args.cpus}' if args.cpus else ''
+    print(f'four-mount table, realtime {args.seconds:g} s at 1 kHz, recorder on{rt}{pinned}')
+    with tempfile.TemporaryDirectory() as tmpdir:
+        for compose in args.compose:
+            r = run_grouping(
+                Path(tmpdir), structure, compose, args.seconds, args.rt_priority, args.cpus
+            )
+            report(args.structure, compose, r, args.seconds)
+
+
+if __name__ == '__main__':
+    main()
