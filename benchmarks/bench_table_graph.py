@@ -27,7 +27,7 @@ from pathlib import Path
 import tempfile
 import time
 
-from _graphbench import CpuSampler
+from _graphbench import CpuSampler, machine_busy_percent, wait_until_idle
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
@@ -78,22 +78,38 @@ def run_grouping(
         for n, p in graph.procs.items():
             sampler.add(n, p.pid)
         plant = graph.procs[graph.plant_process]
-        while plant.poll() is None:
+        t_run = t_end = None
+        give_up = time.monotonic() + 2.0 * seconds + 60.0
+        unfinished = False
+        while plant.poll() is None and t_end is None:
             sampler.sample()
             if graph.failed():
                 raise RuntimeError(f'{name}: {graph.failed()}')
-            time.sleep(0.5)
-        plant_exit = time.monotonic()
+            if time.monotonic() > give_up:  # a starved plant: its last diagnostics are the figures
+                unfinished = True
+                break
+            log = graph.log(graph.plant_process)
+            if t_run is None and ' run, ' in log:
+                t_run = time.monotonic()
+            if 'finished: ' in log:
+                t_end = time.monotonic()
+            time.sleep(0.25)
+        plant_exit = t_end or time.monotonic()
+        if not unfinished:
+            graph.wait_for(graph.plant_process, timeout=30.0)
         if graph.manager is not None:
             graph.manager.bring_down()
         time.sleep(2.0)  # the recorder drains
     finally:
         sampler.sample()
         graph.stop()
-    if not stats.exists():
-        tail = graph.log(graph.plant_process).strip().splitlines()[-5:]
-        raise RuntimeError('\n    '.join([f'{name}: no stats file; the plant log ends:', *tail]))
-    result = json.loads(stats.read_text())
+    if unfinished or not stats.exists():
+        result = last_plant_diagnostics(tmp / f'{name}_bag')
+        result['unfinished'] = True
+        result['wall_time_s'] = (plant_exit or 0.0) - (t_run or plant_exit or 0.0)
+    else:
+        result = json.loads(stats.read_text())
+    # the CPU over the plant's run: from its start to its last sample (seen in its log)
     t1 = plant_exit or time.monotonic()
     t0 = t1 - float(result.get('wall_time_s') or 0.0)
     result['cpu_percent_run'] = {n: sampler.percent(n, t0, t1) for n in graph.procs}
@@ -102,10 +118,42 @@ def run_grouping(
     return result
 
 
+def last_plant_diagnostics(bag: Path) -> dict:
+    """The plant's last /diagnostics in ``bag`` as the stats file's layout (a run cut short)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    last: dict[str, str] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == '/diagnostics']
+        for conn, _, raw in reader.messages(connections=conns):
+            for st in reader.deserialize(raw, conn.msgtype).status:
+                if st.name.endswith('plant'):
+                    last = {kv.key: kv.value for kv in st.values}
+    n = int(last.get('samples_published', 0))
+    mounts = {}
+    for m in MOUNT_NAMES:
+        p99 = last.get(f'{m} p99_ms')
+        mounts[m] = {
+            'commands_received': int(last.get(f'{m} commands_received', 0)),
+            'missing_commands': int(last.get(f'{m} missing_commands', 0)),
+            'late_commands': 0,
+            'latency_ms': {
+                'p50_ms': float(last.get('p50_ms', 'nan')),
+                'p99_ms': float(p99) if p99 not in (None, 'None') else float('nan'),
+                'max_ms': float(last.get('max_ms', 'nan')),
+            },
+        }
+    return {'samples_published': n, 'mounts': mounts}
+
+
 def report(structure: str, compose: str, r: dict, seconds: float) -> None:
     """Print one grouping's figures."""
     n = r['samples_published']
-    print(f'{structure}, --compose {compose}: {n} samples in {r["wall_time_s"]:.1f} s')
+    cut = ''
+    if r.get('unfinished'):
+        cut = ' (cut short: the plant fell behind; its last diagnostics, p50 of the worst mount)'
+    print(f'{structure}, --compose {compose}: {n} samples in {r["wall_time_s"]:.1f} s{cut}')
     for i, mount in enumerate(MOUNT_NAMES):
         m = r['mounts'][mount]
         lat = m['latency_ms']
@@ -118,7 +166,7 @@ def report(structure: str, compose: str, r: dict, seconds: float) -> None:
         print(
             f'  {mount}: latency p50 {lat["p50_ms"]:.3f} ms, p99 {lat["p99_ms"]:.3f} ms, '
             f'max {lat["max_ms"]:.1f} ms; missed {m["missing_commands"]} of {n} cycles '
-            f'({100.0 * m["missing_commands"] / n:.3f} %), late {m["late_commands"]}; '
+            f'({100.0 * m["missing_commands"] / max(n, 1):.3f} %), late {m["late_commands"]}; '
             f'lost {lost}; recorded {recorded} of {n}'
         )
     tl = r.get('tick_lateness_ms', {})
@@ -141,6 +189,13 @@ def main() -> None:
     p.add_argument('--compose', nargs='+', choices=COMPOSE, default=list(COMPOSE))
     p.add_argument('--rt-priority', type=int, default=0, help='SCHED_FIFO priority (0: normal)')
     p.add_argument('--cpus', default=None, help="CPU list of the loop processes, e.g. '1'")
+    p.add_argument(
+        '--wait-idle',
+        type=float,
+        default=120.0,
+        help='wait up to this long [s] for the machine to be quiet before each run (0: no wait)',
+    )
+    p.add_argument('--idle-below', type=float, default=30.0, help='quiet: below this CPU %%')
     args = p.parse_args()
     structure = STRUCTURES[args.structure]
     rt = f', SCHED_FIFO {args.rt_priority}' if args.rt_priority else ''
@@ -148,6 +203,11 @@ def main() -> None:
     print(f'four-mount table, realtime {args.seconds:g} s at 1 kHz, recorder on{rt}{pinned}')
     with tempfile.TemporaryDirectory() as tmpdir:
         for compose in args.compose:
+            if args.wait_idle > 0:
+                busy = wait_until_idle(args.wait_idle, below=args.idle_below)
+            else:
+                busy = machine_busy_percent()
+            print(f'(machine busy before the run: {busy:.0f} % of one core)')
             r = run_grouping(
                 Path(tmpdir), structure, compose, args.seconds, args.rt_priority, args.cpus
             )

@@ -47,6 +47,16 @@ def test_demo_writes_one_report_and_prints_a_table_naming_every_file(demo):
     ]
     assert table[-3].split()[:3] == ['run', 'wall', '[s]'] and len(table[-2].split()) >= 8
     assert 'rms 1.6-10 Hz' in stdout and 'paper (Fig. 14)' in stdout
+    # then the whole table: passive, modal and per mount, each mode, with its ratios
+    table = json.loads((out / 'table.json').read_text())
+    assert f'wrote {out / "table.json"}' in stdout
+    assert stdout.index('the whole table') > stdout.index('paper (Fig. 14)')
+    for side in ('passive', 'modal', 'per_mount'):
+        for mode in ('heave', 'pitch', 'roll'):
+            rms = table['modal'][side][mode]['rms_1.6-10Hz']
+            row = [x for x in stdout.splitlines() if x.split()[:2] == [side, mode]]
+            assert len(row) == 1 and f'{rms:.3f}' in row[0], (side, mode)
+    assert table['improvement']['modal']['heave']['rms_1.6-10Hz'] > 1.0
 
 
 def test_demo_plots_shade_exactly_the_low_coherence_bins_and_draw_the_reported_criteria(demo):

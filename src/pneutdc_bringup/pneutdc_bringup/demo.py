@@ -6,7 +6,12 @@
 3. analyses both bags (transmissibility, coherence, 1/3 octave against the vibration
    criteria) and writes ``runs/<timestamp>/report.json``, the curve files and the plots;
 4. prints the band table beside the paper's numbers, a table of the two graph runs, and
-   every file it wrote.
+   every file it wrote;
+5. then the whole table (``docs/table.md``): the four-mount top passive, modal and per mount
+   on the same floor, heave, pitch and roll band rms and ratios, from the offline four-mount
+   simulator (the lockstep four-mount graph gives the same samples bit for bit,
+   ``tests/graph/test_table_graph.py``), written to ``table.json`` (``--table-duration``;
+   0 leaves it out).
 
 The default record (65 s, the first 10 s left out) gives 0.2 Hz resolution with 21 averages;
 ``--quick`` is the short mode for tests.
@@ -193,6 +198,63 @@ def run_demo(
 
 #: The one report file of a demo run.
 REPORT = 'report.json'
+#: The four-mount table's figures of a demo run.
+TABLE_REPORT = 'table.json'
+
+
+def run_table_demo(out: Path, duration: float, settle: float, resolution: float) -> dict[str, Any]:
+    """The four-mount table passive, modal and per mount: per-mode band figures.
+
+    Offline (:func:`~pneutdc_analysis.table_sim.simulate_table`, the default table and floor,
+    seed 0), ``settle`` + ``duration`` simulated seconds per run; the figures are those of
+    ``pneutdc-sim table`` (:func:`~pneutdc_analysis.table_report.analyse_table`) at
+    ``resolution`` [Hz]. Writes ``table.json`` in ``out``.
+    """
+    from pneutdc_analysis.graphvalues import graph_values
+    from pneutdc_analysis.table_report import analyse_table
+    from pneutdc_analysis.table_sim import simulate_table
+    from pneutdc_plant.config import build_table_parameters
+
+    values = graph_values(default_config_path(), {'plant_sim': {'plant': 'table'}})
+    runs = {}
+    t0 = time.monotonic()
+    for side in ('passive', 'modal', 'per_mount'):
+        structure = None if side == 'passive' else side
+        runs[side] = simulate_table(values, structure, duration, settle, tdc=side != 'passive')
+    table = build_table_parameters(values['plant_sim'])
+    summary = analyse_table(table, runs, resolution).summary
+    summary['demo'] = {
+        'source': 'offline four-mount simulator (pneutdc_analysis.table_sim)',
+        'duration_s': duration,
+        'settle_s': settle,
+        'resolution_hz': resolution,
+        'wall_time_s': time.monotonic() - t0,
+    }
+    (out / TABLE_REPORT).write_text(json.dumps(summary, indent=1, default=float))
+    return summary
+
+
+def table_lines(summary: dict[str, Any]) -> list[str]:
+    """The table's per-mode band rms of |T| and passive/active ratios, one line per mode."""
+    d = summary['demo']
+    lines = [
+        f'the whole table: four mounts, one rigid top ({d["duration_s"]:g} s offline per run, '
+        f'{d["resolution_hz"]:g} Hz; docs/table.md)',
+        f'  {"":10s} {"mode":6s} {"rms 1.6-10 Hz":>14s} {"rms 1.6-100 Hz":>15s} '
+        f'{"passive / active":>17s}',
+    ]
+    for side, figures in summary['modal'].items():
+        for mode in ('heave', 'pitch', 'roll'):
+            row = figures[mode]
+            ratio = ''
+            if side in summary['improvement']:
+                r = summary['improvement'][side][mode]
+                ratio = f'{r["rms_1.6-10Hz"]:5.1f}x {r["rms_1.6-100Hz"]:5.1f}x'
+            lines.append(
+                f'  {side:10s} {mode:6s} {row["rms_1.6-10Hz"]:14.3f} {row["rms_1.6-100Hz"]:15.4f} '
+                f'{ratio:>17s}'
+            )
+    return lines
 
 
 def run_lines(report: dict[str, Any]) -> list[str]:
@@ -232,6 +294,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--executor', choices=('events', 'single'), default='events')
     p.add_argument('--quick', action='store_true', help='short runs (20 s, 0.5 Hz) for tests')
     p.add_argument('--no-progress', action='store_true')
+    p.add_argument(
+        '--table-duration',
+        type=float,
+        help='simulated seconds per run of the four-mount table (40; --quick: 10; 0: no table)',
+    )
     p.add_argument(
         '--domain-id',
         help="ROS_DOMAIN_ID of the graph runs, or 'auto' (default: the exported ROS_DOMAIN_ID, "
@@ -275,6 +342,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'  {out / name}')
     for mode, r in report['demo']['runs'].items():
         print(f'  {r["bag"]} ({mode} bag)')
+    table_duration = args.table_duration
+    if table_duration is None:
+        table_duration = 10.0 if args.quick else 40.0
+    if table_duration > 0:
+        table = run_table_demo(out, table_duration, 2.0, max(args.resolution, 0.5))
+        print()
+        print('\n'.join(table_lines(table)))
+        print(f'\nwrote {out / TABLE_REPORT}')
     return 0
 
 
