@@ -122,6 +122,24 @@ def managed_nodes(structure: str) -> list[str]:
     return [_fq(n, ns) for n, ns in controller_nodes(structure)]
 
 
+def end_order(structure: str) -> list[str]:
+    """The loop nodes in the order the plant deactivates them after its last sample.
+
+    The TDCs first (``table_controller``, or every mount's ``tdc_controller``), so that none
+    sees its compensator go inactive under it; then the compensators, then the estimators.
+
+    Examples
+    --------
+    >>> end_order('modal')[:2]
+    ['/table_controller', '/mount_fl/actuator_compensator']
+    >>> end_order('per_mount')[0], end_order('per_mount')[-1]
+    ('/mount_fl/tdc_controller', '/mount_rr/state_estimator')
+    """
+    rank = {'table_controller': 0, 'tdc_controller': 0, 'actuator_compensator': 1}
+    nodes = sorted(controller_nodes(structure), key=lambda item: rank.get(item[0], 2))
+    return [_fq(n, ns) for n, ns in nodes]
+
+
 def processes(
     structure: str, compose: str, record: bool = False
 ) -> list[tuple[str, list[tuple[str, str]]]]:
@@ -327,7 +345,7 @@ def table_parameters(spec: TableSpec) -> dict[str, dict[str, Any]]:
     if spec.duration and spec.compose != 'all':
         # the run is over: the chain stops driving (not a silence fault); in one process
         # the executor's end of run deactivates the nodes (pneutdc_common.ros.spin.spin)
-        plant['deactivate_at_end'] = ','.join(managed)
+        plant['deactivate_at_end'] = ','.join(end_order(structure))
     if spec.stats_file is not None:
         plant['stats_file'] = str(spec.stats_file)
     if lockstep:

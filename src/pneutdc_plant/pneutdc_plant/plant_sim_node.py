@@ -146,9 +146,7 @@ class _Mount:
             if sent is not None:
                 self.loop_latency.add(now - sent)
             self.pacer.command(value)
-            if node.all_published:
-                node.finish_when_answered()
-            elif node.gate.started:
+            if node.gate.started:
                 node.advance_ready()
         else:
             # Realtime: a command answers the newest sample published before it arrived
@@ -169,6 +167,10 @@ class _Mount:
             'latency_ms': self.loop_latency.summary_ms(),
             'valve_saturations': saturations,
         }
+
+
+#: Seconds the plant waits, after its last sample, for the chain to answer the deactivation.
+END_DEACTIVATE_TIMEOUT = 5.0
 
 
 class PlantSimNode(NodeShell):
@@ -227,10 +229,9 @@ class PlantSimNode(NodeShell):
         self.chain = ActiveWatch(self, names) if names and self.lockstep else None
         names = [n.strip() for n in v['deactivate_at_end'].split(',') if n.strip()]
         self.end_chain = ActiveWatch(self, names) if names else None
+        self._end_order = names
         self.diagnostics = Diagnostics(self)
         self.published = 0
-        self.all_published = False  # lockstep: the last sample is out
-        self._last_sample_wall = 0.0
         self.applied_min = self.applied_max = self.idle
         self._t0_ns = 0
         self._t_run = 0.0
@@ -326,21 +327,6 @@ class PlantSimNode(NodeShell):
         if self.pub_clock is not None and k % self.values['clock_period'] == 0:
             self.pub_clock.publish(Clock(clock=stamp_from_ns(t_ns)))
         self.published += 1
-        if self.lockstep and self.n_total is not None and self.published >= self.n_total:
-            self.all_published = True
-            self._last_sample_wall = time.monotonic()
-            self.finish_when_answered()
-
-    def finish_when_answered(self) -> None:
-        """Lockstep, every sample published: finish once each sample has its command.
-
-        The chain is deactivated only then (``deactivate_at_end``, or the one executor's
-        end of run): the commands answering the last samples are the controller's, not the
-        bias (within ``command_timeout``; a command that never comes does not hold the end).
-        """
-        late = time.monotonic() - self._last_sample_wall > self.values['command_timeout']
-        if self.commands_received >= self.published or late:
-            self._finish()
 
     def stats(self) -> dict[str, object]:
         """Run statistics (also written to ``stats_file`` at the end).
@@ -381,7 +367,9 @@ class PlantSimNode(NodeShell):
 
     def _finish(self) -> None:
         if not self.done and self.end_chain is not None:
-            self.end_chain.deactivate()  # the run is over: not a silence fault downstream
+            # the run is over: not a silence fault downstream; in the order given (the TDC
+            # first, so that it never sees its compensator go inactive under it)
+            self.end_chain.deactivate(self._end_order)
         if not self.done and self.values['stats_file']:
             import json
 
@@ -411,7 +399,14 @@ class PlantSimNode(NodeShell):
 
     def advance_ready(self) -> None:
         """Lockstep: advance and publish as long as every mount's command is there."""
-        while not self.done and not self.all_published:
+        while not self.done:
+            if self.n_total is not None and self.published >= self.n_total:
+                # the run is over once every mount's last sample is answered (or its command
+                # timed out): only then may the chain be deactivated, or its last command
+                # would be the bias instead of the answer
+                if all(m.pacer.answered for m in self.mounts):
+                    self._finish()
+                return
             if self.published:
                 commands = [m.pacer.next_command() for m in self.mounts]
                 if any(c is None for c in commands):
@@ -422,8 +417,15 @@ class PlantSimNode(NodeShell):
     def _lockstep_watchdog(self) -> None:
         if not self.gate.started or self.done:
             return
-        if self.all_published:
-            self.finish_when_answered()
+        if self.n_total is not None and self.published >= self.n_total:
+            for prefix, m in zip(topics.MOUNT_NAMESPACES, self.mounts, strict=False):
+                if m.pacer.hold_last_if_late():
+                    where = f' ({prefix})' if self.table else ''
+                    self.get_logger().warning(
+                        f'no valve command{where} for the last sample within '
+                        f'{self.values["command_timeout"]} s: the run ends without it'
+                    )
+            self.advance_ready()
             return
         held = False
         for prefix, m in zip(topics.MOUNT_NAMESPACES, self.mounts, strict=False):
@@ -453,6 +455,15 @@ class PlantSimNode(NodeShell):
             self._realtime_loop(executor)
         while running() and not self.done:
             executor.spin_once(timeout_sec=0.1)
+        # the chain's deactivation at the end, one node after the other (bounded)
+        t_end = time.monotonic() + END_DEACTIVATE_TIMEOUT
+        while (
+            running()
+            and self.end_chain is not None
+            and self.end_chain.deactivating
+            and time.monotonic() < t_end
+        ):
+            executor.spin_once(timeout_sec=0.05)
 
     def _realtime_loop(self, executor: Any) -> None:
         self._t0_ns = time.time_ns()
