@@ -358,7 +358,7 @@ class GraphProcess:
             self._start_manager(managed, env)
         if self.manager is not None:
             self.manager.activate(
-                self.spec.lifecycle_timeout, alive=self._dead, on_wait=self._waiting
+                self.spec.lifecycle_timeout, alive=self.first_failed, on_wait=self.say_waiting
             )
 
     def _start_manager(self, managed: Sequence[str], env: Mapping[str, str]) -> None:
@@ -374,7 +374,7 @@ class GraphProcess:
                 ['ip', 'netns', 'exec', ns],
                 node_environment(self.spec, managed[0], env),
             )
-        self.manager.configure(alive=self._dead)
+        self.manager.configure(alive=self.first_failed)
 
     def enable(self, on: bool) -> tuple[bool, str]:
         """The operator's explicit TDC on/off (``tdc_controller/enable``): (success, message).
@@ -386,10 +386,7 @@ class GraphProcess:
         return self.manager.enable(on)
 
     def _spawn(self, node: str, overrides: Path, env: dict[str, str]) -> None:
-        out: Any = None
-        if self.spec.log_dir is not None:
-            out = open(self.spec.log_dir / f'{node}.log', 'w')
-            self._logs.append(out)
+        out = self.open_log(node)
         self.procs[node] = subprocess.Popen(
             node_command(self.spec, node, overrides),
             env=node_environment(self.spec, node, env),
@@ -398,7 +395,8 @@ class GraphProcess:
             start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
         )
 
-    def _waiting(self, node: str, reason: str) -> None:
+    def say_waiting(self, node: str, reason: str) -> None:
+        """Tell the user what a node waits for before it activates (one line)."""
         print(
             f'pneutdc-launch: waiting up to {self.spec.lifecycle_timeout:g} s for {node} to '
             f'become active: {reason}',
@@ -406,7 +404,8 @@ class GraphProcess:
             flush=True,
         )
 
-    def _dead(self) -> str | None:
+    def first_failed(self) -> str | None:
+        """The first process that has exited with a non-zero status (None: none)."""
         failed = self.failed()
         return next(iter(failed), None)
 
@@ -450,9 +449,22 @@ class GraphProcess:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+        self.close_logs()
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def open_log(self, name: str) -> Any:
+        """The log file of process ``name`` opened for writing (None without a log directory)."""
+        if self.spec.log_dir is None:
+            return None
+        out = open(self.spec.log_dir / f'{name}.log', 'w')
+        self._logs.append(out)
+        return out
+
+    def close_logs(self) -> None:
+        """Close every log file opened by :meth:`open_log`."""
         for f in self._logs:
             f.close()
-        return {n: p.returncode for n, p in self.procs.items()}
+        self._logs.clear()
 
     def log(self, node: str) -> str:
         """Text of a node's log (empty without a log directory)."""
@@ -815,6 +827,26 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help='nodes on host a (default: the sample source, plant_sim or sensor_bridge, and '
         'fake_daq); every other node runs on host b',
     )
+    table = p.add_argument_group('the four-mount table (docs/table.md)')
+    table.add_argument(
+        '--table',
+        action='store_true',
+        help='run the four-mount table (plant_sim plant: table, one chain per mount namespace)',
+    )
+    table.add_argument(
+        '--structure',
+        choices=('per-mount', 'modal'),
+        default='modal',
+        help='per-mount: four copies of the chain; modal: table_controller and four '
+        'compensators (default modal)',
+    )
+    table.add_argument(
+        '--compose',
+        choices=('none', 'per-mount', 'all'),
+        default='per-mount',
+        help='processes: one per node, one per mount (default), or one for everything; the '
+        'recorder always runs in its own',
+    )
     return p.parse_args(argv)
 
 
@@ -844,6 +876,11 @@ def _report_trips(trips: list[tuple[float, str, str]] | None, mode: str, status:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
+    if args.table:
+        from pneutdc_bringup.table_launch import table_main
+
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+        return table_main(args)
     if not args.single_process:
         # SIGTERM and SIGHUP (the terminal closed) stop the nodes like Ctrl-C does (they run
         # in sessions of their own); SIGKILL cannot be caught: the nodes see the launcher die
