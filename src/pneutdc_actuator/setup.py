@@ -30,6 +30,7 @@ setup(
     entry_points={
         'console_scripts': [
             'actuator_compensator = pneutdc_actuator.compensator_node:main',
+            'valve_excitation = pneutdc_actuator.excitation_node:main',
         ],
     },
 )

@@ -40,6 +40,8 @@ setup(
         'console_scripts': [
             'pneutdc-sim = pneutdc_analysis.sim_cli:main',
             'pneutdc-transmissibility = pneutdc_analysis.transmissibility:cli',
+            'pneutdc-identify = pneutdc_analysis.identify:cli',
+            'identify = pneutdc_analysis.identify:main',
             'recorder = pneutdc_analysis.recorder_node:main',
             'transmissibility = pneutdc_analysis.transmissibility:main',
         ],

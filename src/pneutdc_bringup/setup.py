@@ -40,6 +40,7 @@ setup(
         'console_scripts': [
             'pneutdc-launch = pneutdc_bringup.launcher:main',
             'pneutdc-demo = pneutdc_bringup.demo:main',
+            'pneutdc-commission = pneutdc_bringup.commission:main',
         ],
     },
 )

@@ -14,6 +14,7 @@ import sys
 from typing import Any
 
 from pneutdc_actuator.config import COMPENSATOR_NODE_PARAMETERS
+from pneutdc_actuator.excitation_config import EXCITATION_NODE_PARAMETERS
 from pneutdc_analysis.recording import RECORDER_PARAMETERS
 from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.paramspec import (
@@ -45,6 +46,7 @@ NODE_PARAMETERS: dict[str, tuple[ParamSpec, ...]] = {
     'state_estimator': ESTIMATOR_NODE_PARAMETERS,
     'tdc_controller': TDC_NODE_PARAMETERS,
     'actuator_compensator': COMPENSATOR_NODE_PARAMETERS,
+    'valve_excitation': EXCITATION_NODE_PARAMETERS,
     'recorder': RECORDER_PARAMETERS,
     'sensor_bridge': BRIDGE_PARAMETERS,
 }

@@ -243,6 +243,51 @@
 #     # activation needs every input flowing (false for a lockstep plant that starts only once the chain is active)
 #     activation_requires_input: true
 
+# '/**/valve_excitation':
+#   ros__parameters:
+#     # valve: a voltage about the bias on valve/command (FRF_VP, Eq. 13); pressure_demand: a desired pressure on tdc/pressure_demand for the compensator (FRF_DP, Eq. 16) (valve | pressure_demand)
+#     target: valve
+#     # band-limited random, stepped sine (log-spaced) or logarithmic sweep (random | stepped_sine | sweep)
+#     signal: random
+#     # rms of the valve voltage about the bias (target valve; the paper: 31.3 mV) [V] (range 0 .. 5)
+#     amplitude: 0.0313
+#     # rms of the desired pressure (target pressure_demand; the paper: 1.6, 8, 80 Pa) [Pa] (range 0 .. 100000)
+#     demand_amplitude: 8.0
+#     # lower edge of the random band, first frequency of the stepped sine and the sweep [Hz] (range 0.0001 .. 10000)
+#     band_low: 0.05
+#     # upper edge of the random band, last frequency of the stepped sine and the sweep [Hz] (range 0.0001 .. 10000)
+#     band_high: 50.0
+#     # length of the excitation [s] (range 0.01 .. 100000)
+#     duration: 200.0
+#     # idle command (bias, or no demand) from the first pressure sample to the excitation [s] (range 0 .. 3600)
+#     lead_in: 2.0
+#     # raised-cosine fade in and out [s] (range 0 .. 3600)
+#     taper: 1.0
+#     # frequencies of the stepped sine (range 1 .. 1000)
+#     steps: 24
+#     # seed of the random phases (range 0 .. 2.14748e+09)
+#     seed: 0
+#     # valve voltage that holds P0: the idle command [V] (range -10 .. 10)
+#     bias_voltage: 2.5
+#     # valve range, low end (a valve excitation that would leave the range is refused) [V] (range -10 .. 10)
+#     min_voltage: 0.0
+#     # valve range, high end [V] (range -10 .. 10)
+#     max_voltage: 5.0
+#     # stop (idle command) when the chamber pressure moves further than this from its value at the start of the run (0: no limit) [Pa] (range 0 .. 1e+06)
+#     pressure_limit: 20000.0
+#     # stop when a pressure stamp is further ahead of the previous one than this [s] (range 0.001 .. 3600)
+#     max_gap: 1.0
+#     # stop at once on an ERROR on /diagnostics from another node of the namespace (and refuse to start while one stands)
+#     stop_on_error: true
+#     # write the outcome of the run (state, reason, samples excited, clamps) as JSON to this file when the run ends
+#     stats_file: ''
+#     # frame_id expected on chamber/pressure ('' accepts any); others are rejected
+#     chamber_frame_id: chamber
+#     # configure at start and activate once the inputs allow it (false: wait for a lifecycle manager to drive ~/change_state)
+#     autostart: true
+#     # activation needs every input flowing (false for a lockstep plant that starts only once the chain is active)
+#     activation_requires_input: true
+
 # '/**/recorder':
 #   ros__parameters:
 #     # bag directory to create (must not exist); '' = runs/bag-<time>

@@ -52,6 +52,7 @@ NODES: dict[str, str] = {
     'state_estimator': 'pneutdc_controller.state_estimator_node',
     'tdc_controller': 'pneutdc_controller.tdc_controller_node',
     'actuator_compensator': 'pneutdc_actuator.compensator_node',
+    'valve_excitation': 'pneutdc_actuator.excitation_node',
     'recorder': 'pneutdc_analysis.recorder_node',
 }
 #: The managed (lifecycle) nodes of the control chain.
@@ -61,6 +62,7 @@ START_ORDER = (
     'state_estimator',
     'tdc_controller',
     'actuator_compensator',
+    'valve_excitation',
     'sensor_bridge',
     'plant_sim',
 )
@@ -72,6 +74,7 @@ RECORDER_NICE = 10
 STOP_ORDER = (
     'plant_sim',
     'sensor_bridge',
+    'valve_excitation',
     'actuator_compensator',
     'tdc_controller',
     'state_estimator',
@@ -142,6 +145,7 @@ def _ros_value(value: Any) -> str:
 RELIABLE_INPUTS: dict[str, tuple[str, ...]] = {
     'state_estimator': (topics.PAYLOAD_ACCEL, topics.CHAMBER_PRESSURE),
     'actuator_compensator': (topics.CHAMBER_PRESSURE,),
+    'valve_excitation': (topics.CHAMBER_PRESSURE,),
 }
 
 
