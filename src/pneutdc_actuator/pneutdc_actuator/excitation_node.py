@@ -67,9 +67,17 @@ def _level(value: Any) -> int:
 
 
 class ValveExcitationNode(LoopNode):
-    """Excitation node; see the module docstring."""
+    """Excitation node; see the module docstring.
 
-    def __init__(self, **kwargs: Any) -> None:
+    Parameters
+    ----------
+    handle_signals : bool
+        Replace rclpy's SIGINT/SIGTERM handlers so that Ctrl-C sends the idle command before
+        the context goes down (:func:`main` does; a node built in someone else's process
+        leaves the process's handlers alone).
+    """
+
+    def __init__(self, handle_signals: bool = False, **kwargs: Any) -> None:
         specs = SHARED_PARAMETERS + EXCITATION_NODE_PARAMETERS
         super().__init__('valve_excitation', specs, **kwargs)
         v = self.values
@@ -110,7 +118,8 @@ class ValveExcitationNode(LoopNode):
         self._interrupted = False
         self.diagnostics = Diagnostics(self)
         check_qos_overrides(self)
-        self._install_signal_handlers()
+        if handle_signals:  # the process is this node's (``main``)
+            self._install_signal_handlers()
         self.create_timer(0.1, self._supervise)
         self.start()
 
@@ -364,7 +373,7 @@ class ValveExcitationNode(LoopNode):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``valve_excitation``."""
-    return run([ValveExcitationNode], args)
+    return run([lambda: ValveExcitationNode(handle_signals=True)], args)
 
 
 if __name__ == '__main__':  # pragma: no cover

@@ -177,14 +177,21 @@ def tracking_record(
 
 
 def write_record_bag(
-    record: Record, path: str | Path, p0: float, *, kind: str = 'excitation', namespace: str = ''
+    record: Record,
+    path: str | Path,
+    p0: float,
+    *,
+    kind: str = 'excitation',
+    namespace: str = '',
+    accelerations: bool = True,
 ) -> Path:
     """Write an offline record as the bag the graph would record (the project's writer).
 
     ``kind`` ``excitation``: ``valve/command`` and ``valve/command_stamped``; ``tracking``:
     ``tdc/pressure_demand`` (blend 1 while the demand is not idle) and the valve command;
-    ``passive``: the valve command only. Always ``chamber/pressure``, ``base/accel`` and
-    ``payload/accel``. ``p0`` is unused by the encoding (the record is absolute already) and
+    ``passive``: the valve command only. Always ``chamber/pressure``; ``base/accel`` and
+    ``payload/accel`` with ``accelerations``. ``p0`` is unused by the encoding (the record is
+    absolute already) and
     kept for the caller's bookkeeping.
     """
     from pneutdc_analysis.bags import BagWriter, TopicSpec
@@ -195,11 +202,14 @@ def write_record_bag(
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
     name = {k: f'{ns}/{v}' for k, v in vars(t).items() if k.isupper() and isinstance(v, str)}
     specs = [
-        TopicSpec(name['BASE_ACCEL'], 'sensor_msgs/msg/Imu'),
-        TopicSpec(name['PAYLOAD_ACCEL'], 'sensor_msgs/msg/Imu'),
         TopicSpec(name['CHAMBER_PRESSURE'], 'sensor_msgs/msg/FluidPressure'),
         TopicSpec(name['VALVE_COMMAND'], 'std_msgs/msg/Float64'),
     ]
+    if accelerations:
+        specs += [
+            TopicSpec(name['BASE_ACCEL'], 'sensor_msgs/msg/Imu'),
+            TopicSpec(name['PAYLOAD_ACCEL'], 'sensor_msgs/msg/Imu'),
+        ]
     if kind == 'excitation':
         specs.append(TopicSpec(name['VALVE_COMMAND_STAMPED'], 'sensor_msgs/msg/JointState'))
     elif kind == 'tracking':
@@ -213,8 +223,11 @@ def write_record_bag(
     with BagWriter(out, specs, flush_period=60.0, min_free_bytes=0) as w:
         for k in range(record.command.size):
             stamp = k * period
-            w.write(name['BASE_ACCEL'], stamp, base.encode(stamp, float(record.base[k])))
-            w.write(name['PAYLOAD_ACCEL'], stamp, payload.encode(stamp, float(record.payload[k])))
+            if accelerations:
+                w.write(name['BASE_ACCEL'], stamp, base.encode(stamp, float(record.base[k])))
+                w.write(
+                    name['PAYLOAD_ACCEL'], stamp, payload.encode(stamp, float(record.payload[k]))
+                )
             w.write(
                 name['CHAMBER_PRESSURE'], stamp, pressure.encode(stamp, float(record.pressure[k]))
             )

@@ -74,17 +74,18 @@ class Plan:
     ``quick`` is the short plan the tests use.
     """
 
-    passive: float = 60.0
-    excitation: float = 150.0
+    passive: float = 45.0
+    excitation: float = 120.0
     amplitudes: tuple[float, ...] = (0.0313, 0.0626)
     check: float = 40.0
     check_amplitude: float = 8.0
-    active: float = 60.0
+    active: float = 45.0
     skip: float = 5.0
     lead_in: float = 2.0
     tail: float = 1.0
     resolution: float = 0.2
     valve_resolution: float = 0.05
+    isolator_resolution: float = 0.1
     seed: int = 1
 
     @classmethod
@@ -99,6 +100,7 @@ class Plan:
             lead_in=1.0,
             resolution=0.5,
             valve_resolution=0.1,
+            isolator_resolution=0.25,
         )
 
     def __post_init__(self) -> None:
@@ -440,7 +442,10 @@ class Commissioning:
             self.out / 'identify',
             excitation=bags,
             passive=passive,
-            options=IdentifyOptions(valve_resolution=self.plan.valve_resolution),
+            options=IdentifyOptions(
+                valve_resolution=self.plan.valve_resolution,
+                isolator_resolution=self.plan.isolator_resolution,
+            ),
             config=self.config,
         )
         shutil.copy(self.out / 'identify' / 'overlay.yaml', self.overlay)
