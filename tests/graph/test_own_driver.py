@@ -332,12 +332,16 @@ def session(tmp_path_factory):
             c.change_state(f'/{n}', 'deactivate') for n in ('tdc_controller', 'state_estimator')
         ]
         seen['states'] += [(n, c.get_state(f'/{n}')) for n in CHAIN]
+        # a transition that does not exist from here (a careless lifecycle manager): refused
+        seen['deactivate_inactive'] = c.change_state('/tdc_controller', 'deactivate')
         for name in CHAIN:
             lab.retry(lambda n=name: c.change_state(f'/{n}', 'activate'), 5.0, f'{name} back')
         seen['states'] += [(n, c.get_state(f'/{n}')) for n in CHAIN]
         seen['live_int'] = c.set_parameter('tdc_controller', 'gain', 31000)
         seen['gain_after_live_int'] = c.get_parameters('/tdc_controller', ['gain'])['gain']
         seen['enable_again'] = lab.enable()
+        lab.spin(1.0)
+        seen['bias_while_driven'] = c.set_parameter('actuator_compensator', 'bias_voltage', 2.48)
         seen['enables'] = {}
         for at, change in SCHEDULE:
             if change == 'none':  # the operator switches TDC on again once it can be
@@ -394,6 +398,7 @@ def test_the_lifecycle_takes_the_chain_inactive_to_active_and_back(session):
     level, message, values = session['tdc_after_deactivate']
     assert level == ERROR and 'actuator_compensator is inactive' in message, message
     assert session['deactivate_rest'] == [True, True]
+    assert session['deactivate_inactive'] is False  # refused, and the node lives on
 
 
 def test_a_live_integer_is_accepted_into_a_double_parameter(session):
@@ -402,6 +407,12 @@ def test_a_live_integer_is_accepted_into_a_double_parameter(session):
     assert session['gain_after_live_int'] == 31000.0
     assert isinstance(session['gain_after_live_int'], float)
     assert session['enable_again'].success, session['enable_again'].message
+
+
+def test_the_bias_cannot_change_while_the_valve_is_driven(session):
+    result = session['bias_while_driven'].results[0]
+    assert not result.successful
+    assert 'bias_voltage cannot change while the valve is driven (TDC on)' in result.reason
 
 
 @pytest.mark.parametrize('change', sorted(NAMES))

@@ -37,8 +37,13 @@ def node_class(name: str):
     return getattr(importlib.import_module(module), cls)
 
 
+#: Sections of the graph's parameters that no node of its own reads yet (the four-mount
+#: table's controller side: the offline table simulator, docs/table.md).
+NOT_A_NODE = {'table_controller'}
+
+
 def test_every_node_of_the_graph_is_covered():
-    assert set(CLASSES) == set(NODE_PARAMETERS)
+    assert set(CLASSES) == set(NODE_PARAMETERS) - NOT_A_NODE
 
 
 #: Per node: a parameter, the value a lab's file gives it, the value -p gives it.

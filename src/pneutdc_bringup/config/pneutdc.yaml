@@ -23,6 +23,8 @@
 #     wait_for_recorder: false
 #     # lockstep: comma-separated managed nodes (e.g. state_estimator,tdc_controller,actuator_compensator) that must report active on ~/get_state before the first sample (pneutdc-launch sets this)
 #     wait_for_active: ''
+#     # comma-separated managed nodes asked to deactivate (~/change_state) right after the last sample of a run with a duration, so that the end of the samples is not a silence fault (pneutdc-launch sets this)
+#     deactivate_at_end: ''
 #     # lockstep: wall time to wait for a valve command before holding the last one and counting it missing [s] (range 0.001 .. 60)
 #     command_timeout: 1.0
 #     # write run statistics (samples, commands, missing/late, latency percentiles) as JSON to this file when the run ends
@@ -91,6 +93,28 @@
 #     ground_period: 400.0
 #     # seed of the ground record and the sensor noise (range 0 .. 2.14748e+09)
 #     seed: 0
+#     # four-mount table: mass of the rigid top with its payload (4 x 87 kg) [kg] (range 0.001 .. 1e+06)
+#     table_mass: 348.0
+#     # four-mount table: inertia about the y axis through the centre of gravity (default: a uniform 1.2 m long top, M L^2 / 12) [kg m^2] (range 1e-06 .. 1e+06)
+#     table_inertia_pitch: 41.76
+#     # four-mount table: inertia about the x axis through the centre of gravity (default: a uniform 0.9 m wide top, M W^2 / 12) [kg m^2] (range 1e-06 .. 1e+06)
+#     table_inertia_roll: 23.49
+#     # four-mount table: x offset of the centre of gravity from the mounts centre [m] (range -10 .. 10)
+#     table_cog_x: 0.08
+#     # four-mount table: y offset of the centre of gravity from the mounts centre [m] (range -10 .. 10)
+#     table_cog_y: -0.05
+#     # four-mount table: the mounts are at x = +-table_mount_x [m] (range 0.001 .. 10)
+#     table_mount_x: 0.5
+#     # four-mount table: the mounts are at y = +-table_mount_y [m] (range 0.001 .. 10)
+#     table_mount_y: 0.35
+#     # four-mount table: ambient pressure; each static gauge pressure is proportional to its mount load (static_pressure for payload_mass) [Pa] (range 0 .. 1e+06)
+#     atmospheric_pressure: 101325.0
+#     # four-mount table: rms angular velocity of the floor tilt about y (band-limited random in the ground band, its own seed) [rad/s] (range 0 .. 1)
+#     floor_pitch_rms_rate: 2.0e-05
+#     # four-mount table: rms angular velocity of the floor tilt about x (band-limited random in the ground band, its own seed) [rad/s] (range 0 .. 1)
+#     floor_roll_rms_rate: 2.0e-05
+#     # four-mount table: rms velocity of the floor motion under each mount that is independent of the other mounts (band-limited random in the ground band) [m/s] (range 0 .. 1)
+#     floor_incoherent_rms_velocity: 3.0e-06
 #     # frame_id of the base accelerometer
 #     base_frame_id: base
 #     # frame_id of the payload accelerometer
@@ -204,6 +228,12 @@
 #     derivative_cutoff: 0.0
 #     # valve voltage that holds P0 (the passive command) [V] (range -10 .. 10)
 #     bias_voltage: 2.5
+#     # largest live change of bias_voltage (and none while the valve is driven): the bias is the valve's hold voltage, a property of the rig [V] (range 0 .. 1)
+#     bias_step_limit: 0.05
+#     # with the valve at bias, a chamber pressure moving further than this from P0 within hold_drift_time is an ERROR naming the drift and the bias (0: off) [Pa] (range 0 .. 1e+06)
+#     hold_drift_band: 5000.0
+#     # the window of hold_drift_band [s] (range 0.1 .. 600)
+#     hold_drift_time: 5.0
 #     # valve range, low end (commands are clamped) [V] (range -10 .. 10)
 #     min_voltage: 0.0
 #     # valve range, high end [V] (range -10 .. 10)
@@ -365,6 +395,43 @@
 #     payload_frame_id: payload
 #     # frame_id of the chamber pressure sensor
 #     chamber_frame_id: chamber
+
+# '/**/table_controller':
+#   ros__parameters:
+#     # modal: one TDC per heave, pitch, roll; per_mount: four single-mount chains (modal | per_mount)
+#     structure: modal
+#     # controller's value of the top's mass M [kg] (range 0.001 .. 1e+06)
+#     mass: 348.0
+#     # controller's value of J about the y axis through the centre of gravity [kg m^2] (range 1e-06 .. 1e+06)
+#     inertia_pitch: 41.76
+#     # controller's value of J about the x axis through the centre of gravity [kg m^2] (range 1e-06 .. 1e+06)
+#     inertia_roll: 23.49
+#     # controller's value of the centre of gravity's x offset from the mounts centre [m] (range -10 .. 10)
+#     cog_x: 0.08
+#     # controller's value of the centre of gravity's y offset from the mounts centre [m] (range -10 .. 10)
+#     cog_y: -0.05
+#     # the mounts are at x = +-mount_x [m] (range 0.001 .. 10)
+#     mount_x: 0.5
+#     # the mounts are at y = +-mount_y [m] (range 0.001 .. 10)
+#     mount_y: 0.35
+#     # controller's value of Ap of every mount [m^2] (range 1e-06 .. 10)
+#     piston_area: 0.002518
+#     # b of each TDC over its Eq. (10) bound: M_j / D_j per mode (modal), m_min / Ap per mount (per_mount); stable range (0, 2) (range 0.001 .. 1.999)
+#     gain_fraction: 1.0
+#     # per_mount: b of every mount TDC; 0: gain_fraction x m_min / Ap (Eq. 10 for the lightest mode a mount takes part in) [Pa s^2/m] (range 0 .. 1e+07)
+#     per_mount_gain: 0.0
+#     # modal: fm of the heave reference model [Hz] (range 0.001 .. 100)
+#     heave_reference_frequency: 0.5
+#     # modal: zeta of the heave reference model (range 0 .. 10)
+#     heave_reference_damping: 1.0
+#     # modal: fm of the pitch reference model [Hz] (range 0.001 .. 100)
+#     pitch_reference_frequency: 0.5
+#     # modal: zeta of the pitch reference model (range 0 .. 10)
+#     pitch_reference_damping: 1.0
+#     # modal: fm of the roll reference model [Hz] (range 0.001 .. 100)
+#     roll_reference_frequency: 0.5
+#     # modal: zeta of the roll reference model (range 0 .. 10)
+#     roll_reference_damping: 1.0
 
 # Every node. Keep a '/**' section after the node sections: before them, it
 # makes every -p lose to them (see the precedence above).

@@ -48,7 +48,8 @@ class LoopNode(LifecycleNode):
     Subclasses declare their parameters through this constructor, build their inputs and
     outputs in ``__init__`` and call :meth:`start` at its end; they implement
     :meth:`configure`, :meth:`input_errors`, :meth:`waiting_for`, :meth:`activate`,
-    :meth:`deactivate` and :meth:`report`. They read :attr:`state` in their callbacks.
+    :meth:`deactivate`, :meth:`on_input_errors` and :meth:`report`. They read
+    :attr:`state` in their callbacks.
 
     Parameters
     ----------
@@ -66,6 +67,7 @@ class LoopNode(LifecycleNode):
         if missing:
             raise TypeError(f'{node_name}: a managed node declares {sorted(missing)}')
         super().__init__(node_name, **kwargs)
+        self._guard_change_state()
         self.done = False
         self.values = declare(self, specs)
         #: 'unconfigured', 'inactive' or 'active' (the primary lifecycle states).
@@ -75,6 +77,33 @@ class LoopNode(LifecycleNode):
         self._autostart = bool(self.values['autostart'])
         self._configure_error: PneutdcError | None = None
         self._errors_reported: tuple[str, ...] = ()
+        self.current_errors: tuple[str, ...] = ()
+
+    def _guard_change_state(self) -> None:
+        """A transition that is not valid from the current state answers failure.
+
+        rclpy 7.1's ``~/change_state`` raises RCLError out of the executor for such a
+        request (``deactivate`` of an inactive node): any client in the domain could kill the
+        node with one call. The service's callback is wrapped (rclpy keeps the service in
+        ``_service_change_state``; checked by tests/graph/test_own_driver.py).
+        """
+        service = getattr(self, '_service_change_state', None)
+        if service is None:
+            return
+        original = service.callback
+
+        def guarded(request: Any, response: Any) -> Any:
+            try:
+                return original(request, response)
+            except RuntimeError as exc:  # RCLError: not a transition of the current state
+                self.get_logger().warning(
+                    f'refused transition {request.transition.id} '
+                    f'{request.transition.label!r} from {self.state}: {exc}'
+                )
+                response.success = False
+                return response
+
+        service.callback = guarded
 
     # -- what subclasses provide ----------------------------------------------------------
     def configure(self) -> None:
@@ -128,8 +157,20 @@ class LoopNode(LifecycleNode):
             raise PneutdcError(f'{self.get_name()}: configuration failed')
         self.create_timer(0.1, self._try_autostart)
 
+    def on_input_errors(self, errors: list[str]) -> None:
+        """While active, every :data:`ERROR_LATENCY` that :meth:`input_errors` is not empty.
+
+        The node stops driving the loop here (the TDC trips off, the compensator to bias,
+        the estimator withholds its estimate): a second publisher, incompatible QoS, a wrong
+        frame or convention must not reach the valve.
+        """
+
     def _watch_errors(self) -> None:
         errors = tuple(self.input_errors()) if self.state != 'unconfigured' else ()
+        #: The input errors found at the last check (empty: none).
+        self.current_errors = errors
+        if errors and self.state == 'active':
+            self.on_input_errors(list(errors))
         if errors != self._errors_reported:
             self._errors_reported = errors
             self.report()
@@ -203,6 +244,11 @@ class LoopNode(LifecycleNode):
         self.state = 'unconfigured'
         return _SUCCESS
 
+    def end_of_run(self) -> None:
+        """The sample source finished (one process, one executor): deactivate if active."""
+        if self.state == 'active':
+            self.trigger_deactivate()
+
     # -- RunnableNode ---------------------------------------------------------------------
     def spin_with(self, executor: Any) -> None:
         """Loop nodes do not drive the executor."""
@@ -227,12 +273,30 @@ class ActiveWatch:
     """
 
     def __init__(self, node: Any, names: Sequence[str]) -> None:
-        from lifecycle_msgs.srv import GetState
+        from lifecycle_msgs.srv import ChangeState, GetState
 
         self._request = GetState.Request()
         self.states: dict[str, str] = dict.fromkeys(names, 'unknown')
         self._clients = {name: node.create_client(GetState, f'{name}/get_state') for name in names}
+        self._change = {
+            name: node.create_client(ChangeState, f'{name}/change_state') for name in names
+        }
         self._futures: dict[str, Any] = {}
+
+    def deactivate(self) -> int:
+        """Ask every node to deactivate, the last first (no wait); how many were asked."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        asked = 0
+        for name in reversed(list(self._change)):
+            client = self._change[name]
+            if client.service_is_ready():
+                request = ChangeState.Request()
+                request.transition.id = Transition.TRANSITION_DEACTIVATE
+                client.call_async(request)
+                asked += 1
+        return asked
 
     @property
     def all_active(self) -> bool:

@@ -22,7 +22,15 @@ from rclpy.node import Node
 from pneutdc_common.errors import ParameterError, PneutdcError
 from pneutdc_common.ros.parameters import command_line
 
-__all__ = ['NodeShell', 'RunnableNode', 'SpinGuard', 'make_executor', 'run', 'spin']
+__all__ = [
+    'NodeShell',
+    'RunnableNode',
+    'SpinGuard',
+    'make_executor',
+    'run',
+    'running',
+    'spin',
+]
 
 
 class RunnableNode(Protocol):
@@ -103,11 +111,15 @@ def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) 
     """
     deadline = None
     guard = SpinGuard()
-    while rclpy.ok():
+    while running():
         if deadline is None and any(n.done for n in nodes):
             if len(nodes) == 1:
                 return
             deadline = time.monotonic() + drain
+            for n in nodes:  # the run is over: the loop nodes stop driving (no silence trip)
+                end = getattr(n, 'end_of_run', None)
+                if end is not None:
+                    end()
         if deadline is not None and time.monotonic() > deadline:
             return
         t0 = time.perf_counter()
@@ -142,6 +154,49 @@ class SpinGuard:
             time.sleep(0.001)
 
 
+#: Set by ``pneutdc-launch`` in the environment of the processes it starts: its pid.
+LAUNCHER_PID_ENV = 'PNEUTDC_LAUNCHER_PID'
+
+
+def die_with_launcher() -> None:
+    """A node started by ``pneutdc-launch`` gets SIGTERM when the launcher is gone.
+
+    ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` (Linux), then a check that the parent is still the
+    launcher (it may have died before the call): a killed launcher leaves no node behind,
+    and each node closes as on Ctrl-C (the compensator's last command is the bias, the
+    recorder closes its bag). A node started otherwise (``ros2 run``) is not affected.
+    """
+    import ctypes
+    import signal
+
+    launcher = os.environ.get(LAUNCHER_PID_ENV)
+    if not launcher or not sys.platform.startswith('linux'):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != int(launcher):
+        raise SystemExit(f'error: pneutdc-launch (pid {launcher}) is gone: not starting')
+
+
+#: Set by SIGINT, SIGTERM or SIGHUP: the spin loops end at their next turn.
+_STOP: list[int] = []
+
+
+def running() -> bool:
+    """Whether the process should go on: rclpy is up and no stop signal came.
+
+    The spin loops of this package and of the nodes that drive their executor (the plant's
+    tick loop) test this at every turn: a signal ends the loop between two callbacks, never
+    inside one.
+    """
+    return not _STOP and rclpy.ok()
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    _STOP.append(signum)
+
+
 def run(
     factories: Sequence[Callable[[], RunnableNode]],
     args: Sequence[str] | None = None,
@@ -150,10 +205,23 @@ def run(
     """Init rclpy, build the nodes, spin one executor, shut down cleanly; return exit code.
 
     A configuration error while building a node is printed as one line (no traceback) and
-    gives exit code 2. Ctrl-C and SIGTERM end the spin and return 0.
+    gives exit code 2. Ctrl-C, SIGTERM and SIGHUP end the spin and return 0.
+
+    The signals are handled here, not by rclpy (whose handler shuts the context down at
+    once): every node's ``close`` runs with the context still up, so its last messages go
+    out (the compensator's and the bridge's bias, the recorder's last samples).
+    A process started by ``pneutdc-launch`` also gets SIGTERM when the launcher dies
+    (``PR_SET_PDEATHSIG``, set by the launcher): nothing outlives it.
     """
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    die_with_launcher()
     argv = list(args) if args is not None else list(sys.argv)
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     command_line.extend(argv)
     nodes: list[RunnableNode] = []
     code = 0
@@ -161,6 +229,8 @@ def run(
         try:
             for factory in factories:
                 nodes.append(factory())
+        except KeyboardInterrupt:
+            return 0
         except PneutdcError as exc:
             print(f'error: {exc}', file=sys.stderr, flush=True)
             return 2
@@ -186,6 +256,8 @@ def run(
             # Ctrl-C/SIGTERM shut the context down between two calls of a timer or of the
             # realtime loop, so a publish found it invalid: that is the normal end.
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_IGN)  # closing: a second signal must not cut it
         for node in nodes:
             try:
                 node.close()
