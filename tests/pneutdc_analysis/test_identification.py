@@ -1,8 +1,9 @@
 """Identification from records of a rig whose hidden parameters are off the paper.
 
 The records come from :mod:`pneutdc_analysis.rig`, which steps the objects of the node graph
-in its order (``tests/graph/test_commissioning.py`` checks a lockstep bag against it bit for
-bit), at reduced length; ``benchmarks/bench_identify.py`` prints the full-length errors.
+in its order (``tests/pneutdc_bringup/test_commission.py`` checks a lockstep excitation bag
+against it value for value), at reduced length; ``benchmarks/bench_identify.py`` prints the
+full-length errors.
 """
 
 from __future__ import annotations

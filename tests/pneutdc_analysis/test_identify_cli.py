@@ -2,7 +2,7 @@
 
 The bags are written by the project's writer from offline records of the off-paper rig
 (:func:`pneutdc_analysis.rig.write_record_bag`: the topics, types and stamps a lockstep graph
-records); the graph's own bags are analysed in ``tests/graph/test_commissioning.py``.
+records); ``tests/pneutdc_bringup/test_commission.py`` checks a graph's bag against them.
 """
 
 from __future__ import annotations

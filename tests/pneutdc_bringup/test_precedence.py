@@ -29,6 +29,7 @@ CLASSES = {
     'actuator_compensator': 'pneutdc_actuator.compensator_node:CompensatorNode',
     'recorder': 'pneutdc_analysis.recorder_node:RecorderNode',
     'sensor_bridge': 'pneutdc_plant.sensor_bridge_node:SensorBridgeNode',
+    'valve_excitation': 'pneutdc_actuator.excitation_node:ValveExcitationNode',
 }
 
 
@@ -54,6 +55,7 @@ SETTABLE = {
     'actuator_compensator': ('pressure_dc_limit', 15000.0, 18000.0),
     'recorder': ('flush_period', 0.5, 0.7),
     'sensor_bridge': ('pressure_noise', 0.02, 0.03),
+    'valve_excitation': ('amplitude', 0.04, 0.05),
 }
 
 

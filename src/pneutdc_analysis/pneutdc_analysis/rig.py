@@ -6,8 +6,8 @@ Eq. (14) the way a lab's table would. The identification never reads them; the t
 benchmark compare what it finds with them.
 
 The record functions step the same objects as the node graph, in the same order, so they
-give the arrays a lockstep graph records (``tests/graph/test_commissioning.py`` checks it on
-a bag):
+give the arrays a lockstep graph records (``tests/pneutdc_bringup/test_commission.py`` checks
+an excitation bag of the graph against :func:`excitation_record` value for value):
 
 * :func:`excitation_record`: ``plant_sim`` driven by ``valve_excitation`` (target valve);
 * :func:`tracking_record`: ``valve_excitation`` (target pressure_demand) through

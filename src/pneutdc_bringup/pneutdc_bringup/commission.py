@@ -63,6 +63,14 @@ _EXCITATION_TOPICS = (
 )
 _CHECK_TOPICS = _EXCITATION_TOPICS + (topics.PRESSURE_DEMAND, topics.VALVE_STATE)
 
+#: Wall-clock input timeout [s] of the loop nodes on the simulated (lockstep) rig. The
+#: samples there come when the plant has the previous command, so a pause of the wall clock
+#: is the machine's load (other processes on a small machine), not a silent sensor; the
+#: shipped 0.5 s would trip the valve to bias in the middle of a record. A real rig
+#: (``--rig``) keeps the configured timeouts.
+LOCKSTEP_INPUT_TIMEOUT = 10.0
+_WATCHED = ('state_estimator', 'tdc_controller', 'actuator_compensator')
+
 #: What the paper's system achieves (Fig. 14): rms of |T| below passive.
 TARGET_RATIOS = {'rms_1.6-10Hz': 6.0, 'rms_1.6-100Hz': 5.0}
 
@@ -86,6 +94,7 @@ class Plan:
     resolution: float = 0.2
     valve_resolution: float = 0.05
     isolator_resolution: float = 0.1
+    check_resolution: float = 0.2
     seed: int = 1
 
     @classmethod
@@ -101,6 +110,7 @@ class Plan:
             resolution=0.5,
             valve_resolution=0.1,
             isolator_resolution=0.25,
+            check_resolution=0.5,
         )
 
     def __post_init__(self) -> None:
@@ -295,7 +305,14 @@ class Commissioning:
         logs.mkdir(parents=True, exist_ok=True)
         source = 'plant_sim' if self.truth is not None else 'sensor_bridge'
         nodes = [source if n == 'plant_sim' else n for n in nodes]
-        if self.truth is None:  # a real rig: the DAQ sets the clock
+        if self.truth is not None:  # lockstep: a wall-clock pause is the machine's load
+            overrides = {n: dict(v) for n, v in overrides.items()}
+            for node in _WATCHED:
+                if node in nodes:
+                    overrides.setdefault(node, {}).setdefault(
+                        'input_timeout', LOCKSTEP_INPUT_TIMEOUT
+                    )
+        else:  # a real rig: the DAQ sets the clock
             overrides = {n: v for n, v in overrides.items() if n != 'plant_sim'}
             overrides.setdefault('sensor_bridge', {})['duration'] = duration
             for node in nodes:
@@ -494,7 +511,11 @@ class Commissioning:
         self._outcome(logs / 'excitation.json', 'check')
         data = load_check(bag, IdentifyOptions())
         chk = check_compensation(
-            data.desired, data.pressure, data.sample_rate, what=f'check bag {bag}: FRF_DP'
+            data.desired,
+            data.pressure,
+            data.sample_rate,
+            resolution=p.check_resolution,
+            what=f'check bag {bag}: FRF_DP',
         )
         self.say(
             f'  compensated actuator: delay {chk.delay.value * 1e3:.2f} ms (Eq. 17), '
