@@ -180,3 +180,23 @@ def test_estimate_interval_and_mass_from_static_pressure():
     assert e.low < 10.0 < e.high and math.isclose(e.high - 10.0, 10.0 - e.low)
     assert math.isnan(idf.Estimate.of(10.0, 1.0, 1).low)
     assert idf.mass_from_static_pressure(3.51e5, 2.518e-3) == pytest.approx(64.1, abs=0.1)
+
+
+def test_samples_the_bag_lost_are_gaps_no_segment_spans(record, truth):
+    """NaN marks a lost message (the loader puts samples on their stamp grid); joining the two
+    sides of each gap instead would put a phase jump into the segments that a = 0.06 rad/s
+    (about 1 degree of phase at 0.5 Hz) does not survive."""
+    rng = np.random.default_rng(4)
+    v, p = record.command.copy(), record.pressure.copy()
+    lost = np.zeros(v.size, dtype=bool)
+    for start in rng.integers(0, v.size - 300, 5):
+        lost[start : start + rng.integers(20, 300)] = True
+    v[lost] = np.nan
+    fit = idf.identify_valve(v, p, FS)
+    assert abs(fit.gain.value / truth['valve_gain'] - 1) < 0.01
+    assert abs(fit.pole.value / truth['valve_pole'] - 1) < 0.10
+    assert abs(fit.residual_delay.value - truth['residual_delay']) < 1.5e-3
+    joined = idf.identify_valve(record.command[~lost], record.pressure[~lost], FS)
+    assert abs(joined.pole.value / truth['valve_pole'] - 1) > 0.2  # the gaps joined
+    with pytest.raises(RecordError, match='without a gap'):
+        idf.identify_valve(np.where(np.arange(v.size) % 5000 == 0, np.nan, v), p, FS)

@@ -182,6 +182,30 @@ class _Spectra:
         )
 
 
+def _pieces(records: Mapping[str, np.ndarray], nperseg: int) -> list[tuple[int, int]]:
+    """[start, stop) of the stretches where every record is finite and holds a segment.
+
+    A NaN marks a missing sample (a message the bag lost: the loader puts the samples on
+    their stamp grid), so no segment spans a gap.
+    """
+    n = len(next(iter(records.values())))
+    ok = np.ones(n, dtype=bool)
+    for v in records.values():
+        ok &= np.isfinite(v)
+    if ok.all():
+        return [(0, n)] if n >= nperseg else []
+    d = np.diff(np.concatenate(([0], ok.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a >= nperseg]
+
+
+def _usable(records: Mapping[str, np.ndarray], nperseg: int, noverlap: int) -> tuple[int, int]:
+    """Segments that fit into the gap-free stretches of the records, and their samples."""
+    pieces = _pieces(records, nperseg)
+    segments = sum(spectral.segment_count(b - a, nperseg, noverlap) for a, b in pieces)
+    return segments, sum(b - a for a, b in pieces)
+
+
 def _spectra(
     records: Mapping[str, np.ndarray],
     pairs: Sequence[tuple[str, str]],
@@ -190,6 +214,30 @@ def _spectra(
     noverlap: int,
     window: str = 'hann',
 ) -> _Spectra:
+    """Welch cross spectra of ``pairs`` (Hann window, means removed per segment).
+
+    With missing samples (NaN), the spectra of each gap-free stretch long enough for a
+    segment, averaged by segment count: no segment spans a gap.
+    """
+    n = len(next(iter(records.values())))
+    pieces = _pieces(records, nperseg)
+    if pieces != [(0, n)]:
+        parts = [
+            _spectra(
+                {k: v[a:b] for k, v in records.items()},
+                pairs,
+                sample_rate,
+                nperseg,
+                noverlap,
+                window,
+            )  # fmt: skip
+            for a, b in pieces
+        ]
+        if not parts:
+            raise RecordError(
+                f'no stretch without missing samples holds a {nperseg}-sample segment'
+            )
+        return parts[0].pooled(parts)
     kwargs: dict[str, Any] = dict(
         fs=sample_rate,
         window=window,
@@ -220,7 +268,7 @@ class _Design:
 
 
 def _design(
-    n: int,
+    records: Mapping[str, np.ndarray],
     sample_rate: float,
     resolution: float,
     overlap: float,
@@ -230,15 +278,17 @@ def _design(
 ) -> _Design:
     if not (math.isfinite(resolution) and resolution > 0):
         raise ParameterError(f'resolution must be a positive number of Hz, got {resolution}')
+    n = len(next(iter(records.values())))
     nperseg = max(1, round(sample_rate / resolution))
     noverlap = min(round(overlap * nperseg), nperseg - 1)
-    averages = spectral.segment_count(n, nperseg, noverlap)
+    averages, usable = _usable(records, nperseg, noverlap)
     if averages < min_averages:
         step = nperseg - noverlap
         need = nperseg + (min_averages - 1) * step
+        gaps = '' if usable == n else f' ({usable / sample_rate:.4g} s of it without a gap)'
         raise RecordError(
-            f'{what}: record of {n / sample_rate:.4g} s is too short for {resolution:g} Hz '
-            f'resolution: {min_averages} segments of {nperseg / sample_rate:g} s with '
+            f'{what}: record of {n / sample_rate:.4g} s{gaps} is too short for {resolution:g} '
+            f'Hz resolution: {min_averages} segments of {nperseg / sample_rate:g} s with '
             f'{noverlap / nperseg:.0%} overlap need {need / sample_rate:.4g} s (it gives '
             f'{averages}); record longer or choose a coarser resolution'
         )
@@ -263,16 +313,15 @@ def _jackknife(
     if m < 3:
         return np.full(0, math.nan), m
     edges = np.linspace(0, n, m + 1).astype(int)
-    parts = [
-        _spectra(
-            {name: v[a:b] for name, v in records.items()},
-            pairs,
-            sample_rate,
-            design.nperseg,
-            design.noverlap,
-        )
-        for a, b in zip(edges[:-1], edges[1:], strict=True)
-    ]
+    parts = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        block = {name: v[a:b] for name, v in records.items()}
+        if not _pieces(block, design.nperseg):
+            continue  # a block all gaps: left out
+        parts.append(_spectra(block, pairs, sample_rate, design.nperseg, design.noverlap))
+    m = len(parts)
+    if m < 3:
+        return np.full(0, math.nan), m
     values = []
     for i in range(m):
         rest = [p for j, p in enumerate(parts) if j != i]
@@ -433,8 +482,8 @@ def identify_valve(
     """
     v = np.asarray(voltage, dtype=float)
     p = np.asarray(pressure, dtype=float)
-    design = _design(v.size, sample_rate, resolution, overlap, blocks, min_averages, what)
     records = {'v': v, 'p': p}
+    design = _design(records, sample_rate, resolution, overlap, blocks, min_averages, what)
     pairs = [('v', 'v'), ('p', 'p'), ('v', 'p')]
     full = _spectra(records, pairs, sample_rate, design.nperseg, design.noverlap)
     frf = full.frf('v', 'p')
@@ -462,8 +511,8 @@ def identify_valve(
         frf=frf,
         fit=fit,
         band=(float(band[0]), float(band[1])),
-        voltage_rms=float(np.std(v)),
-        pressure_rms=float(np.std(p)),
+        voltage_rms=float(np.nanstd(v)),
+        pressure_rms=float(np.nanstd(p)),
         coherence_min=cmin,
         coherence_median=cmed,
         blocks=m if errors.size else 0,
@@ -650,8 +699,8 @@ def check_compensation(
     """
     d = np.asarray(desired, dtype=float)
     p = np.asarray(measured, dtype=float)
-    design = _design(d.size, sample_rate, resolution, 0.5, blocks, min_averages, what)
     records = {'d': d, 'p': p}
+    design = _design(records, sample_rate, resolution, 0.5, blocks, min_averages, what)
     pairs = [('d', 'd'), ('p', 'p'), ('d', 'p')]
     full = _spectra(records, pairs, sample_rate, design.nperseg, design.noverlap)
     frf = full.frf('d', 'p')
@@ -667,7 +716,7 @@ def check_compensation(
     return CompensationCheck(
         frf=frf,
         delay=Estimate.of(delay, _stderr(errors, 0), m, 's'),
-        desired_rms=float(np.std(d)),
+        desired_rms=float(np.nanstd(d)),
         phase_error_deg=phase_err,
         gain_at_5hz=float(np.interp(5.0, frf.frequency, frf.magnitude)),
         coherence_min=cmin,
@@ -847,8 +896,8 @@ def identify_isolator(
     """
     b = np.asarray(base, dtype=float)
     y = np.asarray(payload, dtype=float)
-    design = _design(b.size, sample_rate, resolution, overlap, blocks, min_averages, what)
     records = {'b': b, 'y': y}
+    design = _design(records, sample_rate, resolution, overlap, blocks, min_averages, what)
     pairs = [('b', 'b'), ('y', 'y'), ('b', 'y')]
     full = _spectra(records, pairs, sample_rate, design.nperseg, design.noverlap)
     frf = full.frf('b', 'y')
@@ -1052,8 +1101,8 @@ def identify_mass_per_area(
     b = np.asarray(base, dtype=float)
     p = np.asarray(pressure, dtype=float)
     y = np.asarray(payload, dtype=float)
-    design = _design(b.size, sample_rate, resolution, overlap, blocks, min_averages, what)
     records = {'b': b, 'p': p, 'y': y}
+    design = _design(records, sample_rate, resolution, overlap, blocks, min_averages, what)
     pairs = [('b', 'b'), ('p', 'p'), ('y', 'y'), ('b', 'p'), ('b', 'y'), ('p', 'y')]
     full = _spectra(records, pairs, sample_rate, design.nperseg, design.noverlap)
     frf = _conditioned(full)

@@ -153,13 +153,48 @@ def _pair(a: bags.Series, b: bags.Series, role: str, path: Path) -> Any:
         raise RecordError(f'{role} bag {path}: {exc}') from None
 
 
+@dataclass(frozen=True)
+class _Grid:
+    """Paired samples on their sample grid: NaN where the bag lost a sample."""
+
+    time: np.ndarray
+    base: np.ndarray
+    payload: np.ndarray
+    missing: int
+    gaps: int
+
+
+def _gridded(paired: Any) -> _Grid:
+    """The pairs of an :class:`~pneutdc_analysis.alignment.Aligned` on their sample grid.
+
+    The grid starts at the first pair and steps by the period. A lost message leaves a NaN,
+    so that the spectra of the identification never join the two sides of a gap (no
+    segment spans one).
+    """
+    period = float(paired.sample_period)
+    t = np.asarray(paired.time, dtype=float)
+    if t.size == 0:
+        return _Grid(t, paired.base, paired.payload, 0, 0)
+    k = np.rint((t - t[0]) / period).astype(np.int64)
+    n = int(k[-1]) + 1
+    if n == t.size or n > 2 * t.size or np.any(np.diff(k) <= 0):
+        return _Grid(t, paired.base, paired.payload, 0, 0)  # complete, or not on a grid
+    base, payload = np.full(n, np.nan), np.full(n, np.nan)
+    base[k], payload[k] = paired.base, paired.payload
+    gaps = int(np.count_nonzero(np.diff(k) > 1))
+    return _Grid(t[0] + np.arange(n) * period, base, payload, n - t.size, gaps)
+
+
 def _excited(command: np.ndarray) -> tuple[int, int, float]:
     """[first, last + 1) of the samples whose command differs from the idle value."""
-    values, counts = np.unique(command, return_counts=True)
+    finite = np.isfinite(command)
+    values, counts = np.unique(command[finite], return_counts=True)
+    if values.size == 0:
+        return 0, 0, math.nan
     idle = float(values[np.argmax(counts)])
     if counts.max() < 2:  # no repeated value: excited throughout
         return 0, command.size, math.nan
-    moving = np.flatnonzero(command != idle)
+    moving = np.flatnonzero((command != idle) & finite)
     if moving.size == 0:
         return 0, 0, idle
     return int(moving[0]), int(moving[-1]) + 1, idle
@@ -175,6 +210,8 @@ class _ExcitationData:
     payload: np.ndarray | None
     window_s: tuple[float, float]
     idle: float
+    missing: int = 0
+    gaps: int = 0
 
 
 def load_excitation(path: Path, opts: IdentifyOptions) -> _ExcitationData:
@@ -191,7 +228,8 @@ def load_excitation(path: Path, opts: IdentifyOptions) -> _ExcitationData:
     series = _read(path, wanted, 'excitation', optional=(b_t, y_t))
     paired = _pair(series[cmd_t], series[p_t], 'excitation', path)
     fs = 1.0 / paired.sample_period
-    a, b, idle = _excited(paired.base)
+    grid = _gridded(paired)
+    a, b, idle = _excited(grid.base)
     if b - a < 2:
         raise RecordError(
             f'excitation bag {path}: the valve command never leaves {idle:g} V: no excitation '
@@ -200,24 +238,29 @@ def load_excitation(path: Path, opts: IdentifyOptions) -> _ExcitationData:
     base = payload = None
     if b_t in series and y_t in series:
         acc = _pair(series[b_t], series[y_t], 'excitation', path)
-        # accelerations onto the command/pressure samples, by time
-        idx = np.searchsorted(acc.time, paired.time[a:b])
-        ok = (idx < acc.time.size) & (
-            np.abs(acc.time[np.clip(idx, 0, acc.time.size - 1)] - paired.time[a:b])
-            < 0.25 * paired.sample_period
-        )
-        if ok.all():
-            base, payload = acc.base[idx], acc.payload[idx]
-    t0 = float(paired.time[0])
+        # accelerations onto the command/pressure samples, by time (NaN where one is lost)
+        times = grid.time[a:b]
+        idx = np.clip(np.searchsorted(acc.time, times), 0, acc.time.size - 1)
+        before = np.clip(idx - 1, 0, acc.time.size - 1)
+        idx = np.where(np.abs(acc.time[before] - times) < np.abs(acc.time[idx] - times),
+                       before, idx)  # fmt: skip
+        ok = np.abs(acc.time[idx] - times) < 0.25 * paired.sample_period
+        if ok.mean() >= 0.5:
+            base = np.where(ok, acc.base[idx], np.nan)
+            payload = np.where(ok, acc.payload[idx], np.nan)
+    t0 = float(grid.time[0])
+    window = grid.base[a:b]
     return _ExcitationData(
         path,
         fs,
-        paired.base[a:b].copy(),
-        paired.payload[a:b].copy(),
+        window.copy(),
+        grid.payload[a:b].copy(),
         base,
         payload,
-        (float(paired.time[a] - t0), float(paired.time[b - 1] - t0)),
+        (float(grid.time[a] - t0), float(grid.time[b - 1] - t0)),
         idle,
+        int(np.count_nonzero(~np.isfinite(window))),
+        grid.gaps,
     )
 
 
@@ -236,19 +279,20 @@ def load_check(path: Path, opts: IdentifyOptions) -> _CheckData:
     p_t = opts.topic(topics.CHAMBER_PRESSURE)
     series = _read(path, {d_t: 'position[desired_pressure]', p_t: 'fluid_pressure'}, 'check')
     paired = _pair(series[d_t], series[p_t], 'check', path)
-    a, b, _ = _excited(paired.base)
+    grid = _gridded(paired)
+    a, b, _ = _excited(grid.base)
     if b - a < 2:
         raise RecordError(
             f'check bag {path}: the desired pressure never leaves its idle value: no excitation '
             'in this bag (valve_excitation with target pressure_demand?)'
         )
-    t0 = float(paired.time[0])
+    t0 = float(grid.time[0])
     return _CheckData(
         path,
         1.0 / paired.sample_period,
-        paired.base[a:b].copy(),
-        paired.payload[a:b].copy(),
-        (float(paired.time[a] - t0), float(paired.time[b - 1] - t0)),
+        grid.base[a:b].copy(),
+        grid.payload[a:b].copy(),
+        (float(grid.time[a] - t0), float(grid.time[b - 1] - t0)),
     )
 
 
@@ -275,10 +319,11 @@ def load_passive(path: Path, opts: IdentifyOptions, skip: float = 2.0) -> _Passi
     series = _read(path, wanted, 'passive', optional=(p_t, act_t))
     paired = _pair(series[b_t], series[y_t], 'passive', path)
     fs = 1.0 / paired.sample_period
-    keep = paired.time >= paired.time[0] + skip
+    grid = _gridded(paired)
+    keep = grid.time >= grid.time[0] + skip
     p0 = float(np.mean(series[p_t].values)) if p_t in series else None
     on = float(np.mean(series[act_t].values)) if act_t in series else None
-    return _PassiveData(path, fs, paired.base[keep], paired.payload[keep], p0, on)
+    return _PassiveData(path, fs, grid.base[keep], grid.payload[keep], p0, on)
 
 
 # -- the identification -------------------------------------------------------------------
@@ -384,8 +429,15 @@ def identify_bags(
             what=f'{role}: FRF_VP',
         )
         fits.append(fit)
+        if data.missing:
+            warns.append(
+                f'{role}: {data.missing} samples missing in {data.gaps} gaps (messages the '
+                'bag lost: a recorder behind on a loaded machine?); no spectral segment spans '
+                'a gap'
+            )
         entry: dict[str, Any] = {
             'bag': str(path),
+            'missing_samples': data.missing,
             'window_s': list(data.window_s),
             'idle_command_v': _none(data.idle),
             'duration_s': data.command.size / data.sample_rate,
