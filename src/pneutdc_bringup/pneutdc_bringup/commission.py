@@ -517,6 +517,15 @@ class Commissioning:
             resolution=p.check_resolution,
             what=f'check bag {bag}: FRF_DP',
         )
+        from pneutdc_analysis import plots
+
+        plots.plot_frf(
+            {f'overlay ({chk.desired_rms:.3g} Pa rms, {chk.delay.value * 1e3:.3g} ms)': chk.frf},
+            self.out / 'frf_dp.png',
+            band=(0.5, 15.0),
+            title='FRF_DP: desired to measured pressure, compensated (Figs. 10, 12)',
+            magnitude_label='|P/D|',
+        )
         self.say(
             f'  compensated actuator: delay {chk.delay.value * 1e3:.2f} ms (Eq. 17), '
             f'{chk.desired_rms:.3g} Pa rms'
