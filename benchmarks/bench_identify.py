@@ -14,9 +14,9 @@ Prints
    written overlay, and the TDC with the shipped (the paper's) parameters: rms of |T|
    1.6-10 Hz and 1.6-100 Hz and the ratios to passive (the paper's system: 6x and 5x).
 
-Usage: ``.venv/bin/python benchmarks/bench_identify.py`` (about 3 minutes on this machine;
-``--excitation S`` and ``--passive S`` shorten the records). The numbers are quoted in
-``docs/commissioning.md`` and the README.
+Usage: ``.venv/bin/python benchmarks/bench_identify.py`` (about 4 minutes on this machine at
+a load average of 15; ``--excitation S`` and ``--passive S`` shorten the records). The
+numbers are quoted in ``docs/commissioning.md`` and the README.
 """
 
 from __future__ import annotations
