@@ -108,3 +108,25 @@ def test_bad_input_is_one_line_and_exit_2(bags, tmp_path, capsys, case, words):
     assert code == 2
     assert len(err.splitlines()) == 1, err
     assert err.startswith('pneutdc-identify: error: ') and words in err, err
+
+
+def test_lost_samples_short_gaps_bridged_long_gaps_left_as_nan():
+    """The loader's stamp grid: a gap up to 25 ms is interpolated, a longer one stays NaN."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from pneutdc_analysis.identify import FILL_GAP, _gridded
+
+    fs = 1000.0
+    k = np.arange(5000)
+    keep = ~(((k >= 1000) & (k < 1010)) | ((k >= 3000) & (k < 3100)))
+    t = 1.7e9 + k[keep] / fs
+    x = np.sin(2 * np.pi * 1.0 * k / fs)
+    grid = _gridded(SimpleNamespace(time=t, base=x[keep], payload=2 * x[keep],
+                                    sample_period=1 / fs))  # fmt: skip
+    assert grid.time.size == 5000 and grid.gaps == 2 and FILL_GAP == 0.025
+    assert np.all(np.isfinite(grid.base[1000:1010]))
+    np.testing.assert_allclose(grid.base[1000:1010], x[1000:1010], atol=1e-4)  # 1 Hz, 10 ms
+    assert np.isnan(grid.base[3000:3100]).all() and np.isnan(grid.payload[3000:3100]).all()
+    assert np.isfinite(np.delete(grid.base, np.arange(3000, 3100))).all()

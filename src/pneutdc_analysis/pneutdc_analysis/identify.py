@@ -153,6 +153,10 @@ def _pair(a: bags.Series, b: bags.Series, role: str, path: Path) -> Any:
         raise RecordError(f'{role} bag {path}: {exc}') from None
 
 
+#: Longest gap [s] of lost samples bridged by linear interpolation (longer: a gap).
+FILL_GAP = 0.025
+
+
 @dataclass(frozen=True)
 class _Grid:
     """Paired samples on their sample grid: NaN where the bag lost a sample."""
@@ -181,7 +185,15 @@ def _gridded(paired: Any) -> _Grid:
         return _Grid(t, paired.base, paired.payload, 0, 0)  # complete, or not on a grid
     base, payload = np.full(n, np.nan), np.full(n, np.nan)
     base[k], payload[k] = paired.base, paired.payload
-    gaps = int(np.count_nonzero(np.diff(k) > 1))
+    jumps = np.diff(k)
+    gaps = int(np.count_nonzero(jumps > 1))
+    # a gap of a few samples is bridged linearly (it would otherwise cut a long segment off
+    # a short record); longer gaps stay NaN, and no spectral segment spans them
+    short = np.flatnonzero((jumps > 1) & (jumps - 1 <= max(1, round(FILL_GAP / period))))
+    for i in short:
+        a, b = int(k[i]), int(k[i + 1])
+        for arr in (base, payload):
+            arr[a + 1 : b] = np.interp(np.arange(a + 1, b), (a, b), (arr[a], arr[b]))
     return _Grid(t[0] + np.arange(n) * period, base, payload, n - t.size, gaps)
 
 
@@ -429,11 +441,12 @@ def identify_bags(
             what=f'{role}: FRF_VP',
         )
         fits.append(fit)
-        if data.missing:
+        if data.gaps:
             warns.append(
-                f'{role}: {data.missing} samples missing in {data.gaps} gaps (messages the '
-                'bag lost: a recorder behind on a loaded machine?); no spectral segment spans '
-                'a gap'
+                f'{role}: samples missing in {data.gaps} gaps (messages the bag lost: a '
+                f'recorder behind on a loaded machine?); gaps up to {FILL_GAP * 1e3:g} ms '
+                f'bridged linearly, {data.missing} samples left out (no spectral segment spans '
+                'them)'
             )
         entry: dict[str, Any] = {
             'bag': str(path),
