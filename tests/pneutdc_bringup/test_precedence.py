@@ -30,6 +30,7 @@ CLASSES = {
     'recorder': 'pneutdc_analysis.recorder_node:RecorderNode',
     'sensor_bridge': 'pneutdc_plant.sensor_bridge_node:SensorBridgeNode',
     'table_controller': 'pneutdc_controller.table_controller_node:TableControllerNode',
+    'valve_excitation': 'pneutdc_actuator.excitation_node:ValveExcitationNode',
 }
 
 
@@ -51,6 +52,7 @@ SETTABLE = {
     'recorder': ('flush_period', 0.5, 0.7),
     'sensor_bridge': ('pressure_noise', 0.02, 0.03),
     'table_controller': ('pitch_reference_damping', 0.8, 0.9),
+    'valve_excitation': ('amplitude', 0.04, 0.05),
 }
 
 

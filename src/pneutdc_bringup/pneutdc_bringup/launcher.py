@@ -58,6 +58,7 @@ NODES: dict[str, str] = {
     'state_estimator': 'pneutdc_controller.state_estimator_node',
     'tdc_controller': 'pneutdc_controller.tdc_controller_node',
     'actuator_compensator': 'pneutdc_actuator.compensator_node',
+    'valve_excitation': 'pneutdc_actuator.excitation_node',
     'recorder': 'pneutdc_analysis.recorder_node',
     'fake_daq': 'pneutdc_plant.fake_daq',
 }
@@ -73,6 +74,7 @@ START_ORDER = (
     'state_estimator',
     'tdc_controller',
     'actuator_compensator',
+    'valve_excitation',
     'sensor_bridge',
     'fake_daq',
     'plant_sim',
@@ -86,6 +88,7 @@ STOP_ORDER = (
     'fake_daq',
     'plant_sim',
     'sensor_bridge',
+    'valve_excitation',
     'actuator_compensator',
     'tdc_controller',
     'state_estimator',
@@ -199,6 +202,7 @@ def _ros_value(value: Any) -> str:
 RELIABLE_INPUTS: dict[str, tuple[str, ...]] = {
     'state_estimator': (topics.PAYLOAD_ACCEL, topics.CHAMBER_PRESSURE),
     'actuator_compensator': (topics.CHAMBER_PRESSURE,),
+    'valve_excitation': (topics.CHAMBER_PRESSURE,),
 }
 
 
