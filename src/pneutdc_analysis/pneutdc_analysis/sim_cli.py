@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from datetime import datetime
+import math
 from pathlib import Path
 import sys
 from typing import Any
@@ -34,8 +35,8 @@ from pneutdc_analysis.runs import (
     run_transient,
 )
 from pneutdc_analysis.scenarios import FIG17_SET, SCENARIOS
-from pneutdc_common.errors import PneutdcError
-from pneutdc_plant.config import transport_for_residual
+from pneutdc_common.errors import ConfigurationError, PneutdcError
+from pneutdc_plant.config import residual_delay, transport_for_residual
 
 __all__ = ['main', 'parse_args']
 
@@ -163,11 +164,78 @@ def _print_table(summaries: dict[str, dict[str, Any]]) -> None:
     )
 
 
+#: Bytes the simulator keeps per recorded sample and channel (Python floats in lists, then
+#: arrays): the memory limit of a run is estimated from it.
+BYTES_PER_VALUE = 40
+
+
+def memory_limit_s(sample_rate: float, memory_bytes: float | None = None) -> float:
+    """Longest run [s] (settle included) whose channels fit in half of the machine's memory."""
+    import os
+
+    from pneutdc_analysis.simulator import CHANNELS
+
+    if memory_bytes is None:
+        memory_bytes = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+    return 0.5 * memory_bytes / (len(CHANNELS) * BYTES_PER_VALUE * sample_rate)
+
+
+def check_args(args: argparse.Namespace, sample_rate: float) -> None:
+    """Refuse what cannot be run, before anything runs (one line naming option and value).
+
+    Raises
+    ------
+    ConfigurationError
+        A non-finite or negative time, a run that would not fit in memory, a residual delay
+        below the loop's own.
+    """
+    for option, value, least in (
+        ('--duration', args.duration, None),
+        ('--settle', args.settle, 0.0),
+        ('--enable-at', args.enable_at, 0.0),
+        ('--long-duration', args.long_duration, None),
+        ('--residual-delay', args.residual_delay, 0.0),
+    ):
+        if value is None:
+            continue
+        if not math.isfinite(value):
+            raise ConfigurationError(f'{option} {value}: must be a finite number of seconds')
+        if least is not None and value < least:
+            raise ConfigurationError(f'{option} {value:g}: must be at least {least:g} s')
+    limit = memory_limit_s(sample_rate)
+    for option, value in (('--duration', args.duration), ('--long-duration', args.long_duration)):
+        if value + args.settle > limit:
+            raise ConfigurationError(
+                f'{option} {value:g} s: with --settle {args.settle:g} s it would not fit in '
+                f'memory; this machine runs up to {limit:.0f} s (half its memory)'
+            )
+
+
+def _read_config(path: Path | None) -> dict[str, dict[str, Any]]:
+    try:
+        return graph_values(path)
+    except UnicodeDecodeError:
+        raise ConfigurationError(f'--config {path}: not a text (UTF-8) YAML file') from None
+    except yaml.YAMLError as exc:
+        what = ' '.join(str(exc).split())
+        raise ConfigurationError(f'--config {path}: not valid YAML ({what})') from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-sim``; returns the process exit status."""
     args = parse_args(argv)
     try:
-        base = graph_values(args.config)
+        base = _read_config(args.config)
+        check_args(args, float(base['plant_sim']['sample_rate']))
+        if args.residual_delay is not None:
+            # the loop's own delay (command latency, hold, derivative) with no transport
+            least = residual_delay({**base['plant_sim'], 'transport_delay': 0.0})
+            if args.residual_delay < least - 1e-12:
+                raise ConfigurationError(
+                    f"--residual-delay {args.residual_delay:g}: below the loop's own "
+                    f'{least * 1e3:g} ms (command latency, hold and derivative samples at '
+                    'the sample rate): cannot be simulated'
+                )
         user = user_overrides(args, base)
         values = graph_values(args.config, user)  # validates the overrides
         del values
@@ -232,7 +300,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'\nwrote {out}')
         return 0
     except PneutdcError as exc:
-        print(f'pneutdc-sim: error: {exc}', file=sys.stderr)
+        print(f'pneutdc-sim: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print('pneutdc-sim: interrupted', file=sys.stderr)
