@@ -37,12 +37,12 @@ import os
 from pathlib import Path
 import shutil
 import sys
-import threading
 import time
 from typing import Any
 
 from pneutdc_analysis.graphvalues import default_config_path, graph_values
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
+from pneutdc_bringup.progress import PlantClock
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError, RecordError
 from pneutdc_common.ros.domain import resolve_domain_id
@@ -146,14 +146,12 @@ class StepResult:
 
 
 class _Progress:
-    """Follows the plant's simulated time on /diagnostics for a progress bar."""
+    """A progress bar on the plant's simulated time (:class:`PlantClock`)."""
 
     def __init__(self, domain_id: int, total: float, label: str) -> None:
         from tqdm import tqdm
 
-        self.sim_time = 0.0
         self.total = total
-        self._stop = threading.Event()
         self.bar = tqdm(
             total=total,
             desc=label,
@@ -161,40 +159,14 @@ class _Progress:
             leave=True,
             bar_format='{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]',
         )
-        self._thread = threading.Thread(target=self._spin, args=(domain_id,), daemon=True)
-        self._thread.start()
+        self.clock = PlantClock(domain_id, 'pneutdc_commission_progress', self._update)
 
-    def _spin(self, domain_id: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain_id)
-        node = rclpy.create_node('pneutdc_commission_progress', context=ctx)
-
-        def on_diag(msg: DiagnosticArray) -> None:
-            for st in msg.status:
-                if st.name.endswith('plant_sim: plant'):
-                    for kv in st.values:
-                        if kv.key == 'sim_time_s':
-                            self.sim_time = float(kv.value)
-
-        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        try:
-            while not self._stop.is_set() and ctx.ok():
-                ex.spin_once(timeout_sec=0.2)
-                self.bar.n = min(self.total, self.sim_time)
-                self.bar.refresh()
-        finally:
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+    def _update(self, sim_time: float) -> None:
+        self.bar.n = min(self.total, sim_time)
+        self.bar.refresh()
 
     def close(self, finished: bool) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        self.clock.close()
         if finished:
             self.bar.n = self.total
         self.bar.refresh()

@@ -32,53 +32,13 @@ from typing import Any
 from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
-from pneutdc_common import topics
+from pneutdc_bringup.progress import PlantClock
 from pneutdc_common.errors import PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
 
 __all__ = ['main', 'run_demo']
 
 GRAPH = ('plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder')
-
-
-class _SimClock:
-    """Follows the plant's simulated time from its /diagnostics (for the progress bar)."""
-
-    def __init__(self, domain_id: int) -> None:
-        self.sim_time = 0.0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, args=(domain_id,), daemon=True)
-        self._thread.start()
-
-    def _spin(self, domain_id: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain_id)
-        node = rclpy.create_node('pneutdc_demo_progress', context=ctx)
-
-        def on_diag(msg: DiagnosticArray) -> None:
-            for st in msg.status:
-                if st.name.endswith('plant_sim: plant'):
-                    for kv in st.values:
-                        if kv.key == 'sim_time_s':
-                            self.sim_time = float(kv.value)
-
-        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, 10)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        try:
-            while not self._stop.is_set() and ctx.ok():
-                ex.spin_once(timeout_sec=0.2)
-        finally:
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
 
 
 def _run_graph(
@@ -108,7 +68,7 @@ def _run_graph(
         log_dir=out / 'logs' / mode,
         executor=executor,
     )
-    clock = _SimClock(domain) if progress else None
+    clock = PlantClock(domain, 'pneutdc_demo_progress') if progress else None
     bar = None
     if progress:
         from tqdm import tqdm

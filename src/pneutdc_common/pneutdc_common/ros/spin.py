@@ -26,6 +26,7 @@ __all__ = [
     'NodeShell',
     'RunnableNode',
     'SpinGuard',
+    'demote_dds_helpers',
     'make_executor',
     'run',
     'running',
@@ -125,6 +126,45 @@ def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) 
         t0 = time.perf_counter()
         executor.spin_once(timeout_sec=0.1)
         guard.after(time.perf_counter() - t0)
+
+
+#: Fast DDS threads that never carry the loop's samples: its asynchronous writer thread
+#: (discovery announcements, asynchronous writers).
+DDS_HELPER_THREADS = ('dds.asyn',)
+
+
+def demote_dds_helpers() -> list[int]:
+    """Run Fast DDS's helper threads at normal priority; the thread ids changed.
+
+    A process started SCHED_FIFO (``--rt-priority``) gives every thread that priority. Here
+    Fast DDS's asynchronous writer thread (``dds.asyn.*``) was seen spinning for minutes at
+    the loop's priority, on the loop's CPU: it then starved the node's own receive threads,
+    which never ran again (the node answered nothing, its inputs "went silent" for the
+    others). At normal priority it can spin only while the realtime threads have nothing to
+    do, and those it may wait for preempt it. Linux only; a process at normal priority is
+    left as it is.
+    """
+    import os
+
+    if not hasattr(os, 'sched_getscheduler'):
+        return []
+    changed = []
+    try:
+        tids = os.listdir('/proc/self/task')
+    except OSError:
+        return []
+    for tid in tids:
+        try:
+            with open(f'/proc/self/task/{tid}/comm') as f:
+                name = f.read().strip()
+            if not name.startswith(DDS_HELPER_THREADS):
+                continue
+            if os.sched_getscheduler(int(tid)) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+                changed.append(int(tid))
+        except (OSError, ValueError):
+            continue
+    return changed
 
 
 class SpinGuard:
@@ -238,6 +278,7 @@ def run(
         for node in nodes:
             assert isinstance(node, Node), f'{node!r} is not an rclpy node'
             ex.add_node(node)
+        demote_dds_helpers()
         # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
         # lives for the whole run; keep the cyclic garbage collector from scanning it: its
         # full passes otherwise stall a 1 kHz loop by ~50 ms.
