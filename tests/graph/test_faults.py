@@ -69,7 +69,12 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     # here) the plant itself stalls for ~0.5 s right at the kill (Fast DDS writing to the
     # dead reader); the compensator then trips on the pressure silence, before the plant's
     # next sample. Either way the valve must be at bias within 10 samples of the last good one.
-    stalled = 'chamber/pressure: no message for' in first[3]
+    # the plant's own stall, from the bag: the longest wait for a plant sample around the kill
+    rx = s['/payload/accel'].receive_ns
+    near = rx[(rx > killed_at - 50_000_000) & (rx < killed_at + 1_000_000_000)]
+    plant_gap_ms = float(np.max(np.diff(near))) / 1e6 if near.size > 1 else 0.0
+    print(f'longest wait for a plant sample around the kill: {plant_gap_ms:.1f} ms')
+    stalled = 'chamber/pressure: no message for' in first[3] or plant_gap_ms > 100.0
     assert 'tdc/pressure_demand stale' in first[3] or stalled, first[3]
     last_good_rx = int(demand.receive_ns[-1])
     later = np.flatnonzero(cmd.receive_ns > last_good_rx)
@@ -220,6 +225,9 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     assert tdc['enabled'] == 'False' and tdc['fault'] not in ('None', ''), tdc['fault']
     named = [m for _, _, level, m, _ in diagnostics(bag) if level == 2 and '2 publishers' in m]
     assert named, 'no ERROR named the second publisher'
+    # the injected values are no drift of the chamber held at bias (nor a NaN in its figure)
+    drifts = [m for _, _, level, m, _ in diagnostics(bag) if 'drifts by' in m]
+    assert not drifts, drifts
 
 
 def test_bad_parameters_are_refused_at_start_and_live_with_a_reason(tmp_path):

@@ -191,13 +191,15 @@ def test_single_process_graph_gives_the_same_record(tmp_path, offline):
 
 def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
     # Realtime mode, TDC switched on with ~/enable and a gain refused live with its reason.
+    import graphutil
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import SetBool
 
-    spec = _spec(tmp_path, 'rt', clock_mode='realtime', duration=12.0)
+    # set up as a lab's realtime loop (SCHED_FIFO, one CPU: tests/graph/graphutil.py)
+    spec = graphutil.spec(tmp_path, 'rt', clock_mode='realtime', duration=12.0)
     spec.overrides['tdc_controller']['enabled'] = False
     from pneutdc_bringup.launcher import GraphProcess
 

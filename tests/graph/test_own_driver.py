@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 
+import graphutil
 import numpy as np
 import pytest
 from rosutil import Client, ros_env, stop
@@ -50,6 +51,7 @@ REMAP = {
 }
 BIAS = 2.5
 ERROR = 2
+RT_PRIORITY, CPUS = graphutil.RT_PRIORITY, graphutil.CPUS
 S = 1_000_000_000  # ns per s
 
 
@@ -96,6 +98,12 @@ class Lab:
     def start(self, key: str, exe: Path, args) -> None:
         out = open(self.tmp / f'{key}.log', 'w')
         cmd = [str(exe), *args] if exe.suffix != '.py' else [sys.executable, str(exe), *args]
+        # as a lab runs a 1 kHz loop (tests/graph/graphutil.py): SCHED_FIFO on one CPU, the
+        # chain one level above the driver. At normal priority, on this 2-vCPU VM shared with
+        # the test's own processes, the estimator and TDC were once held off for 68 ms in a
+        # 60 s run while the driver and the compensator ran: a stale demand, rightly a trip.
+        prio = RT_PRIORITY + (1 if key in CHAIN else 0)
+        cmd = ['taskset', '-c', CPUS, 'chrt', '-f', str(prio), *cmd]
         proc = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT)
         proc.log_file = out
         self.procs[key] = proc

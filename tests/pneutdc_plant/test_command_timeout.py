@@ -64,3 +64,15 @@ def test_a_burst_of_ticks_after_a_pause_of_the_machine_does_not_trip():
 def test_a_command_timeout_below_one_sample_is_refused():
     with pytest.raises(ParameterError, match='command_timeout_samples'):
         CommandTimeout(0, MS, 2.5)
+
+
+def test_before_the_first_command_nothing_times_out():
+    # The start of a realtime run: samples flow before the chain is active. Catches a
+    # timeout armed at construction (an ERROR at the start of every run).
+    clock = Clock()
+    guard = CommandTimeout(10, MS, 2.5, clock_ns=clock)
+    out = run(guard, clock, 50, 2.5)
+    assert out == [2.5] * 50 and not guard.timed_out and guard.events == 0
+    guard.command()
+    out = run(guard, clock, 12, 3.0)
+    assert out[:10] == [3.0] * 10 and out[10:] == [2.5] * 2 and guard.events == 1

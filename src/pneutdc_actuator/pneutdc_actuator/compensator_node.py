@@ -261,9 +261,11 @@ class CompensatorNode(LoopNode):
         self.pressure_dc.add(pressure)  # NaN (P0 not known yet) is left out
         in_range = self.pairer.value_reason('pressure', (pressure,)) is None
         # (a value out of range is counted by the range check, not as a step)
-        if in_range and not self.pressure_step.accept(pressure):
+        stepped = in_range and not self.pressure_step.accept(pressure)
+        if stepped:
             self.pairer.count_rejected('steps', 'pressure')
-        self._watch_hold(pressure)
+        if in_range and not stepped:  # the drift of the hold from valid samples only: a NaN,
+            self._watch_hold(pressure)  # an out-of-range value or a jump is no drift
         if self.state != 'active':
             self._send(stamp, self.core.hold())  # inactive: the valve at bias, every sample
             return

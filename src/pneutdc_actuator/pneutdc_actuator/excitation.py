@@ -271,7 +271,7 @@ class ExcitationRun:
 
     Examples
     --------
-    >>> run = ExcitationRun(ExcitationConfig(duration=20.0, lead_in=1.0))
+    >>> run = ExcitationRun(ExcitationConfig(duration=20.0, lead_in=1.0), max_gap=10.0)
     >>> run.command(0)                        # not started: the bias voltage
     2.5
     >>> run.start(0)

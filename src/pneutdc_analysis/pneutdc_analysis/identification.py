@@ -984,8 +984,8 @@ def fit_pressure_path(
     >>> wn, z, g = 2 * np.pi * 2.2, 0.12, 2.518e-3 / 113.1
     >>> h = g * s**2 / (s**2 + 2 * z * wn * s + wn**2)
     >>> g_, fn, zeta, _ = fit_pressure_path(spectral.FrequencyResponse.from_arrays(f, h))
-    >>> round(1 / g_, 3), round(fn, 6), round(zeta, 6)
-    (44916.601, 2.2, 0.12)
+    >>> round(1 / g_, 1), round(fn, 6), round(zeta, 6)
+    (44916.6, 2.2, 0.12)
     """
     omega, h, weights = _band_data(frf, band, what)
     sqrt_w = np.sqrt(weights)

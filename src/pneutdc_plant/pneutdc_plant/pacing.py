@@ -255,6 +255,8 @@ class CommandTimeout:
     command, :meth:`output` is the bias on every tick until a command comes. Both must pass:
     ticks alone would trip when the source catches up a burst of ticks after a pause of the
     machine; clock time alone would trip on the pause itself, when no node ran at all.
+    It arms with the first command: before it, the held input is the bias anyway, and the
+    start of a run (the chain activates once samples flow) is no timeout.
 
     Parameters
     ----------
@@ -296,6 +298,7 @@ class CommandTimeout:
         self._clock_ns = clock_ns
         self._since = 0
         self._last_ns = clock_ns()
+        self._armed = False  # by the first command
         self.timed_out = False
         self.events = 0  # times it went to bias
         self.bias_outputs = 0  # ticks answered with the bias
@@ -306,6 +309,7 @@ class CommandTimeout:
     def command(self) -> None:
         """A command arrived."""
         self._since = 0
+        self._armed = True
         self._last_ns = self._clock_ns()
         if self.timed_out and self.history and self.history[-1][2] is None:
             self.history[-1][2] = self._last_ns
@@ -314,7 +318,7 @@ class CommandTimeout:
     def tick(self, latest: float) -> float:
         """The valve input for this tick: ``latest`` (the held command) or the bias."""
         self._since += 1
-        if not self.timed_out and self._since > self.samples:
+        if self._armed and not self.timed_out and self._since > self.samples:
             now = self._clock_ns()
             if now - self._last_ns > self.limit_ns:
                 self.timed_out = True
