@@ -97,10 +97,12 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     assert stats['samples_published'] == 9000
     stamps = s['/payload/accel'].stamp_ns
     assert stamps.size == 9000 and np.all(np.diff(stamps) == 1_000_000)  # the bag is whole
-    # the TDC switched off (first, as a rule, because the compensator went to its safe state
-    # 5 ms after the last demand) and reported the estimate missing
+    # the TDC switched off with ERROR: as a rule because the compensator went to its safe
+    # state 5 ms after the last demand (the stale demand is named), else on the estimate
     tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
-    assert tdc and any('payload/state_estimate' in d[3] for d in tdc), [d[3] for d in tdc]
+    causes = ('tdc/pressure_demand stale', 'payload/state_estimate')
+    assert tdc and any(c in tdc[0][3] for c in causes), [d[3] for d in tdc]
+    assert tdc[-1][4]['enabled'] == 'False'  # and stays off: nothing re-arms by itself
     limit_ns = 1_000_000_000 if stalled else 200_000_000
     assert killed_at < int(first[4]['trip_wall_ns']) < killed_at + limit_ns
 

@@ -58,11 +58,12 @@ S = 1_000_000_000  # ns per s
 class Lab:
     """The driver and the controller nodes, each its own process, in a domain of its own."""
 
-    def __init__(self, tmp: Path, files=(), node_args=None) -> None:
+    def __init__(self, tmp: Path, files=(), node_args=None, realtime: bool = False) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Bool, Float64
 
         self.tmp = tmp
+        self.realtime = realtime
         self.domain = pick_domain_id()
         self.env = ros_env(self.domain)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -98,12 +99,14 @@ class Lab:
     def start(self, key: str, exe: Path, args) -> None:
         out = open(self.tmp / f'{key}.log', 'w')
         cmd = [str(exe), *args] if exe.suffix != '.py' else [sys.executable, str(exe), *args]
-        # as a lab runs a 1 kHz loop (tests/graph/graphutil.py): SCHED_FIFO on one CPU, the
-        # chain one level above the driver. At normal priority, on this 2-vCPU VM shared with
-        # the test's own processes, the estimator and TDC were once held off for 68 ms in a
-        # 60 s run while the driver and the compensator ran: a stale demand, rightly a trip.
-        prio = RT_PRIORITY + (1 if key in CHAIN else 0)
-        cmd = ['taskset', '-c', CPUS, 'chrt', '-f', str(prio), *cmd]
+        # the controller chain as a lab runs a 1 kHz loop (tests/graph/graphutil.py): SCHED_FIFO
+        # on one CPU. At normal priority, on this 2-vCPU VM shared with the test's own
+        # processes, the estimator and TDC were once held off for 68 ms in a 60 s run while
+        # the driver and the compensator ran: a stale demand, rightly a trip. The lab's
+        # driver is theirs: it runs as it is, at normal priority. (The commissioning session
+        # drives the lifecycle and QoS at normal priority, as an operator's desk would.)
+        if key in CHAIN and self.realtime:
+            cmd = ['taskset', '-c', CPUS, 'chrt', '-f', str(RT_PRIORITY + 1), *cmd]
         proc = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT)
         proc.log_file = out
         self.procs[key] = proc
@@ -210,7 +213,7 @@ def band_rms(floor: np.ndarray, table: np.ndarray, lo: float = 1.6, hi: float = 
 
 
 def test_the_chain_closes_the_loop_behind_a_labs_own_driver(tmp_path):
-    lab = Lab(tmp_path)
+    lab = Lab(tmp_path, realtime=True)
     try:
         lab.start_driver(60.0)
 
