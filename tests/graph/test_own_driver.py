@@ -212,8 +212,18 @@ def band_rms(floor: np.ndarray, table: np.ndarray, lo: float = 1.6, hi: float = 
     return float(np.sqrt(np.mean(np.abs(pxy[band] / pxx[band]) ** 2)))
 
 
+#: A lab PC without realtime scheduling, as this test's: the staleness time the example
+#: overlay's "ordinary PC" needs here. On this 2-vCPU VM (the test's own processes beside the
+#: chain, the host pausing vCPUs) the estimator and TDC were held off for 51 and 68 ms in 60 s
+#: runs while the driver and the compensator ran on: with the default 50 ms that is a stale
+#: demand and, rightly, a trip. A dead chain is still caught within this time; the 5 ms
+#: reaction is shown with the loop at SCHED_FIFO (tests/graph/test_faults.py).
+ORDINARY_PC_STALE_TIME = 0.2
+
+
 def test_the_chain_closes_the_loop_behind_a_labs_own_driver(tmp_path):
-    lab = Lab(tmp_path, realtime=True)
+    stale = ['-p', f'actuator_compensator:stale_time:={ORDINARY_PC_STALE_TIME}']
+    lab = Lab(tmp_path, node_args={'actuator_compensator': stale})
     try:
         lab.start_driver(60.0)
 
