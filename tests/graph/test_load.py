@@ -167,7 +167,9 @@ def test_estimator_never_integrates_a_sample_twice_and_accounts_for_the_missing(
     # the start because one topic's first samples never reached the estimator.
     unpaired = int(last['unpaired_at_start'])
     missing = np.setdiff1d(grid, est).size - (published - est.size)
-    runs = np.count_nonzero(np.diff(est) > PERIOD_NS) + int(est[0] > grid[0])
+    # (a first estimate after the first sample is no gap: the chain activates once its
+    # inputs flow, in realtime; those samples are counted below with the rest)
+    runs = np.count_nonzero(np.diff(est) > PERIOD_NS)
     assert runs <= last['jumps'] + stale_events + int(unpaired > 0), (runs, last)
     if last['jumps'] == 0:
         assert missing == withheld + unpaired, (missing, last)
