@@ -321,6 +321,14 @@ class StateEstimatorNode(LoopNode):
             'payload_accel_publishers': ','.join(self.accel.publishers()),
             'chamber_pressure_publishers': ','.join(self.pressure.publishers()),
             'lost_messages': self.accel.lost + self.pressure.lost,
+            'incompatible_qos_since': min(
+                (
+                    t
+                    for t in (self.accel.incompatible_since, self.pressure.incompatible_since)
+                    if t is not None
+                ),
+                default=None,
+            ),
             **c.as_dict(),
         }
         self.diagnostics.publish([(level, 'estimator', message, values)])

@@ -31,7 +31,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 from std_msgs.msg import Bool
-from std_srvs.srv import SetBool
 
 from pneutdc_common import topics
 from pneutdc_common.cdr import (
@@ -46,7 +45,6 @@ from pneutdc_common.errors import ConfigurationError, ParameterError, RecordErro
 from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
-from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import check_qos_overrides, given_parameters
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
 from pneutdc_common.ros.spin import run
@@ -55,9 +53,11 @@ from pneutdc_common.samples import PairedSample, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_controller.modal import (
     TABLE_CONTROLLER_NODE_PARAMETERS,
+    ModalController,
     build_modal_controller,
     structure_parameter_problem,
 )
+from pneutdc_controller.switched_node import SwitchedNode
 
 __all__ = ['TableControllerNode', 'main']
 
@@ -70,8 +70,11 @@ ACCEL_CHANNELS = tuple(f'accel_{m}' for m in MOUNT_NAMES)
 PRESSURE_CHANNELS = tuple(f'pressure_{m}' for m in MOUNT_NAMES)
 
 
-class TableControllerNode(LoopNode):
+class TableControllerNode(SwitchedNode):
     """Modal controller node of the four-mount table; see the module docstring."""
+
+    LABEL = 'modal TDC'
+    core: ModalController
 
     def __init__(self, **kwargs: Any) -> None:
         specs = SHARED_PARAMETERS + TABLE_CONTROLLER_NODE_PARAMETERS
@@ -175,11 +178,10 @@ class TableControllerNode(LoopNode):
             )
         check_qos_overrides(self)
         self._codec = NamedVectorCodec('chamber', topics.DEMAND_NAMES)
-        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_enable_service()
         self.diagnostics = Diagnostics(self)
         self.create_timer(self.watchdog.period, self._watch)
-        self._active: bool | None = None
-        self._publish_active()
+        self.publish_active()
         self.start()
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -228,18 +230,9 @@ class TableControllerNode(LoopNode):
                 out += [f'{ns}/{w}' for w in pending if w]
         return out
 
-    def activate(self) -> None:
-        """Switch the modes on now if ``enabled`` (at once before the first sample)."""
-        if self.values['enabled']:
-            first = all(w.messages == 0 for w in self._watches())
-            self.core.enable(immediately=first)
-            self._engage_by = None
-        self._publish_active()
-
-    def deactivate(self) -> None:
-        """The modes off at once; the demand goes on with blend 0."""
-        self.core.disable(immediately=True)
-        self._publish_active()
+    def first_sample_pending(self) -> bool:
+        """No mount sample has arrived yet."""
+        return all(w.messages == 0 for w in self._watches())
 
     # -- on/off ---------------------------------------------------------------------------
     def enable_problems(self) -> str | None:
@@ -261,32 +254,6 @@ class TableControllerNode(LoopNode):
                     f'({valve.get("message", "")})'
                 )
         return None
-
-    def _enable(self) -> None:
-        fault = self.core.fault
-        if fault is not None:
-            self.get_logger().info(f're-armed after: {fault}')
-        self.core.enable()
-        self._engage_by = None
-        self.watchdog.restart()
-
-    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data:
-            refused = self.enable_problems()
-            if refused:
-                response.success = False
-                response.message = f'modal TDC stays off: {refused}'
-                self.get_logger().error(response.message)
-                return response
-            self._enable()
-        else:
-            self.core.disable()
-        self.values['enabled'] = bool(request.data)
-        response.success = True
-        response.message = 'modal TDC ramping on' if request.data else 'modal TDC ramping off'
-        self.get_logger().info(response.message)
-        self._publish_active()
-        return response
 
     def _valve_callback(self, i: int) -> Any:
         def callback(msg: DiagnosticStatus) -> None:
@@ -324,7 +291,7 @@ class TableControllerNode(LoopNode):
             self._reported_trips = trips
             self.values['enabled'] = False
             self.report()
-        self._publish_active()
+        self.publish_active()
 
     def _watch(self) -> None:
         silent = self.watchdog.check()
@@ -339,12 +306,6 @@ class TableControllerNode(LoopNode):
         if self.core.enabled:
             self.core.trip('; '.join(errors))
             self._report_trips()
-
-    def _publish_active(self) -> None:
-        active = self.core.active
-        if active != self._active:
-            self._active = active
-            self.pub_active.publish(Bool(data=active))
 
     # -- the loop -------------------------------------------------------------------------
     @staticmethod

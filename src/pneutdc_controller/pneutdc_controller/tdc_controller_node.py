@@ -28,14 +28,12 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
-from std_srvs.srv import SetBool
 
 from pneutdc_common import topics
 from pneutdc_common.cdr import NamedVectorCodec, decode_named
 from pneutdc_common.errors import RecordError
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import InputWatch, OutputWatch
-from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
 from pneutdc_common.ros.spin import run
@@ -43,6 +41,7 @@ from pneutdc_common.safety import SilenceWatchdog
 from pneutdc_common.samples import StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_controller.config import TDC_NODE_PARAMETERS, tdc_config
+from pneutdc_controller.switched_node import SwitchedNode
 from pneutdc_controller.tdc import TdcConfig, TimeDelayController
 
 __all__ = ['TdcControllerNode', 'main']
@@ -56,8 +55,10 @@ DRIVABLE = ('passive', 'warming', 'driving')
 ENGAGE_TIME = 1.0
 
 
-class TdcControllerNode(LoopNode):
+class TdcControllerNode(SwitchedNode):
     """TDC node; see the module docstring."""
+
+    core: TimeDelayController
 
     def __init__(self, **kwargs: Any) -> None:
         specs = SHARED_PARAMETERS + TDC_NODE_PARAMETERS
@@ -96,11 +97,10 @@ class TdcControllerNode(LoopNode):
         )
         check_qos_overrides(self)
         self._codec = NamedVectorCodec('chamber', topics.DEMAND_NAMES)
-        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_enable_service()
         self.diagnostics = Diagnostics(self)
         self.create_timer(self.watchdog.period, self._watch)
-        self._active: bool | None = None
-        self._publish_active()
+        self.publish_active()
         self.start()
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -118,17 +118,9 @@ class TdcControllerNode(LoopNode):
         v = self.values
         return self.input.waiting(v['input_timeout'] if v['activation_requires_input'] else None)
 
-    def activate(self) -> None:
-        """Switch TDC on now if ``enabled`` (at once before the first estimate: a cold start)."""
-        if self.values['enabled']:
-            self.core.enable(immediately=self.input.messages == 0)
-            self._engage_by = None
-        self._publish_active()
-
-    def deactivate(self) -> None:
-        """TDC off at once; the demand goes on with blend 0."""
-        self.core.disable(immediately=True)
-        self._publish_active()
+    def first_sample_pending(self) -> bool:
+        """No estimate has arrived yet."""
+        return self.input.messages == 0
 
     # -- parameters -----------------------------------------------------------------------
     def _build(self, values: Mapping[str, Any]) -> TdcConfig:
@@ -144,7 +136,7 @@ class TdcControllerNode(LoopNode):
                 self.values['enabled'] = False
                 self.get_logger().error(f'enabled: true refused: {refused}')
             else:
-                self._enable()
+                self.switch_on()
         elif not self.values['enabled'] and self.core.enabled:
             self.core.disable()
 
@@ -165,32 +157,6 @@ class TdcControllerNode(LoopNode):
                 f'({self.valve.get("message", "")})'
             )
         return None
-
-    def _enable(self) -> None:
-        fault = self.core.fault
-        if fault is not None:
-            self.get_logger().info(f're-armed after: {fault}')
-        self.core.enable()
-        self._engage_by = None
-        self.watchdog.restart()  # the input gets a fresh timeout
-
-    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data:
-            refused = self.enable_problems()
-            if refused:
-                response.success = False
-                response.message = f'TDC stays off: {refused}'
-                self.get_logger().error(response.message)
-                return response
-            self._enable()
-        else:
-            self.core.disable()
-        self.values['enabled'] = bool(request.data)
-        response.success = True
-        response.message = 'TDC ramping on' if request.data else 'TDC ramping off'
-        self.get_logger().info(response.message)
-        self._publish_active()
-        return response
 
     def _on_valve_state(self, msg: DiagnosticStatus) -> None:
         self.valve = {kv.key: kv.value for kv in msg.values}
@@ -224,7 +190,7 @@ class TdcControllerNode(LoopNode):
             self._reported_trips = len(trips)
             self.values['enabled'] = False
             self.report()
-        self._publish_active()
+        self.publish_active()
 
     def _watch(self) -> None:
         silent = self.watchdog.check()
@@ -241,12 +207,6 @@ class TdcControllerNode(LoopNode):
         if self.core.enabled:
             self.core.trip('; '.join(errors), immediately=True)
             self._report_trips()
-
-    def _publish_active(self) -> None:
-        active = self.core.active
-        if active != self._active:
-            self._active = active
-            self.pub_active.publish(Bool(data=active))
 
     # -- the loop -------------------------------------------------------------------------
     def _on_state(self, raw: bytes) -> None:

@@ -74,6 +74,8 @@ class InputWatch:
         self.name = topic
         self._clock = clock
         self.incompatible: dict[str, int] = {}
+        #: Wall time [s since the epoch] of the first incompatible-QoS event (None: none yet).
+        self.incompatible_since: float | None = None
         self.last_arrival: float | None = None
         self.messages = 0
         self.lost = 0
@@ -105,6 +107,8 @@ class InputWatch:
     def _on_incompatible(self, info: Any) -> None:
         policy = policy_name(info)
         self.incompatible[policy] = int(getattr(info, 'total_count', 1))
+        if self.incompatible_since is None:
+            self.incompatible_since = time.time()
 
     def _on_lost(self, info: Any) -> None:
         self.lost = int(getattr(info, 'total_count', self.lost + 1))
