@@ -432,10 +432,14 @@ class GraphProcess:
                 time.sleep(poll)
         return proc.returncode
 
+    def stop_order(self) -> list[str]:
+        """The order in which the processes get SIGINT: :data:`STOP_ORDER`."""
+        return list(STOP_ORDER)
+
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
         """Deactivate the chain (compensator first); SIGINT the nodes; SIGKILL the rest.
 
-        The nodes get SIGINT in :data:`STOP_ORDER`.
+        The nodes get SIGINT in :meth:`stop_order`, each ``grace`` seconds to end.
         """
         if self.manager is not None:
             try:
@@ -443,7 +447,7 @@ class GraphProcess:
             finally:
                 self.manager.close()
                 self.manager = None
-        for node in STOP_ORDER:
+        for node in self.stop_order():
             proc = self.procs.get(node)
             if proc is None or proc.poll() is not None:
                 continue

@@ -471,29 +471,12 @@ class TableGraph(GraphProcess):
                 launch.lifecycle_timeout, alive=self.first_failed, on_wait=self.say_waiting
             )
 
-    def stop(self, grace: float = 10.0) -> dict[str, int | None]:
-        """Deactivate the chain (compensators first); SIGINT the plant, the rest, the recorder."""
-        if self.manager is not None:
-            try:
-                self.manager.bring_down()
-            finally:
-                self.manager.close()
-                self.manager = None
+    def stop_order(self) -> list[str]:
+        """The plant first (to bias), then the controllers, the recorder last."""
         order = [self.plant_process]
         order += [n for n, _ in self.layout if n not in (self.plant_process, 'recorder')]
         order += [n for n, _ in self.layout if n == 'recorder']
-        for name in order:
-            proc = self.procs.get(name)
-            if proc is None or proc.poll() is not None:
-                continue
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        self.close_logs()
-        return {n: p.returncode for n, p in self.procs.items()}
+        return order
 
 
 def launch_table(
