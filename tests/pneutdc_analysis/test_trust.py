@@ -108,8 +108,14 @@ def test_absurd_and_non_finite_samples_are_flagged_by_side_and_stream():
     assert record_flags('active', base, payload) == []
 
 
-def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1) -> dict:
-    q = {'tdc': {'on_fraction': share, 'source': 'blend'}, 'gaps': gaps, 'trips': list(trips)}
+def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1, conflicting=0) -> dict:
+    """A summary as ``pneutdc-transmissibility`` writes it (``data_quality.<side>.<stream>``)."""
+    q = {
+        'tdc': {'on_fraction': share, 'source': 'blend'},
+        'base': {'gaps': 0, 'duplicates': 0, 'conflicting': 0},
+        'payload': {'gaps': gaps, 'duplicates': conflicting, 'conflicting': conflicting},
+        'trips': list(trips),
+    }
     figures = {'min_coherence_1.6-10Hz': coherence, 'rms_1.6-10Hz': rms}
     return {'active': figures, 'passive': dict(figures), 'data_quality': {'active': q}}
 
@@ -123,6 +129,7 @@ def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1) -> dict:
         ({'coherence': 0.5}, []),
         ({'coherence': 0.499}, ['low_coherence', 'low_coherence']),  # both sides
         ({'gaps': 1}, ['gaps']),
+        ({'conflicting': 1}, ['gaps', 'two_sources']),  # a duplicate, and not a repeat
         ({'trips': [{'time': 1.0, 'node': '/tdc', 'cause': 'x'}]}, ['trips']),
         ({'rms': float('inf')}, ['absurd', 'absurd']),
     ],
@@ -166,3 +173,60 @@ def test_a_1e300_sample_is_flagged_and_strict_makes_it_exit_2(spiked, tmp_path):
     assert s['data_quality']['passive']['trips'] == []
     code, err = run('--passive', spiked, '--out', tmp_path / 'b', '--no-plots', '--strict')
     assert code == 2 and 'error: --strict: the figures are flagged (absurd' in err
+
+
+@pytest.fixture(scope='module')
+def mixed(tmp_path_factory) -> Path:
+    """60 s of a known mount; a second publisher on the table's topic for 5 s, a 5 s gap."""
+    path = tmp_path_factory.mktemp('trust') / 'mixed'
+    rng = np.random.default_rng(4)
+    base = rng.standard_normal(60_000) * 0.01
+    wn = 2 * np.pi * 3.0
+    b, a = signal.bilinear([0.6 * wn, wn**2], [1, 0.6 * wn, wn**2], 1000.0)
+    payload = signal.lfilter(b, a, base)
+    ci, cp = ImuCodec('b', 0.0), ImuCodec('p', 0.0)
+    specs = [TopicSpec('/base/accel', IMU), TopicSpec('/payload/accel', IMU)]
+    with BagWriter(path, specs, min_free_bytes=0) as w:
+        for k in range(base.size):
+            if 40_000 <= k < 45_000:
+                continue  # both streams silent for 5 s
+            w.write('/base/accel', S + k * MS, ci.encode(k * MS, base[k]))
+            w.write('/payload/accel', S + k * MS + 1000, cp.encode(k * MS, payload[k]))
+            if 20_000 <= k < 25_000:  # a second graph's table, on the same stamps
+                w.write('/payload/accel', S + k * MS + 2000, cp.encode(k * MS, -payload[k]))
+    return path
+
+
+def test_two_sources_on_one_topic_and_a_gap_are_flagged_from_a_real_bag(mixed, tmp_path):
+    code, err = run('--passive', mixed, '--out', tmp_path / 'a', '--no-plots')
+    assert code == 0, err
+    s = json.loads((tmp_path / 'a' / 'summary.json').read_text())
+    q = s['data_quality']['passive']
+    assert (q['payload']['duplicates'], q['payload']['conflicting']) == (5000, 5000)
+    assert (q['base']['gaps'], q['base']['missing'], q['base']['conflicting']) == (1, 5000, 0)
+    kinds = [f['kind'] for f in s['flags']]
+    assert kinds.count('two_sources') == 1 and 'gaps' in kinds, kinds
+    assert 'passive: 5000 payload sample(s) share a stamp with a different value' in err
+    assert 'passive: the base record has 1 gaps, 5000 missing' in err
+    code, err = run('--passive', mixed, '--out', tmp_path / 'b', '--no-plots', '--strict')
+    assert code == 2 and 'two_sources' in err
+
+
+def test_a_repeated_message_is_a_duplicate_not_a_second_source():
+    from pneutdc_analysis.alignment import align
+    from pneutdc_analysis.bags import Series
+
+    t = np.arange(10) * MS
+    v = np.arange(10.0)
+    tr, vr = np.insert(t, 3, t[3]), np.insert(v, 3, v[3])  # the same message twice
+    tc, vc = np.insert(t, 3, t[3]), np.insert(v, 3, 99.0)  # another source's value
+    ref = Series('/b', IMU, v, t)
+    q = align(ref, Series('/p', IMU, vr, tr), 1e-3).payload_quality
+    assert (q.duplicates, q.conflicting) == (1, 0)
+    q = align(ref, Series('/p', IMU, vc, tc), 1e-3).payload_quality
+    assert (q.duplicates, q.conflicting) == (1, 1)
+    twice = np.insert(np.insert(t, 3, t[3]), 8, t[7])  # two repeats, the second after the first
+    q = align(ref, Series('/p', IMU, np.interp(twice, t, v), twice), 1e-3).payload_quality
+    assert (q.duplicates, q.conflicting) == (2, 0)
+    nan = np.insert(np.where(t == t[3], np.nan, v), 3, np.nan)  # NaN twice: a repeat
+    assert align(ref, Series('/p', IMU, nan, tr), 1e-3).payload_quality.conflicting == 0

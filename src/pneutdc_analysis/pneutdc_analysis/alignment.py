@@ -37,6 +37,9 @@ class StreamQuality:
         Sample periods missing in those gaps (``round(step / period) - 1`` summed).
     unmatched : int
         Samples (after removing duplicates) with no partner in the other stream.
+    conflicting : int
+        Duplicates whose value differs from the kept sample at the same time: two sources
+        stamping one stream (a second publisher on the topic), not a repeated message.
     """
 
     samples: int
@@ -45,6 +48,7 @@ class StreamQuality:
     gaps: int
     missing: int
     unmatched: int
+    conflicting: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,10 +91,13 @@ class Aligned:
         return b.duplicates + b.unmatched + p.duplicates + p.unmatched
 
 
-def _clean(t: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray, int, int, int, int]:
-    """Sort, drop repeated times; return (order, times, duplicates, backwards, gaps, missing).
+def _clean(
+    t: np.ndarray, values: np.ndarray, period: float
+) -> tuple[np.ndarray, np.ndarray, int, int, int, int, int]:
+    """Sort, drop repeated times: (order, times, duplicates, backwards, gaps, missing, conflicts).
 
-    ``t`` and ``period`` in the same unit (ns in :func:`align`).
+    ``t`` and ``period`` in the same unit (ns in :func:`align`); ``values`` the samples at
+    ``t``: a dropped duplicate whose value differs from the kept one is ``conflicting``.
     """
     backwards = int(np.count_nonzero(np.diff(t) < 0))
     order = np.argsort(t, kind='stable')
@@ -98,12 +105,18 @@ def _clean(t: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray, int, i
     keep = np.ones(ts.size, dtype=bool)
     keep[1:] = np.diff(ts) > 0
     duplicates = int(ts.size - np.count_nonzero(keep))
+    conflicting = 0
+    if duplicates:
+        v = np.asarray(values)[order]
+        kept = v[keep][np.cumsum(keep) - 1]  # the value kept at each sample's time
+        differs = ~((v == kept) | (np.isnan(v) & np.isnan(kept)))
+        conflicting = int(np.count_nonzero(differs & ~keep))
     order, ts = order[keep], ts[keep]
     steps = np.diff(ts)
     big = steps > 1.5 * period
     gaps = int(np.count_nonzero(big))
     missing = int(np.sum(np.maximum(np.rint(steps[big] / period) - 1, 0)))
-    return order, ts, duplicates, backwards, gaps, missing
+    return order, ts, duplicates, backwards, gaps, missing, conflicting
 
 
 def align(
@@ -167,8 +180,12 @@ def align(
     )
     # integer ns all the way: float seconds since the epoch only resolve ~0.2 us
     period_ns, tol_ns = sample_period * 1e9, tol * 1e9
-    ob, tb, bdup, bback, bgaps, bmiss = _clean(base.times_ns(prefer), period_ns)
-    op, tp, pdup, pback, pgaps, pmiss = _clean(payload.times_ns(prefer), period_ns)
+    ob, tb, bdup, bback, bgaps, bmiss, bconf = _clean(
+        base.times_ns(prefer), base.values, period_ns
+    )
+    op, tp, pdup, pback, pgaps, pmiss, pconf = _clean(
+        payload.times_ns(prefer), payload.values, period_ns
+    )
 
     if tp.size:
         j = np.clip(np.searchsorted(tp, tb), 1, max(tp.size - 1, 1))
@@ -208,8 +225,8 @@ def align(
         _readonly(payload_idx),
         prefer,
         float(sample_period),
-        StreamQuality(len(base), bdup, bback, bgaps, bmiss, int(tb.size - bi.size)),
-        StreamQuality(len(payload), pdup, pback, pgaps, pmiss, int(tp.size - pi.size)),
+        StreamQuality(len(base), bdup, bback, bgaps, bmiss, int(tb.size - bi.size), bconf),
+        StreamQuality(len(payload), pdup, pback, pgaps, pmiss, int(tp.size - pi.size), pconf),
     )
 
 

@@ -26,7 +26,12 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
-from pneutdc_analysis.spectral import FrequencyResponse, segment_count
+from pneutdc_analysis.spectral import (
+    FrequencyResponse,
+    density_options,
+    segment_count,
+    segmenting,
+)
 from pneutdc_common.errors import ParameterError, RecordError
 
 __all__ = ['MimoResponse', 'mimo_h1', 'row_errors']
@@ -160,16 +165,7 @@ def mimo_h1(
             f'input and output records must have the same length, got {x.shape[0]} and '
             f'{y.shape[0]} samples'
         )
-    if not (math.isfinite(sample_rate) and sample_rate > 0):
-        raise ParameterError(f'sample_rate must be a positive number of Hz, got {sample_rate}')
-    if not (math.isfinite(resolution) and resolution > 0):
-        raise ParameterError(f'resolution must be a positive number of Hz, got {resolution}')
-    if not (math.isfinite(overlap) and 0 <= overlap < 1):
-        raise ParameterError(f'overlap must be a fraction in [0, 1), got {overlap}')
-    if int(min_averages) != min_averages or min_averages < 1:
-        raise ParameterError(f'min_averages must be an integer >= 1, got {min_averages}')
-    nperseg = max(1, round(sample_rate / resolution))
-    noverlap = min(round(overlap * nperseg), nperseg - 1)
+    nperseg, noverlap, win = segmenting(sample_rate, resolution, overlap, min_averages, window)
     n = x.shape[0]
     averages = segment_count(n, nperseg, noverlap)
     needed = max(int(min_averages), x.shape[1])  # G_xx is singular with fewer than p segments
@@ -179,15 +175,7 @@ def mimo_h1(
             f'resolution: {x.shape[1]} inputs need at least {needed} averages, it gives '
             f'{averages}'
         )
-    kwargs = dict(
-        fs=sample_rate,
-        window=signal.get_window(window, nperseg),
-        nperseg=nperseg,
-        noverlap=noverlap,
-        detrend=detrend,
-        scaling='density',
-        return_onesided=True,
-    )
+    kwargs = density_options(sample_rate, win, noverlap, detrend)
     xt, yt = x.T, y.T
     frequency, gxx = signal.csd(xt[:, None, :], xt[None, :, :], **kwargs)  # (p, p, f)
     _, gxy = signal.csd(xt[:, None, :], yt[None, :, :], **kwargs)  # (p, q, f)

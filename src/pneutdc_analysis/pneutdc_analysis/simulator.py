@@ -19,7 +19,7 @@ one-sample transition matrix of the loop by stepping it from unit states;
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -37,7 +37,9 @@ __all__ = [
     'ClosedLoop',
     'SimulationResult',
     'SteppedLoop',
+    'lead_in',
     'linearise',
+    'record_plan',
     'transition_matrix',
 ]
 
@@ -251,19 +253,16 @@ class ClosedLoop:
             When the payload acceleration exceeds ``divergence_limit``.
         """
         fs = self.plant.sample_rate
-        n_settle = int(round(settle * fs))
-        n = int(round(duration * fs))
-        if n < 1:
-            raise ParameterError(f'duration {duration} s gives no samples at {fs} Hz')
-        k_on = None if enable_at is None else int(round(enable_at * fs))
+        n_settle, n, k_on = record_plan(fs, duration, settle, enable_at)
         step = self.step
         limit = self.divergence_limit
-        for i in range(n_settle):
+
+        def settle_step(t: float) -> None:
             meas = step()[0]
             if not abs(meas.payload_accel) < limit:
-                raise InstabilityError(self._diverged(meas.payload_accel, i / fs - settle))
-            if progress is not None and i % 1000 == 999:
-                progress(1000)
+                raise InstabilityError(self._diverged(meas.payload_accel, t))
+
+        lead_in(settle_step, n_settle, fs, settle, progress)
         cols: dict[str, list[float]] = {name: [] for name in CHANNELS}
         base, payload, pressure = (
             cols['base_accel'],
@@ -308,6 +307,40 @@ class ClosedLoop:
             f'(limit {self.divergence_limit:g}): the closed loop is unstable with '
             f'b = {self.tdc.config.gain:g}, delayed_input = {self.tdc.config.delayed_input}'
         )
+
+
+def record_plan(
+    sample_rate: float, duration: float, settle: float, enable_at: float | None
+) -> tuple[int, int, int | None]:
+    """Samples of a run: ``(lead-in, record, recorded sample at which TDC goes on or None)``.
+
+    Raises
+    ------
+    ParameterError
+        When ``duration`` gives no sample at ``sample_rate`` [Hz].
+    """
+    n = int(round(duration * sample_rate))
+    if n < 1:
+        raise ParameterError(f'duration {duration} s gives no samples at {sample_rate} Hz')
+    k_on = None if enable_at is None else int(round(enable_at * sample_rate))
+    return int(round(settle * sample_rate)), n, k_on
+
+
+def lead_in(
+    step: Callable[[float], None],
+    samples: int,
+    sample_rate: float,
+    settle: float,
+    progress: Callable[[int], Any] | None,
+) -> None:
+    """The unrecorded lead-in: ``step(t)`` for each sample, t [s] negative, before the record.
+
+    ``progress(1000)`` is called every 1000 samples.
+    """
+    for i in range(samples):
+        step(i / sample_rate - settle)
+        if progress is not None and i % 1000 == 999:
+            progress(1000)
 
 
 def linearise(loop: ClosedLoop, epsilon: float = 1e-6) -> np.ndarray:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any
 
 import numpy as np
 from scipy import optimize, signal
@@ -31,10 +32,12 @@ __all__ = [
     'FrequencyResponse',
     'band_mean',
     'band_rms',
+    'density_options',
     'delay_from_phase',
     'fit_first_order',
     'frf_h1',
     'h1_from_spectra',
+    'segmenting',
     'min_coherence',
     'peak',
     'segment_count',
@@ -276,6 +279,53 @@ def _check_band(low: float, high: float) -> None:
         raise ParameterError(f'band limits must satisfy 0 <= low <= high, got {low}, {high} Hz')
 
 
+def segmenting(
+    sample_rate: float, resolution: float, overlap: float, min_averages: int, window: str
+) -> tuple[int, int, np.ndarray]:
+    """Welch segmenting of an H1 estimate: ``(nperseg, noverlap, window values)``.
+
+    ``nperseg = round(sample_rate / resolution)``, ``noverlap = round(overlap * nperseg)``
+    (at most ``nperseg - 1``).
+
+    Raises
+    ------
+    ParameterError
+        Non-positive sample rate or resolution, overlap outside [0, 1), ``min_averages`` not
+        an integer >= 1, or a window :func:`scipy.signal.get_window` does not know.
+    """
+    if not (math.isfinite(sample_rate) and sample_rate > 0):
+        raise ParameterError(f'sample_rate must be a positive number of Hz, got {sample_rate}')
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise ParameterError(f'resolution must be a positive number of Hz, got {resolution}')
+    if not (math.isfinite(overlap) and 0 <= overlap < 1):
+        raise ParameterError(f'overlap must be a fraction in [0, 1), got {overlap}')
+    if int(min_averages) != min_averages or min_averages < 1:
+        raise ParameterError(f'min_averages must be an integer >= 1, got {min_averages}')
+    nperseg = max(1, round(sample_rate / resolution))
+    try:
+        win = signal.get_window(window, nperseg)
+    except (ValueError, TypeError) as exc:
+        raise ParameterError(
+            f'unknown window {window!r} for scipy.signal.get_window: {exc}'
+        ) from exc
+    return nperseg, min(round(overlap * nperseg), nperseg - 1), win
+
+
+def density_options(
+    sample_rate: float, window: np.ndarray, noverlap: int, detrend: str | bool
+) -> dict[str, Any]:
+    """Keyword arguments of :func:`scipy.signal.welch` / ``csd``: one-sided densities."""
+    return dict(
+        fs=sample_rate,
+        window=window,
+        nperseg=window.size,
+        noverlap=noverlap,
+        detrend=detrend,
+        scaling='density',
+        return_onesided=True,
+    )
+
+
 def frf_h1(
     input: np.ndarray,
     output: np.ndarray,
@@ -351,22 +401,7 @@ def frf_h1(
             f'input and output records must have the same length, got {x.size} and {y.size} '
             'samples'
         )
-    if not (math.isfinite(sample_rate) and sample_rate > 0):
-        raise ParameterError(f'sample_rate must be a positive number of Hz, got {sample_rate}')
-    if not (math.isfinite(resolution) and resolution > 0):
-        raise ParameterError(f'resolution must be a positive number of Hz, got {resolution}')
-    if not (math.isfinite(overlap) and 0 <= overlap < 1):
-        raise ParameterError(f'overlap must be a fraction in [0, 1), got {overlap}')
-    if int(min_averages) != min_averages or min_averages < 1:
-        raise ParameterError(f'min_averages must be an integer >= 1, got {min_averages}')
-    nperseg = max(1, round(sample_rate / resolution))
-    try:
-        win = signal.get_window(window, nperseg)
-    except (ValueError, TypeError) as exc:
-        raise ParameterError(
-            f'unknown window {window!r} for scipy.signal.get_window: {exc}'
-        ) from exc
-    noverlap = min(round(overlap * nperseg), nperseg - 1)
+    nperseg, noverlap, win = segmenting(sample_rate, resolution, overlap, min_averages, window)
     n = x.size
     averages = segment_count(n, nperseg, noverlap)
     if averages < min_averages:
@@ -382,15 +417,7 @@ def frf_h1(
             f'for {resolution:g} Hz resolution: {what}'
             + (f'; it gives {averages}' if averages else '')
         )
-    kwargs = dict(
-        fs=sample_rate,
-        window=win,
-        nperseg=nperseg,
-        noverlap=noverlap,
-        detrend=detrend,
-        scaling='density',
-        return_onesided=True,
-    )
+    kwargs = density_options(sample_rate, win, noverlap, detrend)
     frequency, gxx = signal.welch(x, **kwargs)
     _, gyy = signal.welch(y, **kwargs)
     _, gxy = signal.csd(x, y, **kwargs)

@@ -31,7 +31,7 @@ from pneutdc_actuator.compensator import PressureCompensator
 from pneutdc_actuator.config import compensator_config
 from pneutdc_actuator.supervisor import ValveSupervisor
 from pneutdc_analysis.graphvalues import GraphValues
-from pneutdc_analysis.simulator import transition_matrix
+from pneutdc_analysis.simulator import lead_in, record_plan, transition_matrix
 from pneutdc_analysis.stability import MARGINAL_TOLERANCE, Poles
 from pneutdc_common.errors import InstabilityError, ParameterError
 from pneutdc_common.rigid import warp_combination
@@ -258,19 +258,11 @@ class TableLoop:
             When a payload acceleration exceeds ``divergence_limit``.
         """
         fs = self.plant.sample_rate
-        n_settle = int(round(settle * fs))
-        n = int(round(duration * fs))
-        if n < 1:
-            raise ParameterError(f'duration {duration} s gives no samples at {fs} Hz')
+        n_settle, n, k_on = record_plan(fs, duration, settle, enable_at)
         n_keep = n if keep is None else min(n, max(1, int(round(keep * fs))))
-        k_on = None if enable_at is None else int(round(enable_at * fs))
         limit = self.divergence_limit
         step = self.step
-        for i in range(n_settle):
-            meas = step()[0]
-            self._check(meas, limit, i / fs - settle)
-            if progress is not None and i % 1000 == 999:
-                progress(1000)
+        lead_in(lambda t: self._check(step()[0], limit, t), n_settle, fs, settle, progress)
         rows = np.empty((n_keep, 24))
         warp = np.empty((n, 2))
         w0, w1, w2, w3 = self._warp

@@ -387,6 +387,7 @@ def _quality(q: Any) -> dict[str, int]:
         'gaps': q.gaps,
         'missing': q.missing,
         'unmatched': q.unmatched,
+        'conflicting': q.conflicting,
     }
 
 

@@ -11,7 +11,9 @@ number prints it with what it knows against it:
   ``/diagnostics``), with their causes and times;
 * **low_coherence**: the coherence between floor and table falls below
   :data:`MIN_COHERENCE` somewhere in 1.6-10 Hz: |T| there is noise, not transmission;
-* **gaps**: samples missing, duplicated or running backwards in the record;
+* **gaps**: samples missing, duplicated or running backwards in the base or payload record;
+* **two_sources**: samples sharing a stamp with a different value (two publishers on one
+  topic: a second graph in the domain, a foreign node); the figures mix the two;
 * **absurd**: non-finite samples or accelerations beyond :data:`ABSURD_ACCEL` (a sensor
   that clipped, a forged message), or a band figure that is not finite.
 
@@ -31,6 +33,7 @@ import numpy as np
 
 __all__ = [
     'ABSURD_ACCEL',
+    'HOLES',
     'MIN_ACTIVE_SHARE',
     'MIN_COHERENCE',
     'Flag',
@@ -46,6 +49,8 @@ MIN_ACTIVE_SHARE = 0.95
 MIN_COHERENCE = 0.5
 #: Largest plausible |acceleration| of a floor or a table top [m/s^2] (100 g).
 ABSURD_ACCEL = 1000.0
+#: What a stream's accounting counts as holes in the record (``data_quality.<side>.<stream>``).
+HOLES = ('gaps', 'missing', 'duplicates', 'backwards')
 
 
 @dataclass(frozen=True)
@@ -168,10 +173,23 @@ def summary_flags(summary: Mapping[str, Any]) -> list[Flag]:
                     f'{MIN_COHERENCE:g}): |T| there is noise, not transmission',
                 )
             )
-        holes = {k: int(q.get(k) or 0) for k in ('gaps', 'missing', 'duplicates', 'backwards')}
-        if any(holes.values()):
-            what = ', '.join(f'{v} {k}' for k, v in holes.items() if v)
-            flags.append(Flag('gaps', side, f'{side}: the record has {what}'))
+        for stream in ('base', 'payload'):
+            counts = q.get(stream) or {}
+            holes = {k: int(counts.get(k) or 0) for k in HOLES}
+            if any(holes.values()):
+                what = ', '.join(f'{v} {k}' for k, v in holes.items() if v)
+                flags.append(Flag('gaps', side, f'{side}: the {stream} record has {what}'))
+            conflicting = int(counts.get('conflicting') or 0)
+            if conflicting:
+                flags.append(
+                    Flag(
+                        'two_sources',
+                        side,
+                        f'{side}: {conflicting} {stream} sample(s) share a stamp with a '
+                        'different value: two publishers on one topic (a second graph or a '
+                        'foreign node in the domain?); the figures mix them',
+                    )
+                )
         for key, value in figures.items():
             if key.startswith('rms_') and isinstance(value, float) and not math.isfinite(value):
                 flags.append(Flag('absurd', side, f'{side}: {key} is {value}'))
