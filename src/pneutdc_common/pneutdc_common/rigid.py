@@ -32,6 +32,7 @@ from pneutdc_common.validation import as_finite, as_positive
 __all__ = [
     'MODE_NAMES',
     'MOUNT_NAMES',
+    'cog_reach',
     'kinematic_matrix',
     'mount_positions',
     'sensing_matrix',
@@ -61,6 +62,21 @@ def mount_positions(half_x: float, half_y: float) -> np.ndarray:
     a = as_positive('mount half spacing x', half_x, 'm')
     b = as_positive('mount half spacing y', half_y, 'm')
     return np.array([[a, b], [a, -b], [-a, b], [-a, -b]])
+
+
+def cog_reach(cog_x: float, cog_y: float, half_x: float, half_y: float) -> float:
+    """|cog_x| / half_x + |cog_y| / half_y: below 1 every mount carries a share of the load.
+
+    With the centre of gravity at (cog_x, cog_y) [m] over four mounts at (+-half_x, +-half_y)
+    [m], the static load of the least loaded mount is (1 - reach) / 4 of the weight; at 1 or
+    beyond, heave would pull on a mount.
+
+    Examples
+    --------
+    >>> round(cog_reach(0.08, -0.05, 0.5, 0.35), 6)  # the default table: 0.16 + 0.143
+    0.302857
+    """
+    return abs(cog_x) / half_x + abs(cog_y) / half_y
 
 
 def kinematic_matrix(positions: np.ndarray, origin: Sequence[float] = (0.0, 0.0)) -> np.ndarray:

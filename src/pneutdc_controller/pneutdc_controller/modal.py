@@ -42,6 +42,7 @@ from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.rigid import (
     MODE_NAMES,
     MOUNT_NAMES,
+    cog_reach,
     kinematic_matrix,
     mount_positions,
     sensing_matrix,
@@ -328,7 +329,7 @@ class TableModel:
         as_positive('mount_y', self.mount_y, 'm')
         pattern = self.force_patterns
         if np.any(pattern[:, 0] <= 0.0):
-            reach = abs(self.cog_x) / self.mount_x + abs(self.cog_y) / self.mount_y
+            reach = cog_reach(self.cog_x, self.cog_y, self.mount_x, self.mount_y)
             raise ParameterError(
                 f'cog_x = {self.cog_x:g} m, cog_y = {self.cog_y:g} m: |cog_x| / mount_x + '
                 f'|cog_y| / mount_y must be < 1 (heave would pull on a mount), got {reach:.3g}'

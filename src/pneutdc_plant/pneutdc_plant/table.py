@@ -52,6 +52,7 @@ from pneutdc_common.errors import ParameterError
 from pneutdc_common.paramspec import ParamSpec
 from pneutdc_common.rigid import (
     MOUNT_NAMES,
+    cog_reach,
     kinematic_matrix,
     mount_positions,
     sensing_matrix,
@@ -248,7 +249,7 @@ class TableParameters:
         loads = self.static_loads
         worst = int(np.argmin(loads))
         if loads[worst] <= 0.0:
-            reach = abs(self.cog_x) / self.mount_x + abs(self.cog_y) / self.mount_y
+            reach = cog_reach(self.cog_x, self.cog_y, self.mount_x, self.mount_y)
             raise ParameterError(
                 f'table_cog_x = {self.cog_x:g} m, table_cog_y = {self.cog_y:g} m leaves mount '
                 f'{MOUNT_NAMES[worst]} a load of {loads[worst]:.4g} N: |table_cog_x| / '
