@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 import rclpy
+import rclpy.executors
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import FluidPressure, Imu
 from std_msgs.msg import Float64
@@ -115,6 +116,10 @@ def main() -> int:
     n = int(args.seconds * FS)
     log = np.zeros((n, 3))
     table.accel = 0.0
+    # one executor for the whole run (rclpy.spin_once(node) builds one per call: a third of
+    # a CPU at 1 kHz here)
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
     t0 = time.time_ns()
     start = time.monotonic_ns()
     print(f'started {t0}', flush=True)
@@ -125,8 +130,8 @@ def main() -> int:
                 left = due - time.monotonic_ns()
                 if left <= 0:
                     break
-                rclpy.spin_once(node, timeout_sec=left / 1e9)
-            rclpy.spin_once(node, timeout_sec=0.0)
+                executor.spin_once(timeout_sec=left / 1e9)
+            executor.spin_once(timeout_sec=0.0)
             if k in schedule:
                 fault = schedule[k]
                 changes.append((time.time_ns(), CHANGES.index(fault)))

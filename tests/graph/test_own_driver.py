@@ -51,14 +51,16 @@ REMAP = {
 }
 BIAS = 2.5
 ERROR = 2
-RT_PRIORITY, CPUS = graphutil.RT_PRIORITY, graphutil.CPUS
+RT_PRIORITY = graphutil.RT_PRIORITY
 S = 1_000_000_000  # ns per s
 
 
 class Lab:
     """The driver and the controller nodes, each its own process, in a domain of its own."""
 
-    def __init__(self, tmp: Path, files=(), node_args=None, realtime: bool = False) -> None:
+    def __init__(
+        self, tmp: Path, files=(), node_args=None, realtime: bool = False, watch_valve=True
+    ) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Bool, Float64
 
@@ -75,7 +77,8 @@ class Lab:
         self.tdc_active: list[tuple[int, bool]] = []
         node = self.client.node
         node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 100)
-        node.create_subscription(Float64, '/lab/valve_volts', self._valve, 200)
+        if watch_valve:  # (1 kHz into this process: a third of a CPU here)
+            node.create_subscription(Float64, '/lab/valve_volts', self._valve, 200)
         from pneutdc_common.ros.qos import LATCHED_QOS
 
         node.create_subscription(
@@ -99,14 +102,12 @@ class Lab:
     def start(self, key: str, exe: Path, args) -> None:
         out = open(self.tmp / f'{key}.log', 'w')
         cmd = [str(exe), *args] if exe.suffix != '.py' else [sys.executable, str(exe), *args]
-        # the controller chain as a lab runs a 1 kHz loop (tests/graph/graphutil.py): SCHED_FIFO
-        # on one CPU. At normal priority, on this 2-vCPU VM shared with the test's own
-        # processes, the estimator and TDC were once held off for 68 ms in a 60 s run while
-        # the driver and the compensator ran: a stale demand, rightly a trip. The lab's
-        # driver is theirs: it runs as it is, at normal priority. (The commissioning session
-        # drives the lifecycle and QoS at normal priority, as an operator's desk would.)
+        # the controller chain as a lab runs a 1 kHz loop: SCHED_FIFO (on every CPU: the three
+        # nodes need 1.2 CPUs here). The lab's driver is theirs: it runs as it is, at normal
+        # priority. (The commissioning session drives the lifecycle and QoS at normal
+        # priority, as an operator's desk would; see ORDINARY_PC_STALE_TIME.)
         if key in CHAIN and self.realtime:
-            cmd = ['taskset', '-c', CPUS, 'chrt', '-f', str(RT_PRIORITY + 1), *cmd]
+            cmd = ['chrt', '-f', str(RT_PRIORITY + 1), *cmd]
         proc = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT)
         proc.log_file = out
         self.procs[key] = proc
@@ -213,25 +214,21 @@ def band_rms(floor: np.ndarray, table: np.ndarray, lo: float = 1.6, hi: float = 
     return float(np.sqrt(np.mean(np.abs(pxy[band] / pxx[band]) ** 2)))
 
 
-#: A lab PC without realtime scheduling, as this test's: the staleness time the example
-#: overlay's "ordinary PC" needs here. On this 2-vCPU VM (the test's own processes beside the
-#: chain, the host pausing vCPUs) the estimator and TDC were held off for 51 and 68 ms in 60 s
-#: runs while the driver and the compensator ran on: with the default 50 ms that is a stale
-#: demand and, rightly, a trip. A dead chain is still caught within this time; the 5 ms
-#: reaction is shown with the loop at SCHED_FIFO (tests/graph/test_faults.py).
+#: A lab PC without realtime scheduling, as the commissioning session's: the staleness time
+#: the example overlay's "ordinary PC" needs here. With the chain, the driver and this process
+#: at normal priority the 2-vCPU VM is saturated (driver 56 %, estimator 44 %, compensator
+#: 44 %, TDC 31 % of a CPU, 0 % idle, measured with top): a node that falls behind catches up
+#: only slowly through its queue (keep last 5000), and the estimate and the demand reached the
+#: compensator up to 232 samples behind the pressure (finding F6 in docs/design.md): with the
+#: default 50 ms a stale demand and, rightly, a trip. A dead chain is still caught within this
+#: time; the 5 ms reaction is shown with the loop at SCHED_FIFO (tests/graph/test_faults.py).
 ORDINARY_PC_STALE_TIME = 0.2
 
 
-@pytest.mark.xfail(
-    reason='open defect (issue 10): behind the driver, at normal priority, the estimator and '
-    'TDC now and then stop producing demands for 50-200 ms in a 60 s run while the driver and '
-    'the compensator run on (no error of their own): a stale demand, rightly a trip. Cause not '
-    'found; the test still runs and reports it',
-    strict=False,
-)
 def test_the_chain_closes_the_loop_behind_a_labs_own_driver(tmp_path):
-    stale = ['-p', f'actuator_compensator:stale_time:={ORDINARY_PC_STALE_TIME}']
-    lab = Lab(tmp_path, node_args={'actuator_compensator': stale})
+    """60 s behind the driver, the chain at SCHED_FIFO with the shipped staleness limits."""
+    # the driver logs what it applied; this process does not follow the valve at 1 kHz
+    lab = Lab(tmp_path, watch_valve=False, realtime=True)
     try:
         lab.start_driver(60.0)
 
