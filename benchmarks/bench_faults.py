@@ -8,8 +8,9 @@ reached (valve at bias / TDC off), and how many samples of data were lost.
 Detection: wall clock from the injection to the trip the node records (its diagnostics
 carry the trip's wall and sample time). Safe state: from the last good input to the valve at
 bias, in sample time (what the table sees) and in wall time. Each fault runs ``--repeat``
-times (3); the median, min and max are printed. Usage:
-``.venv/bin/python benchmarks/bench_faults.py [--seconds 12] [--repeat 3]``. Figures only.
+times (3), each kill ``--kills`` times (20); the median, min and max are printed, and the 95th
+percentile from 20 runs on. Usage: ``.venv/bin/python benchmarks/bench_faults.py [--seconds 12]
+[--repeat 3] [--kills 20] [--only kills]``. Figures only.
 """
 
 from __future__ import annotations
@@ -208,30 +209,41 @@ def recorder_kill(tmp: Path, seconds: float, run: int) -> dict[str, float] | Non
 
 
 def _fmt(values: list[float], unit: str = 'ms') -> str:
-    """Median, min and max of the repeats."""
+    """Median, min and max of the repeats (and the 95th percentile from 20 repeats on)."""
     a = np.asarray(values, dtype=float)
     if a.size == 1:
         return f'{a[0]:.1f} {unit}'
-    return f'{np.median(a):.1f} {unit} (min {a.min():.1f}, max {a.max():.1f})'
+    p95 = f', p95 {np.percentile(a, 95):.1f}' if a.size >= 20 else ''
+    return f'{np.median(a):.1f} {unit} (min {a.min():.1f}{p95}, max {a.max():.1f})'
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--seconds', type=float, default=12.0, help='length of each run [s]')
     p.add_argument('--repeat', type=int, default=3, help='runs of each fault (median printed)')
+    p.add_argument(
+        '--kills', type=int, default=20, help='runs of each kill -9 fault (the distribution)'
+    )
+    p.add_argument('--only', choices=('kills',), help='only the kill -9 faults')
     args = p.parse_args()
     n = args.repeat
-    print(f'each fault {n}x on a fresh realtime graph; median (min, max) of the runs', flush=True)
+    print(
+        f'each fault {n}x, each kill -9 {args.kills}x, on a fresh realtime graph; median (min, '
+        'max; p95 from 20 runs) of the runs',
+        flush=True,
+    )
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
 
-        def runs(fn, *a) -> tuple[list[dict[str, float]], int]:
-            out = [fn(tmp, *a, args.seconds, i) for i in range(n)]
-            return [r for r in out if r is not None], n - sum(r is not None for r in out)
+        def runs(fn, *a, count: int = n) -> tuple[list[dict[str, float]], int]:
+            out = [fn(tmp, *a, args.seconds, i) for i in range(count)]
+            return [r for r in out if r is not None], count - sum(r is not None for r in out)
 
-        def report(label: str, fn, line, *a, failure: str = 'NOT detected') -> None:
+        def report(
+            label: str, fn, line, *a, failure: str = 'NOT detected', count: int = n
+        ) -> None:
             """One line per fault: the figures over the runs that saw it, or the failure."""
-            ok, missed = runs(fn, *a)
+            ok, missed = runs(fn, *a, count=count)
             if not ok:
                 print(f'{label:26s}: {failure} in {missed} run(s)', flush=True)
                 return
@@ -246,14 +258,17 @@ def main() -> None:
                 f'kill -9 {node}',
                 kill_node,
                 lambda ok: (
-                    f'detected {col(ok, "detected_ms")} after the kill; valve at bias '
-                    f'{col(ok, "safe_sample_ms")} of sample time, {col(ok, "safe_wall_ms")} '
-                    f'wall, after the last good demand; data lost: '
+                    f'{len(ok)} runs: detected {col(ok, "detected_ms")} after the kill; valve '
+                    f'at bias {col(ok, "safe_sample_ms")} of sample time, '
+                    f'{col(ok, "safe_wall_ms")} wall, after the last good demand; data lost: '
                     f'{max(r["lost"] for r in ok)} recorded plant samples'
                 ),
                 node,
                 failure='NOT detected by the compensator',
+                count=args.kills,
             )
+        if args.only == 'kills':
+            return
         report(
             '100 NaN on payload/accel',
             bad_samples,

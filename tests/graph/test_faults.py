@@ -186,6 +186,7 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
         while not all(i.armed for i in injectors.values()):
             client.ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < t_end and graph.failed() == {}
+        t_forged = time.time_ns()
         for topic, inj in injectors.items():
             kinds = ['nan', 'inf'] if topic == 'valve/command' else FAULT_KINDS
             for kind in kinds:
@@ -194,6 +195,9 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
                     t_next = time.monotonic() + 0.02
                     while time.monotonic() < t_next:
                         client.ex.spin_once(timeout_sec=0.005)
+        for inj in injectors.values():  # the forger leaves (item 5)
+            inj.disarm()
+        t_gone = time.time_ns()
         assert graph.wait_for('plant_sim', timeout=60) == 0
         time.sleep(1.5)
     finally:
@@ -231,6 +235,35 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     assert tdc['enabled'] == 'False' and tdc['fault'] not in ('None', ''), tdc['fault']
     named = [m for _, _, level, m, _ in diagnostics(bag) if level == 2 and '2 publishers' in m]
     assert named, 'no ERROR named the second publisher'
+    # item 5: far-ahead and backward stamps never lock the genuine stream out: once the forger
+    # has gone, the estimator and the TDC take every real sample again (their pairers resync
+    # on the real stream; the estimate is published again), while TDC stays off
+    settled = t_gone + 2 * 1_000_000_000
+    later = {
+        role: [
+            (t, v) for t, n, _, _, v in diagnostics(bag) if n.endswith(role) and settled < t <= end
+        ]
+        for role in ('estimator', 'tdc')
+    }
+    plant_rx = bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'].receive_ns
+    for role, reports in later.items():
+        assert len(reports) >= 3, (role, len(reports))
+        (t0, v0), (t1, v1) = reports[0], reports[-1]
+        taken = int(v1['delivered']) - int(v0['delivered'])
+        sent = int(np.count_nonzero((plant_rx > t0) & (plant_rx <= t1)))  # the real stream
+        assert taken >= 0.95 * sent > 0, (role, taken, sent)
+        if role == 'tdc':
+            assert v1['enabled'] == 'False', v1['fault']  # nothing re-armed it
+    (t0, v0), (t1, v1) = later['estimator'][0], later['estimator'][-1]
+    assert int(v1['estimates_withheld']) == int(v0['estimates_withheld'])  # published again
+    # and from the TDC's trip on nothing but the bias reaches the valve (forged demands paired
+    # with forged pressures once drove it 0-5 V after the trip): every finite command in the
+    # bag after the TDC's first ERROR
+    errors = [(t, n) for t, n, level, _, _ in diagnostics(bag) if level == 2 and t > t_forged]
+    tdc_trip = min(t for t, n in errors if n.endswith('tdc'))
+    cmd = bags.read_series(bag, {'/valve/command': 'float64'})['/valve/command']
+    after = (cmd.receive_ns > tdc_trip) & np.isfinite(cmd.values)
+    assert after.sum() > 5000 and np.all(cmd.values[after] == BIAS), np.unique(cmd.values[after])
     # the injected values are no drift of the chamber held at bias (nor a NaN in its figure)
     drifts = [m for _, _, level, m, _ in diagnostics(bag) if 'drifts by' in m]
     assert not drifts, drifts

@@ -139,6 +139,27 @@ def test_far_ahead_stamps_are_refused_until_resync_in_a_row_restart_the_stream()
     assert pairer.newest == {'a': 52 * P, 'p': 52 * P}
 
 
+def test_a_forged_stamp_at_a_fresh_start_never_pairs_with_the_real_stream():
+    # Issue 9 item 5, as seen over processes: after a reset (the compensator re-arming), a
+    # forged demand 10 s ahead was the first message, waited, and paired with the real
+    # pressure of that instant 10 s later: a valve command from a forged demand. Catches
+    # keeping it, dropping it at exactly max_ahead, and keeping the newest stamp it gave.
+    pairer = StampPairer(('a', 'p'), P, max_ahead=10, resync=3)
+    assert pairer.push('p', 1000 * P, (9.0,)) == []  # forged, nothing to compare it with
+    assert pairer.push('a', 0, (1.0,)) == []  # the real stream
+    assert pairer.counters.far_ahead == {'p': 1} and pairer.newest == {'a': 0}
+    delivered = []
+    for k in range(1, 1001):
+        delivered += both(pairer, k * P, a=1.0, p=2.0)
+    assert all(s.values['p'] == (2.0,) for s in delivered)  # never the forged 9.0
+    assert delivered[-1].stamp == 1000 * P and pairer.behind(5) == ()
+    fresh = StampPairer(('a', 'p'), P, max_ahead=10)
+    fresh.push('p', 10 * P, (9.0,))  # exactly max_ahead periods after the next: kept
+    fresh.push('a', 0, (1.0,))
+    assert fresh.counters.far_ahead == {}
+    assert [s.values['p'] for s in both(fresh, 10 * P, p=2.0)] == [(9.0,)]  # its own slot
+
+
 def test_a_value_at_the_limit_is_accepted_and_tuple_limits_apply_per_value():
     # Catches an exclusive sensor range, or one number of a tuple limit used for all values.
     pairer = StampPairer(('a', 'p'), P, limits={'a': 2.0, 'p': (1.0, 100.0)})

@@ -47,7 +47,7 @@ from pneutdc_common.ros.inputs import InputWatch, OutputWatch
 from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import flush_reliable, run
 from pneutdc_common.samples import PairedSample, SkewCheck, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 
@@ -434,13 +434,11 @@ class CompensatorNode(LoopNode):
     def close(self) -> None:
         """The last command is the bias (called by :func:`~pneutdc_common.ros.spin.run`)."""
         if self.context.ok():
-            from rclpy.duration import Duration
-
             self.pub.publish(FloatCodec.encode(self.core.hold()))
             self.get_logger().info('stopped: the last valve command was the bias')
             # a reliable subscriber that lags (the recorder of four mounts) gets every
             # command before the process ends
-            self.pub.wait_for_all_acked(Duration(seconds=2.0))
+            flush_reliable(self, [self.pub], timeout=2.0)
 
 
 def main(args: list[str] | None = None) -> int:

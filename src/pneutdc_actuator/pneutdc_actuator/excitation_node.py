@@ -54,7 +54,7 @@ from pneutdc_common.ros.inputs import InputWatch, OutputWatch
 from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
-from pneutdc_common.ros.spin import run
+from pneutdc_common.ros.spin import flush_reliable, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 
 __all__ = ['ValveExcitationNode', 'main']
@@ -366,9 +366,7 @@ class ValveExcitationNode(LoopNode):
         if not self.context.ok():
             return
         self._halt('shut down')
-        from rclpy.duration import Duration
-
-        self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        flush_reliable(self, [self.pub], timeout=1.0)
 
 
 def main(args: list[str] | None = None) -> int:

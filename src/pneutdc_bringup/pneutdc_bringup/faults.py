@@ -131,6 +131,19 @@ class FaultInjector:
         if self._pub is None:
             self._pub = self._node.create_publisher(self._type, self.topic, self._qos)
 
+    def disarm(self, timeout: float = 2.0) -> None:
+        """Destroy the publisher: the loop's topic has its one publisher again.
+
+        First every subscriber gets ``timeout`` [s] to acknowledge what was sent: a writer
+        destroyed at once takes its last messages with it.
+        """
+        if self._pub is not None:
+            from rclpy.duration import Duration
+
+            self._pub.wait_for_all_acked(Duration(nanoseconds=int(timeout * 1e9)))
+            self._node.destroy_publisher(self._pub)
+            self._pub = None
+
     @property
     def armed(self) -> bool:
         """The publisher exists and the graph's subscriber has matched it.

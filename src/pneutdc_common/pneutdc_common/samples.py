@@ -366,7 +366,27 @@ class StampPairer:
         slot[channel] = tuple(values)
         c.accepted[channel] = c.accepted.get(channel, 0) + 1
         self._alive(channel, stamp)
+        self._drop_far_ahead(stamp)
         return self._drain()
+
+    def _drop_far_ahead(self, stamp: int) -> None:
+        """Drop pending samples more than ``max_ahead`` periods after ``stamp``.
+
+        With no sample delivered yet (a fresh start, a reset) there is nothing to measure
+        "far ahead" against, so a forged stamp seconds in the future is taken; it would wait
+        there until the real stream reached it and then pair with a real sample. Once
+        another message is that far behind it, it is counted ``far_ahead`` and forgotten
+        (with the newest stamp it gave its channel, which would make the real stream look
+        stale). A stream that really restarts has every channel jump together.
+        """
+        limit = stamp + self.max_ahead * self.period
+        if len(self._pending) < 2 or max(self._pending) <= limit:
+            return
+        for ahead in [t for t in self._pending if t > limit]:
+            for ch in self._pending.pop(ahead):
+                self._reject(self.counters.far_ahead, ch)
+                if self.newest.get(ch) == ahead:
+                    del self.newest[ch]
 
     def _drain(self) -> list[PairedSample]:
         pending = self._pending

@@ -55,7 +55,7 @@ from pneutdc_common.ros.lifecycle import ActiveWatch
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare, given_parameters
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
-from pneutdc_common.ros.spin import NodeShell, run, running
+from pneutdc_common.ros.spin import NodeShell, flush_reliable, run, running
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_plant.config import (
@@ -529,13 +529,9 @@ class PlantSimNode(NodeShell):
         already shut the context down (:func:`~pneutdc_common.ros.spin.run` absorbs the
         error of a signal that comes while waiting).
         """
-        from rclpy.duration import Duration
-
         if not self.context.ok():
             return
-        for m in self.mounts:
-            for pub in m.sensors.publishers:
-                pub.wait_for_all_acked(Duration(seconds=1.0))
+        flush_reliable(self, [pub for m in self.mounts for pub in m.sensors.publishers])
 
     # -- diagnostics ----------------------------------------------------------------------
     def latency_stats(self) -> dict[str, float]:

@@ -27,11 +27,43 @@ __all__ = [
     'RunnableNode',
     'SpinGuard',
     'demote_dds_helpers',
+    'flush_reliable',
     'make_executor',
     'run',
     'running',
     'spin',
 ]
+
+
+#: Seconds a node's reliable publishers get, at the end of a process, for every subscriber
+#: (a lagging recorder on another host) to acknowledge the last samples.
+FLUSH_TIMEOUT = 5.0
+
+
+def flush_reliable(
+    node: Node, publishers: Sequence[Any], timeout: float = FLUSH_TIMEOUT
+) -> list[str]:
+    """Wait until every subscriber has acknowledged what ``publishers`` sent (one deadline).
+
+    A reliable writer retransmits only while its process lives: a node that ends right
+    after its last sample (the plant at the end of a run) would take the samples a lagging
+    reader has not acknowledged yet with it. Returns the topics not acknowledged within
+    ``timeout`` [s] and logs a warning naming them (a reader there may miss the end).
+    """
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    late = []
+    for pub in publishers:
+        left = max(0.0, deadline - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(pub.topic_name)
+    if late:
+        node.get_logger().warning(
+            f'not acknowledged within {timeout:g} s by every subscriber: {", ".join(late)} '
+            '(a reader there may miss the last samples)'
+        )
+    return late
 
 
 class RunnableNode(Protocol):
