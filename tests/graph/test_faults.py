@@ -74,21 +74,27 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     near = rx[(rx > killed_at - 50_000_000) & (rx < killed_at + 1_000_000_000)]
     plant_gap_ms = float(np.max(np.diff(near))) / 1e6 if near.size > 1 else 0.0
     print(f'longest wait for a plant sample around the kill: {plant_gap_ms:.1f} ms')
-    stalled = 'chamber/pressure: no message for' in first[3] or plant_gap_ms > 100.0
+    stalled = 'chamber/pressure: no sample for' in first[3] or plant_gap_ms > 100.0
     assert 'tdc/pressure_demand stale' in first[3] or stalled, first[3]
     last_good_rx = int(demand.receive_ns[-1])
     later = np.flatnonzero(cmd.receive_ns > last_good_rx)
     at_bias = later[cmd.values[later] == BIAS]
     assert at_bias.size, 'the valve never went to bias'
-    assert at_bias[0] - later[0] <= 10, 'more than 10 valve commands after the last good demand'
+    # samples that came in a burst after a stall of the plant (of plant_gap_ms) are judged
+    # by the wall time they arrived in, by design (below): their answers add to the count
+    burst = int(max(0.0, plant_gap_ms - 1.0))
+    assert at_bias[0] - later[0] <= 10 + burst, (
+        f'{at_bias[0] - later[0]} valve commands after the last good demand (limit 10, '
+        f'+{burst} for a burst after a plant stall of {plant_gap_ms:.1f} ms)'
+    )
     if not stalled:
         trip_stamp = int(first[4]['trip_stamp_ns'])
         last_good = int(first[4]['last_demand_stamp_ns'])  # the newest demand it ever got
         assert last_good == int(demand.stamp_ns[-1])  # nothing came after
-        # safe within 10 ms of the last good, in the table's time; samples that came in a
-        # burst after a stall of the plant (of plant_gap_ms) are judged by the wall time
-        # they arrived in, by design (a burst after a pause is no staleness): they add
-        burst_ns = int(max(0.0, plant_gap_ms - 1.0) * 1e6)
+        # safe within 10 ms of the last good, in the table's time; a burst after a stall of
+        # the plant is judged by the wall time it arrived in, by design (a burst after a
+        # pause is no staleness): it adds
+        burst_ns = burst * 1_000_000
         assert 0 < trip_stamp - last_good <= 10_000_000 + burst_ns, trip_stamp - last_good
         # wall clock, at the compensator: from the last good demand's arrival to the trip
         reaction_ms = (int(first[4]['trip_wall_ns']) - int(first[4]['last_demand_wall_ns'])) / 1e6
