@@ -64,6 +64,11 @@ def _message_class(topic: str, msgtype: str) -> Any:
 class RecorderNode(NodeShell):
     """Recorder node; see the module docstring."""
 
+    #: Seconds it goes on recording after a stop signal before it closes the bag: when the
+    #: whole graph gets the signal at once (its launcher died), what the others publish as
+    #: they stop (the valve's last command, the bias) is still in the bag.
+    stop_drain = 0.5
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('recorder', **kwargs)
         self.values = declare(self, RECORDER_PARAMETERS)

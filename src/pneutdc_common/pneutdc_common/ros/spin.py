@@ -27,6 +27,7 @@ __all__ = [
     'RunnableNode',
     'SpinGuard',
     'demote_dds_helpers',
+    'drain_after_signal',
     'flush_reliable',
     'make_executor',
     'run',
@@ -158,6 +159,22 @@ def spin(executor: Any, nodes: Sequence[RunnableNode] = (), drain: float = 1.0) 
         t0 = time.perf_counter()
         executor.spin_once(timeout_sec=0.1)
         guard.after(time.perf_counter() - t0)
+
+
+def drain_after_signal(executor: Any, nodes: Sequence[Any]) -> None:
+    """After a stop signal, spin the longest ``stop_drain`` [s] of ``nodes`` more.
+
+    Every process of a graph gets the signal at once when its launcher dies (or the terminal
+    closes): a recorder that closed its bag at once would miss what the others publish as
+    they stop, the valve's last command (the bias) above all. A node that sets
+    ``stop_drain`` keeps taking messages that long; the other nodes are not affected.
+    """
+    drain = max((float(getattr(n, 'stop_drain', 0.0)) for n in nodes), default=0.0)
+    if drain <= 0.0 or running() or not rclpy.ok():
+        return
+    deadline = time.monotonic() + drain
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
 
 
 #: Fast DDS threads that never carry the loop's samples: its asynchronous writer thread
@@ -321,6 +338,7 @@ def run(
             if drivers:
                 drivers[0].spin_with(ex)  # a node with a clock of its own drives the executor
             spin(ex, nodes)  # (after a driver: only the drain of the other nodes)
+            drain_after_signal(ex, nodes)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except RuntimeError:  # rclpy's RCLError
