@@ -145,15 +145,19 @@ def run(*args: object) -> tuple[int, str]:
     return code, err.getvalue()
 
 
+def mount_record(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """60 s at 1 kHz of floor acceleration and a known mount's table (3 Hz, zeta 0.3)."""
+    base = np.random.default_rng(seed).standard_normal(60_000) * 0.01
+    wn = 2 * np.pi * 3.0
+    b, a = signal.bilinear([0.6 * wn, wn**2], [1, 0.6 * wn, wn**2], 1000.0)
+    return base, signal.lfilter(b, a, base)
+
+
 @pytest.fixture(scope='module')
 def spiked(tmp_path_factory) -> Path:
     """60 s of a known mount with one 1e300 sample in the table's acceleration."""
     path = tmp_path_factory.mktemp('trust') / 'spiked'
-    rng = np.random.default_rng(3)
-    base = rng.standard_normal(60_000) * 0.01
-    wn = 2 * np.pi * 3.0
-    b, a = signal.bilinear([0.6 * wn, wn**2], [1, 0.6 * wn, wn**2], 1000.0)
-    payload = signal.lfilter(b, a, base)
+    base, payload = mount_record(3)
     payload[30_000] = 1e300
     ci, cp = ImuCodec('b', 0.0), ImuCodec('p', 0.0)
     specs = [TopicSpec('/base/accel', IMU), TopicSpec('/payload/accel', IMU)]
@@ -179,11 +183,7 @@ def test_a_1e300_sample_is_flagged_and_strict_makes_it_exit_2(spiked, tmp_path):
 def mixed(tmp_path_factory) -> Path:
     """60 s of a known mount; a second publisher on the table's topic for 5 s, a 5 s gap."""
     path = tmp_path_factory.mktemp('trust') / 'mixed'
-    rng = np.random.default_rng(4)
-    base = rng.standard_normal(60_000) * 0.01
-    wn = 2 * np.pi * 3.0
-    b, a = signal.bilinear([0.6 * wn, wn**2], [1, 0.6 * wn, wn**2], 1000.0)
-    payload = signal.lfilter(b, a, base)
+    base, payload = mount_record(4)
     ci, cp = ImuCodec('b', 0.0), ImuCodec('p', 0.0)
     specs = [TopicSpec('/base/accel', IMU), TopicSpec('/payload/accel', IMU)]
     with BagWriter(path, specs, min_free_bytes=0) as w:

@@ -15,12 +15,11 @@ whole record (``tests/pneutdc_analysis/test_selection.py``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-import math
 
 import numpy as np
 
 from pneutdc_analysis import octave, spectral
-from pneutdc_common.errors import ParameterError, RecordError
+from pneutdc_common.errors import RecordError
 
 __all__ = ['RunningTransmissibility', 'pooled_third_octave', 'pooled_transmissibility']
 
@@ -59,18 +58,13 @@ class RunningTransmissibility:
         window: str = 'hann',
         overlap: float = 0.5,
     ) -> None:
-        if not (math.isfinite(sample_rate) and sample_rate > 0):
-            raise ParameterError(f'sample_rate must be a positive number of Hz, got {sample_rate}')
-        if not (math.isfinite(resolution) and resolution > 0):
-            raise ParameterError(f'resolution must be a positive number of Hz, got {resolution}')
-        if not (math.isfinite(overlap) and 0 <= overlap < 1):
-            raise ParameterError(f'overlap must be a fraction in [0, 1), got {overlap}')
+        self.nperseg, self.noverlap, _ = spectral.segmenting(
+            sample_rate, resolution, overlap, 1, window
+        )
         self.sample_rate = float(sample_rate)
         self.resolution = float(resolution)
         self.window = window
         self.overlap = float(overlap)
-        self.nperseg = max(1, round(sample_rate / resolution))
-        self.noverlap = min(round(overlap * self.nperseg), self.nperseg - 1)
         self._step = self.nperseg - self.noverlap
         self.restart()
 
