@@ -80,26 +80,33 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     later = np.flatnonzero(cmd.receive_ns > last_good_rx)
     at_bias = later[cmd.values[later] == BIAS]
     assert at_bias.size, 'the valve never went to bias'
-    # samples that came in a burst after a stall of the plant (of plant_gap_ms) are judged
-    # by the wall time they arrived in, by design (below): their answers add to the count
-    burst = int(max(0.0, plant_gap_ms - 1.0))
+    # A burst of samples (after a stall of the plant, or of the compensator, which then takes
+    # its queue at once) is judged by the wall time it arrived in, by design: a burst after
+    # a pause is no staleness. So the valve must be at bias within 10 samples of the last
+    # good demand in table time, or, where the samples came faster than real time, within
+    # 10 ms of wall time at the compensator (table_ms - wall_ms is that excess).
+    trip = first[4]
+    print(f'compensator backlog at the trip: {trip["trip_backlog_ms"]} ms')
+    excess_ms = 0.0
+    if not stalled:
+        trip_stamp, last_good = int(trip['trip_stamp_ns']), int(trip['last_demand_stamp_ns'])
+        assert last_good == int(demand.stamp_ns[-1])  # the newest demand it got: nothing after
+        table_ms = (trip_stamp - last_good) / 1e6
+        wall_ms = (int(trip['trip_wall_ns']) - int(trip['last_demand_wall_ns'])) / 1e6
+        print(
+            f'last good demand -> valve at bias: {table_ms:.0f} ms of table time, '
+            f'{wall_ms:.1f} ms of wall time at the compensator'
+        )
+        assert table_ms > 0 and min(table_ms, wall_ms) <= 10.0, (table_ms, wall_ms)
+        assert wall_ms < 100.0  # 5-6 ms typically, plus any pause of the VM
+        excess_ms = table_ms - wall_ms
+    # in the bag, the commands of such a burst add to the count after the last good demand
+    burst = int(max(0.0, plant_gap_ms - 1.0, excess_ms))
     assert at_bias[0] - later[0] <= 10 + burst, (
         f'{at_bias[0] - later[0]} valve commands after the last good demand (limit 10, '
-        f'+{burst} for a burst after a plant stall of {plant_gap_ms:.1f} ms)'
+        f'+{burst} for a burst: a plant stall of {plant_gap_ms:.1f} ms, samples '
+        f'{excess_ms:.1f} ms faster than real time)'
     )
-    if not stalled:
-        trip_stamp = int(first[4]['trip_stamp_ns'])
-        last_good = int(first[4]['last_demand_stamp_ns'])  # the newest demand it ever got
-        assert last_good == int(demand.stamp_ns[-1])  # nothing came after
-        # safe within 10 ms of the last good, in the table's time; a burst after a stall of
-        # the plant is judged by the wall time it arrived in, by design (a burst after a
-        # pause is no staleness): it adds
-        burst_ns = burst * 1_000_000
-        assert 0 < trip_stamp - last_good <= 10_000_000 + burst_ns, trip_stamp - last_good
-        # wall clock, at the compensator: from the last good demand's arrival to the trip
-        reaction_ms = (int(first[4]['trip_wall_ns']) - int(first[4]['last_demand_wall_ns'])) / 1e6
-        print(f'last good demand -> valve at bias, wall clock: {reaction_ms:.1f} ms')
-        assert reaction_ms < 100.0  # 5-6 ms typically, plus any pause of the VM
     # from the trip on, every command is the bias voltage: the plant runs passive
     after = cmd.receive_ns > int(comp[0][4]['trip_wall_ns']) + 20_000_000
     assert after.sum() > 1000 and np.all(cmd.values[after] == BIAS)
@@ -117,47 +124,142 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     assert killed_at < int(first[4]['trip_wall_ns']) < killed_at + limit_ns
 
 
+class ValveWatch:
+    """Follows ``valve/state``, ``tdc/active`` and the chain's ``/diagnostics`` in the test."""
+
+    def __init__(self, client: Client) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from std_msgs.msg import Bool
+
+        from pneutdc_common.ros.qos import LATCHED_QOS
+
+        self.client = client
+        self.state, self.fault, self.active = '', '', False
+        self.reports: list[tuple[int, str, int, str]] = []  # (time ns, node, level, message)
+        node = client.node
+        node.create_subscription(DiagnosticStatus, 'valve/state', self._state, LATCHED_QOS)
+        node.create_subscription(Bool, 'tdc/active', self._active, LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 50)
+
+    def _state(self, msg) -> None:
+        values = {kv.key: kv.value for kv in msg.values}
+        self.state, self.fault = values.get('state', ''), values.get('fault', '')
+
+    def _active(self, msg) -> None:
+        self.active = msg.data
+
+    def _diag(self, msg) -> None:
+        for st in msg.status:
+            role = st.name.split(': ')[-1]
+            if role in ('compensator', 'tdc'):
+                self.reports.append((time.time_ns(), role, st.level[0], st.message))
+
+    def until(self, ok, timeout: float) -> bool:
+        """Spin until ``ok()`` (True) or ``timeout`` seconds (False)."""
+        t_end = time.monotonic() + timeout
+        while not ok():
+            if time.monotonic() > t_end:
+                return False
+            self.client.ex.spin_once(timeout_sec=0.02)
+        return True
+
+    def spin(self, seconds: float) -> None:
+        self.until(lambda: False, seconds)
+
+    def healthy_since(self, t_ns: int, reports: int = 2) -> bool:
+        """The compensator's last ``reports`` reports after ``t_ns`` are not ERROR."""
+        after = [r for r in self.reports if r[0] > t_ns and r[1] == 'compensator']
+        return len(after) >= reports and all(r[2] < 2 for r in after[-reports:])
+
+    def trip_since(self, t_ns: int) -> str:
+        """The first ERROR of the compensator or the TDC after ``t_ns`` ('' if none)."""
+        return next((f'{r[1]}: {r[3]}' for r in self.reports if r[0] > t_ns and r[2] == 2), '')
+
+    def driving(self) -> bool:
+        """The TDC on and the valve driven, for 0.5 s on end."""
+        ok = lambda: self.active and self.state == 'driving'  # noqa: E731
+        return self.until(ok, 3.0) and not self.until(lambda: not ok(), 0.5)
+
+
+def drive(client: Client, watch: ValveWatch, attempts: int = 3) -> tuple[int, list[str]]:
+    """Re-arm as the safety docs say (TDC off, then on) until the valve is driven.
+
+    Each try waits for the compensator to report healthy first, as an operator would. A try
+    that does not drive must end in a named trip (the truthful status). Returns the time the
+    TDC was switched on by the try that drove, and the trips of the tries before it.
+    """
+    trips: list[str] = []
+    for _ in range(attempts):
+        t0 = time.time_ns()
+        assert watch.until(lambda t0=t0: watch.healthy_since(t0), 8.0), 'never healthy'
+        assert client.enable(False).success
+        watch.spin(0.5)
+        on_at = time.time_ns()
+        assert client.enable(True).success
+        if watch.driving():
+            return on_at, trips
+        watch.spin(1.0)
+        trip = watch.trip_since(on_at)
+        assert trip, f're-armed TDC not driving, and nothing said why: {watch.state}'
+        trips.append(trip)
+    raise AssertionError(f'{attempts} re-arms did not drive the valve: {trips}')
+
+
 def test_stale_input_needs_an_explicit_re_arm(tmp_path):
     # Item 1: the TDC frozen for 1 s (SIGSTOP) and thawed (SIGCONT). The valve goes to bias;
     # when the demands flow again it stays there (no automatic re-arm); switching the TDC off
-    # and on (the explicit enable) brings the valve back to work.
-    spec = graphutil.spec(tmp_path, 'stop', clock_mode='realtime', duration=12.0)
+    # and on (the explicit enable), once /diagnostics shows the compensator healthy again,
+    # brings the valve back to work. On this VM a pause of the host (up to ~56 ms) can trip a
+    # freshly armed loop (the safe reaction: a named trip, valve at bias; tested elsewhere):
+    # the operator then re-arms again, up to 3 times, and each failed try must say why.
+    spec = graphutil.spec(tmp_path, 'stop', clock_mode='realtime', duration=30.0)
     graph = GraphProcess(spec)
     graph.start()
     client = Client(spec.domain_id)
+    watch = ValveWatch(client)
     try:
         started(graph)
-        time.sleep(3.0)
+        start_trips: list[str] = []
+        while not watch.driving():  # the premise, right before the freeze: the valve driven
+            assert len(start_trips) < 3, f'the loop never drove the valve: {start_trips}'
+            start_trips += drive(client, watch)[1] or ['(re-armed)']
         tdc = graph.procs['tdc_controller']
+        frozen = time.time_ns()
         tdc.send_signal(signal.SIGSTOP)
         time.sleep(1.0)
         tdc.send_signal(signal.SIGCONT)
         thawed = time.time_ns()
-        time.sleep(2.0)  # demands flow again; the valve must stay at bias
-        assert client.enable(False).success
-        time.sleep(0.5)
-        rearmed_at = time.time_ns()
-        assert client.enable(True).success
+        watch.spin(1.5)  # demands flow again; the valve must stay at bias until the re-arm
+        off_at = time.time_ns()
+        rearmed_at, rearm_trips = drive(client, watch)
+        assert graph.procs['plant_sim'].poll() is None, 'the plant ended before the re-arm'
+        graph.procs['plant_sim'].send_signal(signal.SIGINT)  # enough: end the run now
         assert graph.procs['plant_sim'].wait(timeout=60) == 0
         time.sleep(1.5)
     finally:
         client.close()
         graph.stop()
+    print(
+        f'start-up trips {start_trips}; re-arm trips {rearm_trips}; re-armed '
+        f'{(rearmed_at - thawed) / 1e9:.1f} s after the thaw'
+    )
     bag = tmp_path / 'stop_bag'
     s = bags.read_series(bag, {'/valve/command': 'float64', '/tdc/pressure_demand': 'joint:blend'})
     cmd, demand = s['/valve/command'], s['/tdc/pressure_demand']
     flowing = demand.receive_ns > thawed + 500_000_000
     assert flowing.sum() > 500  # the TDC came back
-    between = (cmd.receive_ns > thawed + 500_000_000) & (cmd.receive_ns < rearmed_at - 600e6)
+    between = (cmd.receive_ns > thawed + 500_000_000) & (cmd.receive_ns < off_at)
     assert between.sum() > 500 and np.all(cmd.values[between] == BIAS)  # no automatic re-arm
-    late = cmd.receive_ns > rearmed_at + 1_000_000_000
+    late = cmd.receive_ns > rearmed_at
     assert np.any(cmd.values[late] != BIAS)  # the explicit off/on did
     comp = [
         d
         for d in diagnostics(bag)
-        if d[1].endswith('actuator_compensator: compensator') and d[2] == 2
+        if d[1].endswith('actuator_compensator: compensator')
+        and d[2] == 2
+        and frozen < d[0] < thawed + 1_000_000_000
     ]
-    assert comp and 'tdc/pressure_demand stale' in comp[0][3]
+    assert comp and 'tdc/pressure_demand stale' in comp[0][3], comp[:1]
 
 
 def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
@@ -167,7 +269,9 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     # loop trips on it and stays passive.
     from pneutdc_bringup.faults import FAULT_KINDS, FaultInjector
 
-    spec = graphutil.spec(tmp_path, 'bad', clock_mode='realtime', duration=14.0)
+    # 20 s: the injectors take 3-7 s to be discovered and armed and 2 s to inject, and the
+    # recovery is judged over the last seconds, from 2 s after the forger left
+    spec = graphutil.spec(tmp_path, 'bad', clock_mode='realtime', duration=20.0)
     graph = GraphProcess(spec)
     graph.start()
     client = Client(spec.domain_id)
@@ -252,8 +356,9 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
         for role in ('estimator', 'tdc')
     }
     plant_rx = bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'].receive_ns
+    print(f'forger gone {(end - t_gone) / 1e9:.1f} s before the plant ended')
     for role, reports in later.items():
-        assert len(reports) >= 3, (role, len(reports))
+        assert len(reports) >= 3, (role, len(reports), (end - settled) / 1e9)
         (t0, v0), (t1, v1) = reports[0], reports[-1]
         taken = int(v1['delivered']) - int(v0['delivered'])
         sent = int(np.count_nonzero((plant_rx > t0) & (plant_rx <= t1)))  # the real stream

@@ -245,6 +245,9 @@ def test_colcon_build_installs_each_package_in_its_own_prefix(workspace):
         assert (prefix / 'lib' / PYVER / 'site-packages' / pkg / '__init__.py').is_file()
         assert not (prefix / 'bin').exists(), 'setup.cfg install_scripts was not honoured'
         assert not (workspace.root / 'src' / 'pneutdc' / 'src' / pkg / f'{pkg}.egg-info').exists()
+    # the data every node loads at start (the DDS profile, finding F7) is installed with it
+    site = workspace.install / 'pneutdc_common' / 'lib' / PYVER / 'site-packages'
+    assert (site / 'pneutdc_common' / 'ros' / 'fastdds_profile.xml').is_file()
 
 
 def test_sourced_setup_sh_lists_every_install_prefix(workspace):

@@ -164,3 +164,46 @@ def test_starvation_counts_a_slow_irregular_stream_and_a_pause_only_up_to_max_ga
         s.other_arrived()
     assert abs(s.starved - (0.005 + 10 * 1e-4)) < 1e-12
     assert abs(s.longest - 11 * 0.005) < 1e-12
+
+
+# -- Backlog ------------------------------------------------------------------------------
+
+
+def test_backlog_is_the_stall_and_drains_with_the_burst():
+    """Held off 15 ms, the process takes the queued samples 0.1 ms apart: the first one is
+    15 ms behind, the backlog falls by 0.9 ms a sample and is gone once it has caught up;
+    an offset between the stamps' clock and the process's clock does not count."""
+    from pneutdc_common.safety import Backlog
+
+    t = [1234.5]  # the process's clock: another origin than the stamps'
+    b = Backlog(100, clock=lambda: t[0])
+    for k in range(50):  # on time, 0.2 ms after each stamp
+        t[0] = 1234.5002 + k * 1e-3
+        assert b.take(k * MS) == pytest.approx(0.0, abs=1e-9)
+    stalled_until = 1234.5002 + 64e-3  # sample 50 was due at +50 ms: taken at +64 ms
+    backlog = []
+    for i, k in enumerate(range(50, 70)):
+        t[0] = max(stalled_until + i * 1e-4, 1234.5002 + k * 1e-3)
+        backlog.append(b.take(k * MS))
+    assert backlog[0] == pytest.approx(0.014, abs=1e-9)
+    assert backlog[1] == pytest.approx(0.0131, abs=1e-9)
+    assert backlog[-1] == pytest.approx(0.0, abs=1e-9)  # caught up
+    assert b.longest == pytest.approx(0.014, abs=1e-9)
+
+
+def test_backlog_forgets_its_best_after_the_window():
+    """The best is the smallest lateness of the last ``window`` samples: a stream that
+    settles 3 ms later for good (a slower path) has no backlog once the window has passed."""
+    from pneutdc_common.safety import Backlog
+
+    t = [0.0]
+    b = Backlog(10, clock=lambda: t[0])
+    for k in range(10):
+        t[0] = k * 1e-3
+        b.take(k * MS)
+    for k in range(10, 20):
+        t[0] = k * 1e-3 + 0.003
+        now = b.take(k * MS)
+        assert now == pytest.approx(0.003 if k < 19 else 0.0, abs=1e-9)
+    with pytest.raises(ParameterError, match='window'):
+        Backlog(0)

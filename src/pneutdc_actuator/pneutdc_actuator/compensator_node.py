@@ -48,6 +48,7 @@ from pneutdc_common.ros.lifecycle import LoopNode
 from pneutdc_common.ros.parameters import LiveParameters, check_qos_overrides
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS, SENSOR_QOS
 from pneutdc_common.ros.spin import flush_reliable, run
+from pneutdc_common.safety import Backlog
 from pneutdc_common.samples import PairedSample, SkewCheck, StampPairer
 from pneutdc_common.shared import SHARED_PARAMETERS
 
@@ -111,6 +112,10 @@ class CompensatorNode(LoopNode):
         self._last_demand_epoch: int | None = None  # system time of the newest demand [ns]
         self._reported_trips = 0
         self.trip_wall_ns: int | None = None  # system time when the last trip was reported
+        # how far behind the chamber pressure is taken (a stall of this process or of the
+        # plant, and the burst after it), over the last 0.1 s
+        self.backlog = Backlog(max(1, int(round(0.1e9 / period_ns))))
+        self.trip_backlog: float | None = None  # the backlog when the last trip was reported
         self.bad_messages = 0
         self._state_sent: tuple[str, str | None] | None = None
         self.out = OutputWatch()
@@ -251,6 +256,7 @@ class CompensatorNode(LoopNode):
         except RecordError:
             self.bad_messages += 1
             return
+        self.backlog.take(stamp)
         if self._frame and frame != self._frame:
             self.wrong_frame = frame.decode(errors='replace')
             self.pairer.count_rejected('wrong_frame', 'pressure')
@@ -373,6 +379,7 @@ class CompensatorNode(LoopNode):
             self.get_logger().error(f'safe state, valve at bias: {trip.reason}')
         self._reported_trips = len(trips)
         self.trip_wall_ns = time.time_ns()
+        self.trip_backlog = self.backlog.now
         self.pairer.reset()
         self._publish_state()
         self.report()
@@ -395,6 +402,7 @@ class CompensatorNode(LoopNode):
             'static_pressure_pa': self.conventions.static_pressure,
             'pressure_skew_ms': round(self.pairer.skew('pressure') * 1e3, 4),
             'demand_starved_longest_ms': round(sup.longest_starvation * 1e3, 1),
+            'pressure_backlog_longest_ms': round(self.backlog.longest * 1e3, 1),
             'pressure_mean_pa': self.pressure_dc.mean,
             'pressure_demand_publishers': ','.join(self.demand.publishers()),
             'chamber_pressure_publishers': ','.join(self.pressure.publishers()),
@@ -419,6 +427,7 @@ class CompensatorNode(LoopNode):
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
         if sup.fault is not None and self.hold.problem is not None:
             message += f'; {self.hold.problem}'
+        backlog = self.trip_backlog
         values.update(
             hold_drift=self.hold.problem,
             trips=len(sup.latch.trips),
@@ -426,6 +435,7 @@ class CompensatorNode(LoopNode):
             fault=sup.fault,
             trip_stamp_ns=last.stamp_ns if last is not None else None,
             trip_wall_ns=self.trip_wall_ns,
+            trip_backlog_ms=None if backlog is None else round(backlog * 1e3, 2),
             last_demand_wall_ns=self._last_demand_epoch,
             last_demand_stamp_ns=sup.last_demand,
         )

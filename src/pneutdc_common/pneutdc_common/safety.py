@@ -23,14 +23,23 @@ without sleeping.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import time
 
 from pneutdc_common.samples import PairedSample, StampPairer
-from pneutdc_common.validation import as_positive
+from pneutdc_common.validation import as_int_at_least, as_positive
 
-__all__ = ['Clock', 'FaultLatch', 'SilenceWatchdog', 'StaleChannels', 'Starvation', 'Trip']
+__all__ = [
+    'Backlog',
+    'Clock',
+    'FaultLatch',
+    'SilenceWatchdog',
+    'StaleChannels',
+    'Starvation',
+    'Trip',
+]
 
 #: A clock: seconds from an arbitrary origin, never going backwards.
 Clock = Callable[[], float]
@@ -235,6 +244,64 @@ class Starvation:
             if self.starved > self.longest:
                 self.longest = self.starved
         self._last = now
+
+
+class Backlog:
+    r"""How far behind a stamped stream is being taken, against its own recent best [s].
+
+    For each sample taken, :math:`d_k = t_k - s_k` (the clock when it is taken minus its
+    stamp). An offset between the two clocks cancels: the smallest :math:`d` over the last
+    ``window`` samples is the stream taken on time, and the backlog of sample :math:`k` is
+    :math:`d_k - \min d`. A process that was held off for 15 ms and then takes the queued
+    samples in a burst sees a backlog of about 15 ms on the first of them; so does a process
+    whose publisher stalled and then caught up. A stream whose stamps run slower than the
+    clock (a plant behind real time) adds at most its drift over ``window`` samples.
+
+    Parameters
+    ----------
+    window : int
+        Samples the best is taken over.
+    clock : callable, optional
+        Time source [s] (default ``time.monotonic``).
+
+    Examples
+    --------
+    >>> t = [100.0]
+    >>> b = Backlog(50, clock=lambda: t[0])
+    >>> for k in range(10):                  # on time: 0.3 ms after the stamp, every 1 ms
+    ...     t[0] = 100.0003 + k * 1e-3
+    ...     _ = b.take(k * 1_000_000)
+    >>> round(b.now * 1e3, 3)
+    0.0
+    >>> t[0] = 100.0303                      # held off for 20 ms: sample 10 is taken late
+    >>> round(b.take(10_000_000) * 1e3, 3), round(b.longest * 1e3, 3)
+    (20.0, 20.0)
+    """
+
+    def __init__(self, window: int, clock: Clock = time.monotonic) -> None:
+        self.window = as_int_at_least('window', window, 1, 'samples')
+        self._clock = clock
+        self._k = 0
+        self._best: deque[tuple[int, float]] = deque()  # (index, d), d increasing
+        #: Backlog of the newest sample taken [s].
+        self.now = 0.0
+        #: The largest backlog seen [s].
+        self.longest = 0.0
+
+    def take(self, stamp_ns: int) -> float:
+        """A sample with ``stamp_ns`` [ns] is taken now: its backlog [s]."""
+        d = self._clock() - stamp_ns / 1e9
+        k = self._k = self._k + 1
+        best = self._best
+        while best and best[-1][1] >= d:
+            best.pop()
+        best.append((k, d))
+        while best[0][0] <= k - self.window:
+            best.popleft()
+        self.now = d - best[0][1]
+        if self.now > self.longest:
+            self.longest = self.now
+        return self.now
 
 
 class StaleChannels:

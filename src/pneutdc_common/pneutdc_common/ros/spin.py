@@ -20,6 +20,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from pneutdc_common.errors import ParameterError, PneutdcError
+from pneutdc_common.ros.dds import use_profile
 from pneutdc_common.ros.parameters import command_line
 
 __all__ = [
@@ -307,6 +308,7 @@ def run(
     from rclpy.signals import SignalHandlerOptions
 
     die_with_launcher()
+    use_profile()  # before the DDS participant exists (finding F7)
     argv = list(args) if args is not None else list(sys.argv)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
