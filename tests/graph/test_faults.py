@@ -369,11 +369,13 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
     assert int(v1['estimates_withheld']) == int(v0['estimates_withheld'])  # published again
     # and from the TDC's trip on nothing but the bias reaches the valve (forged demands paired
     # with forged pressures once drove it 0-5 V after the trip): every finite command in the
-    # bag after the TDC's first ERROR
+    # bag from 20 ms after the TDC's first ERROR (the recorder takes /diagnostics and the
+    # commands on two topics, in no fixed order: a command of a sample paired before the trip
+    # can arrive after the ERROR; CI saw one, 2.513 V; the kill test allows the same 20 ms)
     errors = [(t, n) for t, n, level, _, _ in diagnostics(bag) if level == 2 and t > t_forged]
     tdc_trip = min(t for t, n in errors if n.endswith('tdc'))
     cmd = bags.read_series(bag, {'/valve/command': 'float64'})['/valve/command']
-    after = (cmd.receive_ns > tdc_trip) & np.isfinite(cmd.values)
+    after = (cmd.receive_ns > tdc_trip + 20_000_000) & np.isfinite(cmd.values)
     assert after.sum() > 5000 and np.all(cmd.values[after] == BIAS), np.unique(cmd.values[after])
     # the injected values are no drift of the chamber held at bias (nor a NaN in its figure)
     drifts = [m for _, _, level, m, _ in diagnostics(bag) if 'drifts by' in m]
