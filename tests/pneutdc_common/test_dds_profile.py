@@ -12,12 +12,16 @@ after a thaw here (2 of 6 runs under 100 ms), so three stalls find it with ~96 %
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import pytest
 import repair_pair
 from rosutil import ros_env
 
+from pneutdc_common.errors import ConfigurationError
 from pneutdc_common.ros.dds import PROFILE, PROFILE_VARIABLES, use_profile
 from pneutdc_common.ros.domain import pick_domain_id, release_domain_id
 
@@ -33,13 +37,33 @@ def test_the_shipped_profile_sets_a_20_ms_heartbeat_on_the_default_writer():
     assert int(period.find(f'{NS}nanosec').text) == 20_000_000
 
 
-def test_a_profile_of_the_users_own_is_left_alone_and_other_rmws_untouched():
-    env = {PROFILE_VARIABLES[1]: '/lab/dds.xml'}
-    assert use_profile(env) == '/lab/dds.xml' and PROFILE_VARIABLES[0] not in env
+def test_a_profile_of_the_users_own_is_left_alone_and_other_rmws_untouched(tmp_path):
+    own = tmp_path / 'dds.xml'
+    own.write_text(PROFILE.read_text())
+    env = {PROFILE_VARIABLES[1]: str(own)}
+    assert use_profile(env) == str(own) and PROFILE_VARIABLES[0] not in env
     env = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
     assert use_profile(env) is None and env == {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
     env = {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp', PROFILE_VARIABLES[0]: ''}
     assert use_profile(env) == str(PROFILE) == env[PROFILE_VARIABLES[0]]
+
+
+def test_a_profile_file_that_does_not_exist_is_refused_in_one_line_exit_2(tmp_path):
+    # Fast DDS itself would log an XML error and run on its defaults: the setting ignored
+    missing = tmp_path / 'no_such_profile.xml'
+    env = {**os.environ, PROFILE_VARIABLES[0]: str(missing)}
+    done = subprocess.run(
+        [sys.executable, '-m', 'pneutdc_controller.tdc_controller_node'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(missing) in lines[0] and PROFILE_VARIABLES[0] in lines[0]
+    with pytest.raises(ConfigurationError, match='no such file'):
+        use_profile({PROFILE_VARIABLES[1]: str(missing)})
 
 
 @pytest.mark.ros

@@ -427,7 +427,7 @@ class CompensatorNode(LoopNode):
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
         if sup.fault is not None and self.hold.problem is not None:
             message += f'; {self.hold.problem}'
-        backlog = self.trip_backlog
+        backlog = self.trip_backlog  # [s] when the last trip was reported
         values.update(
             hold_drift=self.hold.problem,
             trips=len(sup.latch.trips),

@@ -14,6 +14,8 @@ from collections.abc import MutableMapping
 import os
 from pathlib import Path
 
+from pneutdc_common.errors import ConfigurationError
+
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'use_profile']
 
 #: The profile file shipped with pneutdc_common.
@@ -39,13 +41,19 @@ def use_profile(environ: MutableMapping[str, str] | None = None) -> str | None:
         :data:`PROFILE_VARIABLES` is set (left as it is), else :data:`PROFILE`. None when the
         RMW is not Fast DDS (``RMW_IMPLEMENTATION``): nothing is changed.
 
+    Raises
+    ------
+    ConfigurationError
+        When the user's profile file does not exist: Fast DDS would only log an error and
+        run on its defaults (the 3 s heartbeat), so the setting would be ignored silently.
+
     Examples
     --------
     >>> env = {}
     >>> use_profile(env) == str(PROFILE) == env['FASTRTPS_DEFAULT_PROFILES_FILE']
     True
-    >>> use_profile({'FASTDDS_DEFAULT_PROFILES_FILE': '/lab/dds.xml'})
-    '/lab/dds.xml'
+    >>> use_profile({'FASTDDS_DEFAULT_PROFILES_FILE': str(PROFILE)}) == str(PROFILE)
+    True
     >>> use_profile({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}) is None
     True
     """
@@ -54,6 +62,11 @@ def use_profile(environ: MutableMapping[str, str] | None = None) -> str | None:
         return None
     for name in PROFILE_VARIABLES:
         if env.get(name):
+            if not os.path.isfile(env[name]):
+                raise ConfigurationError(
+                    f'{name}={env[name]}: no such file (a Fast DDS profile file); unset it to '
+                    f"use pneutdc's own ({PROFILE.name})"
+                )
             return env[name]
     env[PROFILE_VARIABLES[0]] = str(PROFILE)
     return str(PROFILE)

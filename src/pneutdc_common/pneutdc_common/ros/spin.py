@@ -308,7 +308,11 @@ def run(
     from rclpy.signals import SignalHandlerOptions
 
     die_with_launcher()
-    use_profile()  # before the DDS participant exists (finding F7)
+    try:
+        use_profile()  # before the DDS participant exists (finding F7)
+    except PneutdcError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        return 2
     argv = list(args) if args is not None else list(sys.argv)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
