@@ -31,6 +31,8 @@ __all__ = [
 QUIET_WAIT = 2.0
 #: Seconds the node processes have to start and answer ``~/get_state``.
 START_TIMEOUT = 60.0
+#: Seconds one lifecycle question waits for its answer before it is asked again.
+ASK_TIMEOUT = 2.0
 
 #: The managed loop nodes, in the order the data flows through them.
 CHAIN = ('state_estimator', 'tdc_controller', 'actuator_compensator')
@@ -116,6 +118,7 @@ class ChainManager:
         future = client.call_async(request)
         while not future.done():
             if time.monotonic() > deadline:
+                client.remove_pending_request(future)  # a late answer is dropped
                 return None
             self.executor.spin_once(timeout_sec=0.05)
         return future.result()
@@ -196,7 +199,11 @@ class ChainManager:
                 dead = alive() if alive is not None else None
                 if dead:
                     raise LifecycleError(f'{dead} exited before the chain was up')
-                state = self.state(node, max(0.1, deadline - time.monotonic()))
+                # each question is asked for ASK_TIMEOUT at most: an answer lost in DDS
+                # (rclpy: "failed to send response (timeout)", the server had not yet
+                # matched this client) is asked again instead of waited for to the deadline
+                left = max(0.1, deadline - time.monotonic())
+                state = self.state(node, min(ASK_TIMEOUT, left))
                 if state == want or (label == 'configure' and state == 'active'):
                     break
                 if state is not None and self.transition(node, label):
