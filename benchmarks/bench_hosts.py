@@ -5,6 +5,8 @@ needs root): ``plant_sim`` on host a, the chain and the recorder on host b.
 
 1. **Transports** (realtime, 1 kHz, ``--rt-priority 50 --cpus 1``, ``--seconds`` each):
    Fast DDS default, UDPv4 only and shared memory only on one host, UDPv4 across the hosts.
+   The runs on one host with a chosen transport run every node in host b (SUBNET discovery:
+   with the LOCALHOST range rmw_fastrtps ignores ``FASTDDS_BUILTIN_TRANSPORTS``).
    Loop latency p50/p99 (plant publishes sample k -> receives its valve command), missed
    cycles (no command before the next tick), lost samples (no command ever), samples
    recorded, CPU per node (over its lifetime, start-up included).
@@ -48,8 +50,20 @@ STALE = {'stale_samples': 5, 'stale_time': 0.005}
 
 
 def realtime_spec(
-    tmp: Path, name: str, seconds: float, hosts: TwoHosts | None, transport: str | None
+    tmp: Path,
+    name: str,
+    seconds: float,
+    hosts: TwoHosts | None,
+    transport: str | None,
+    one_host: bool = False,
 ) -> tuple[LaunchSpec, Path]:
+    """The realtime graph and its stats file.
+
+    Across ``hosts`` (plant on a, the rest on b); with ``one_host``, every node on host b
+    (SUBNET discovery, so that ``transport`` takes effect: with this machine's LOCALHOST
+    range rmw_fastrtps chooses the transports itself); with ``hosts`` None, on this machine
+    with Fast DDS's default transports.
+    """
     stats = tmp / f'{name}_stats.json'
     overrides = experiment_overrides(
         'realtime',
@@ -60,7 +74,7 @@ def realtime_spec(
     )
     where: dict[str, str] = {}
     if hosts is not None:
-        where = {n: hosts.netns('a' if n == 'plant_sim' else 'b') for n in NODES}
+        where = {n: hosts.netns('a' if n == 'plant_sim' and not one_host else 'b') for n in NODES}
     spec = LaunchSpec(
         nodes=NODES,
         params_file=default_config_path(),
@@ -146,7 +160,12 @@ def transports(tmp: Path, seconds: float, repeats: int) -> None:
             name = f'tr{i}_{"across" if across else "one"}_{transport}'
             with TwoHosts() as hosts:
                 spec, stats = realtime_spec(
-                    tmp, name, seconds, hosts if across else None, transport
+                    tmp,
+                    name,
+                    seconds,
+                    hosts if across or transport else None,
+                    transport,
+                    one_host=not across,
                 )
                 result = run_one(spec, stats, seconds)
             text = result if isinstance(result, str) else summary(result, tmp / f'{name}_bag')

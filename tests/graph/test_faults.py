@@ -136,6 +136,7 @@ class ValveWatch:
         self.client = client
         self.state, self.fault, self.active = '', '', False
         self.reports: list[tuple[int, str, int, str]] = []  # (time ns, node, level, message)
+        self.enabled_at: list[int] = []  # when the test switched the TDC on (time ns)
         node = client.node
         node.create_subscription(DiagnosticStatus, 'valve/state', self._state, LATCHED_QOS)
         node.create_subscription(Bool, 'tdc/active', self._active, LATCHED_QOS)
@@ -195,6 +196,7 @@ def drive(client: Client, watch: ValveWatch, attempts: int = 3) -> tuple[int, li
         assert client.enable(False).success
         watch.spin(0.5)
         on_at = time.time_ns()
+        watch.enabled_at.append(on_at)
         assert client.enable(True).success
         if watch.driving():
             return on_at, trips
@@ -248,18 +250,45 @@ def test_stale_input_needs_an_explicit_re_arm(tmp_path):
     cmd, demand = s['/valve/command'], s['/tdc/pressure_demand']
     flowing = demand.receive_ns > thawed + 500_000_000
     assert flowing.sum() > 500  # the TDC came back
-    between = (cmd.receive_ns > thawed + 500_000_000) & (cmd.receive_ns < off_at)
-    assert between.sum() > 500 and np.all(cmd.values[between] == BIAS)  # no automatic re-arm
+    # no automatic re-arm: every command the valve got from 0.5 s after the thaw until the
+    # explicit enable is the bias (judged up to the enable, not only over the 1.5 s the test
+    # waits before its re-arm starts: the recorder may get the commands of that wait late)
+    first_on = min(t for t in watch.enabled_at if t > thawed)
+    between = (cmd.receive_ns > thawed + 500_000_000) & (cmd.receive_ns < first_on)
+    assert between.sum() > 500 and np.all(cmd.values[between] == BIAS), (between.sum(), off_at)
     late = cmd.receive_ns > rearmed_at
     assert np.any(cmd.values[late] != BIAS)  # the explicit off/on did
+    diags = diagnostics(bag)
     comp = [
         d
-        for d in diagnostics(bag)
+        for d in diags
         if d[1].endswith('actuator_compensator: compensator')
         and d[2] == 2
         and frozen < d[0] < thawed + 1_000_000_000
     ]
-    assert comp and 'tdc/pressure_demand stale' in comp[0][3], comp[:1]
+    # The compensator names what it saw. A TDC stopped while it held the lock of a shared-memory
+    # port it shares with the plant (the compensator's) blocks the plant's publishing until
+    # it runs again (design.md F8; benchmarks/bench_freeze.py: 2 of 150 stops here): the
+    # pressure stops too and the first trip must name it; otherwise it is the stale demand.
+    held = plant_held_s(diags, frozen, thawed)
+    want = 'chamber/pressure: no sample' if held > 0.3 else 'tdc/pressure_demand stale'
+    print(f'the plant fell {held:.2f} s behind the wall clock during the freeze')
+    assert comp and want in comp[0][3], (held, comp[:1])
+
+
+def plant_held_s(diags: list, frozen: int, thawed: int) -> float:
+    """Seconds of table time a realtime plant lost to the wall clock across [frozen, thawed].
+
+    From the plant's own reports (``sim_time_s``) last before the freeze and first after it,
+    against the wall time they were recorded: a plant that ran on loses nothing.
+    """
+    plant = [(d[0], float(d[4]['sim_time_s'])) for d in diags
+             if d[1].endswith('plant_sim: plant') and 'sim_time_s' in d[4]]  # fmt: skip
+    before = [p for p in plant if p[0] < frozen]
+    after = [p for p in plant if p[0] > thawed]
+    assert before and after, 'no plant report around the freeze'
+    (t0, s0), (t1, s1) = before[-1], after[0]
+    return (t1 - t0) / 1e9 - (s1 - s0)
 
 
 def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import replace
 import json
 import os
+from pathlib import Path
 import re
 import subprocess
 import sys
@@ -133,6 +134,68 @@ def test_a_node_on_a_host_runs_in_its_namespace_with_subnet_discovery_over_udp()
         LaunchSpec(
             nodes=['plant_sim', 'recorder'], params_file=spec.params_file, hosts={'plant_sim': 'a'}
         )
+
+
+def test_a_transport_on_one_host_with_localhost_discovery_is_refused_not_ignored(capsys):
+    # With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (the launcher's default on one host)
+    # rmw_fastrtps sets its own transports and FASTDDS_BUILTIN_TRANSPORTS has no effect.
+    one = LaunchSpec(nodes=['plant_sim'], params_file=default_config_path(), transport='UDPv4')
+    local = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    with pytest.raises(launcher.ConfigurationError, match='transport UDPv4: no effect with RO'):
+        launcher.node_environment(one, 'plant_sim', local)
+    with pytest.raises(launcher.ConfigurationError, match='no effect'):
+        GraphProcess(replace(one, log_dir=None)).start()  # refused before a process starts
+    subnet = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    assert launcher.node_environment(one, 'plant_sim', subnet)['FASTDDS_BUILTIN_TRANSPORTS'] == (
+        'UDPv4'
+    )
+    assert launcher.main(['--duration', '1', '--transport', 'SHM']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith('pneutdc-launch: error: transport SHM: no effect with'), err
+    assert not any('exited' in line for line in err)
+
+
+def _sockets(pid: int) -> int:
+    n = 0
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            n += os.readlink(fd).startswith('socket:')
+        except OSError:  # closed since the listing
+            pass
+    return n
+
+
+def _shm_segments(pid: int) -> set[str]:
+    maps = open(f'/proc/{pid}/maps').read().splitlines()
+    return {m.split()[-1] for m in maps if '/dev/shm/fastrtps_' in m}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(('transport', 'shm'), [('UDPv4', False), ('SHM', True)])
+def test_a_transport_chosen_on_one_host_takes_effect(monkeypatch, tmp_path, transport, shm):
+    # Must show the setting is honoured: a real node process maps Fast DDS's shared-memory
+    # segments exactly when shared memory is among its transports.
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    spec = LaunchSpec(
+        nodes=['state_estimator'],
+        params_file=default_config_path(),
+        domain_id=graphutil.pick_domain_id(),
+        log_dir=tmp_path,
+        manage_lifecycle=False,
+        transport=transport,
+    )
+    graph = GraphProcess(spec)
+    graph.start()
+    try:
+        pid = graph.procs['state_estimator'].pid
+        t_end = time.monotonic() + 30
+        while _sockets(pid) < 3:  # the DDS participant is up: its UDP sockets are open
+            assert graph.failed() == {} and time.monotonic() < t_end, graph.log('state_estimator')
+            time.sleep(0.1)
+        time.sleep(1.0)
+        assert bool(_shm_segments(pid)) is shm, _shm_segments(pid)
+    finally:
+        graph.stop()
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,6 @@
 """The live view on a running graph, and every topic of the recorded bag read by rosbags.
 
-One lockstep graph (every node its own process, real DDS) runs 61 s of table time with the
+One lockstep graph (every node its own process, real DDS) runs 65 s of table time with the
 recorder, while the ``transmissibility`` node runs in its streaming mode beside it (started
 as its console script, as ``ros2 run`` would). The recorder records the live view's curves
 topic too, and ``/diagnostics`` with the live view's status, so the test reads what was
@@ -30,7 +30,11 @@ from pneutdc_common.ros.domain import pick_domain_id
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 GRAPH = ('plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator', 'recorder')
-DURATION = 61.0  # table seconds: the live view publishes at 10, 20, ..., 60 s
+#: Table seconds. The live view publishes every 10 s of table time from the first sample it
+#: receives; it is started beside the graph and its subscriptions match when discovery is done,
+#: which under load was 2.0 s of table time after the plant's start (CI). 65 s leaves room for
+#: its 60-s report with a first sample up to 4 s late.
+DURATION = 65.0
 PERIOD = 10.0
 TS = get_typestore(Stores.ROS2_JAZZY)
 

@@ -92,6 +92,8 @@ def test_each_mount_gets_its_own_static_pressure_and_the_per_mount_gain():
         (['--set', 'plant_sim.table_mas=300'], 'table_mas'),
         (['--structure', 'per-mount', '--set', 'tdc_controller.gain=3e4'], 'gain'),
         (['--rig'], '--rig'),
+        (['--transport', 'UDPv4'], '--transport'),
+        (['--host-a', 'x', '--host-b', 'y'], '--host-a'),
         (['--compose', 'some'], None),
     ],
 )

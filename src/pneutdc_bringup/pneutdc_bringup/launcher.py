@@ -310,6 +310,14 @@ def node_environment(spec: LaunchSpec, node: str, env: Mapping[str, str]) -> dic
 
     On a host of its own a node discovers the others on the link (``SUBNET``) over UDPv4
     unless ``spec.transport`` says otherwise; on this machine ``spec.transport`` (if any).
+
+    Raises
+    ------
+    ConfigurationError
+        ``spec.transport`` for a node on this machine whose discovery range is
+        ``LOCALHOST`` (the default): rmw_fastrtps then chooses the transports itself
+        (shared memory and UDPv4 on 127.0.0.1) and ``FASTDDS_BUILTIN_TRANSPORTS`` would be
+        ignored silently (measured: the node still maps its shared-memory ports).
     """
     out = dict(env)
     transport = spec.transport
@@ -318,6 +326,12 @@ def node_environment(spec: LaunchSpec, node: str, env: Mapping[str, str]) -> dic
         out.pop('ROS_LOCALHOST_ONLY', None)
         transport = transport or ACROSS_HOSTS_TRANSPORT
     if transport is not None:
+        if out.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST':
+            raise ConfigurationError(
+                f'transport {transport}: no effect with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
+                '(rmw_fastrtps then sets its own: shared memory and UDPv4 on 127.0.0.1); set '
+                'ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET to choose the transport on one host'
+            )
         out['FASTDDS_BUILTIN_TRANSPORTS'] = transport
     return out
 
@@ -339,6 +353,8 @@ class GraphProcess:
         """Start every node in :data:`START_ORDER`."""
         self.started_at = time.monotonic()
         env = graph_environment(self.spec.domain_id, self.spec.executor)
+        for node in self.spec.nodes:  # refuse a setting that would have no effect, up front
+            node_environment(self.spec, node, env)
         if self.spec.log_dir is not None:
             self.spec.log_dir.mkdir(parents=True, exist_ok=True)
             where = self.spec.log_dir
@@ -537,7 +553,8 @@ def run_single_process(spec: LaunchSpec) -> int:
     factories = [_factory(node) for node in START_ORDER if node in spec.nodes]
     # one executor: the loop nodes activate themselves (autostart), in data-flow order
     spec = replace(spec, manage_lifecycle=False)
-    os.environ.update(graph_environment(spec.domain_id, spec.executor))
+    env = graph_environment(spec.domain_id, spec.executor)
+    os.environ.update(node_environment(spec, spec.nodes[0], env) if spec.nodes else env)
     os.environ.pop(LAUNCHER_PID_ENV)  # the nodes run in this process: nothing to outlive
     with tempfile.TemporaryDirectory(prefix='pneutdc-launch-') as tmp:
         overrides = write_overrides(spec, spec.log_dir or Path(tmp))

@@ -518,6 +518,9 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         ('--rig', args.rig),
         ('--single-process', args.single_process),
         ('--namespace', bool(args.namespace)),
+        ('--transport', args.transport is not None),
+        ('--host-a', args.host_a is not None),
+        ('--host-b', args.host_b is not None),
     ):
         if given:
             hint = ' (--compose all: one process)' if option == '--single-process' else ''
