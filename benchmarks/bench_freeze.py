@@ -68,7 +68,11 @@ def start_graph(tmp: Path, seconds: float, transport: str | None) -> GraphProces
         transport=transport,
     )
     graph = GraphProcess(spec)
-    graph.start()
+    try:
+        graph.start()
+    except BaseException:
+        graph.stop()  # no process of a graph that did not come up is left running
+        raise
     t_end = time.monotonic() + 60
     log = tmp / 'logs' / 'plant_sim.log'
     while 'realtime run' not in (log.read_text() if log.exists() else ''):

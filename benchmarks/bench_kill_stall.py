@@ -28,6 +28,7 @@ from bench_freeze import GRAPH, start_graph
 import numpy as np
 
 from pneutdc_analysis import bags
+from pneutdc_common.errors import PneutdcError
 
 STALL_MS = 100.0
 #: Seconds from the plant's start to the kill: past the start-up, when the plant catches up
@@ -84,7 +85,10 @@ def main() -> None:
     before: list[float] = []
     after: list[float] = []
     for k in range(args.runs):
-        result = one_run(None if args.node == 'none' else args.node, args.transport)
+        try:
+            result = one_run(None if args.node == 'none' else args.node, args.transport)
+        except PneutdcError as exc:  # e.g. the chain did not come up: that run says so
+            result = f'{type(exc).__name__}: {exc}'
         if isinstance(result, str):
             print(f'run {k + 1}/{args.runs}: no figure: {result}', flush=True)
             continue

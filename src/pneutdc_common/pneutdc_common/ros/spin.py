@@ -25,7 +25,6 @@ from pneutdc_common.ros.parameters import command_line
 
 __all__ = [
     'NodeShell',
-    'RealtimeHold',
     'RunnableNode',
     'SpinGuard',
     'demote_dds_helpers',
@@ -218,74 +217,6 @@ def demote_dds_helpers() -> list[int]:
     return changed
 
 
-class RealtimeHold:
-    """Keep a SCHED_FIFO process at normal priority while its DDS threads are created.
-
-    A process started under ``chrt -f N`` (``--rt-priority``) gives every thread it
-    creates that priority. Fast DDS's asynchronous writer thread (``dds.asyn.*``) was seen
-    spinning from the moment it existed (finding F4): at the loop's priority, on the loop's
-    CPU, it kept the main thread, of the same priority, off the CPU for good, before the
-    main thread could put the spinning thread back to normal priority
-    (:func:`demote_dds_helpers`), and starved every later process on that CPU. So the main
-    thread drops to normal priority before the DDS participant exists (:meth:`hold`), and
-    once the nodes exist, every thread but :data:`DDS_HELPER_THREADS` gets the priority back
-    (:meth:`release`). Linux only; a process at normal priority is left as it is.
-    """
-
-    def __init__(self) -> None:
-        self.policy: int | None = None
-        self.priority = 0
-
-    def hold(self) -> bool:
-        """Drop the calling thread to normal priority if it is realtime; True if it was."""
-        import os
-
-        if not hasattr(os, 'sched_getscheduler'):
-            return False
-        policy = os.sched_getscheduler(0)
-        if policy not in (os.SCHED_FIFO, os.SCHED_RR):
-            return False
-        self.policy, self.priority = policy, os.sched_getparam(0).sched_priority
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        return True
-
-    def release(self) -> list[int]:
-        """Give the held priority back to every thread but the DDS helpers; their ids."""
-        import os
-
-        if self.policy is None:
-            return []
-        changed = []
-        for tid, name in _thread_names().items():
-            if name.startswith(DDS_HELPER_THREADS):
-                continue
-            try:
-                os.sched_setscheduler(int(tid), self.policy, os.sched_param(self.priority))
-                changed.append(int(tid))
-            except OSError:  # the thread has ended
-                continue
-        self.policy = None
-        return changed
-
-
-def _thread_names() -> dict[str, str]:
-    """``{thread id: name}`` of this process's threads (empty where /proc is missing)."""
-    import os
-
-    out = {}
-    try:
-        tids = os.listdir('/proc/self/task')
-    except OSError:
-        return {}
-    for tid in tids:
-        try:
-            with open(f'/proc/self/task/{tid}/comm') as f:
-                out[tid] = f.read().strip()
-        except OSError:
-            continue
-    return out
-
-
 class SpinGuard:
     """Keeps a spin loop from burning a CPU if the executor stops blocking.
 
@@ -383,8 +314,6 @@ def run(
         print(f'error: {exc}', file=sys.stderr, flush=True)
         return 2
     argv = list(args) if args is not None else list(sys.argv)
-    realtime = RealtimeHold()
-    realtime.hold()  # no DDS thread starts at the loop's priority (finding F4)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
@@ -404,8 +333,7 @@ def run(
         for node in nodes:
             assert isinstance(node, Node), f'{node!r} is not an rclpy node'
             ex.add_node(node)
-        realtime.release()  # the loop's priority back, to every thread but DDS's helpers
-        demote_dds_helpers()  # (a process whose own code made threads realtime)
+        demote_dds_helpers()
         # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
         # lives for the whole run; keep the cyclic garbage collector from scanning it: its
         # full passes otherwise stall a 1 kHz loop by ~50 ms.
