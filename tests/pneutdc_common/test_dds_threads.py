@@ -1,4 +1,10 @@
-"""Fast DDS's helper threads leave the loop's realtime priority (real rclpy, real Fast DDS)."""
+"""A realtime process creates its DDS threads at normal priority (real rclpy, real Fast DDS).
+
+Finding F4: Fast DDS's asynchronous writer thread spun from its creation at the loop's
+SCHED_FIFO priority and kept the main thread (same priority, same CPU) off the CPU for good.
+``RealtimeHold`` keeps the priority off while the participant is created and gives it back
+to every thread once the nodes exist.
+"""
 
 from __future__ import annotations
 
@@ -13,18 +19,21 @@ pytestmark = pytest.mark.ros
 
 PROBE = r"""
 import json, os, rclpy
-rclpy.init()
-node = rclpy.create_node('probe')
-from pneutdc_common.ros.spin import DDS_HELPER_THREADS, demote_dds_helpers
+from pneutdc_common.ros.spin import RealtimeHold
 def policies():
     out = {}
     for tid in os.listdir('/proc/self/task'):
         name = open(f'/proc/self/task/{tid}/comm').read().strip()
-        out[f'{name}:{tid}'] = os.sched_getscheduler(int(tid))
+        out[f'{name}:{tid}'] = [os.sched_getscheduler(int(tid)),
+                                os.sched_getparam(int(tid)).sched_priority]
     return out
-before = policies()
-changed = demote_dds_helpers()
-print(json.dumps({'before': before, 'after': policies(), 'changed': changed}))
+hold = RealtimeHold()
+held = hold.hold()
+rclpy.init()
+node = rclpy.create_node('probe')
+during = policies()
+changed = hold.release()
+print(json.dumps({'held': held, 'during': during, 'after': policies(), 'changed': changed}))
 node.destroy_node()
 rclpy.shutdown()
 """
@@ -40,17 +49,19 @@ def _probe(prefix: list[str]) -> dict:
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root here')
-def test_under_sched_fifo_only_the_async_writer_thread_goes_to_normal_priority():
-    got = _probe(['chrt', '-f', '10'])
-    asyn = [k for k in got['before'] if k.startswith('dds.asyn')]
-    assert asyn, got['before']  # Fast DDS has the thread this is about
-    assert all(got['before'][k] == os.SCHED_FIFO for k in got['before'])
-    assert sorted(int(k.split(':')[1]) for k in asyn) == sorted(got['changed'])
-    for k, policy in got['after'].items():
-        want = os.SCHED_OTHER if k.startswith('dds.asyn') else os.SCHED_FIFO
-        assert policy == want, (k, policy)
+def test_dds_threads_start_at_normal_priority_and_all_get_the_loops_priority_back():
+    got = _probe(['chrt', '-f', '12'])
+    assert got['held'] is True
+    dds = {k: p for k, p in got['during'].items() if k.startswith('dds.')}
+    assert any(k.startswith('dds.asyn') for k in dds), got['during']  # the thread in F4
+    assert all(p == [os.SCHED_OTHER, 0] for p in dds.values()), got['during']
+    # every thread back at the loop's priority, the async writer too: it sends a reliable
+    # writer's repairs, which starved below the loop (design.md F4)
+    assert all(p == [os.SCHED_FIFO, 12] for p in got['after'].values()), got['after']
+    assert len(got['changed']) == len(got['after'])
 
 
 def test_at_normal_priority_nothing_changes():
     got = _probe([])
-    assert got['changed'] == [] and got['after'] == got['before']
+    assert got['held'] is False and got['changed'] == []
+    assert all(p == [os.SCHED_OTHER, 0] for p in got['after'].values())

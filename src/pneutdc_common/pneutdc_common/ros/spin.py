@@ -25,9 +25,9 @@ from pneutdc_common.ros.parameters import command_line
 
 __all__ = [
     'NodeShell',
+    'RealtimeHold',
     'RunnableNode',
     'SpinGuard',
-    'demote_dds_helpers',
     'drain_after_signal',
     'flush_reliable',
     'make_executor',
@@ -178,43 +178,73 @@ def drain_after_signal(executor: Any, nodes: Sequence[Any]) -> None:
         executor.spin_once(timeout_sec=0.01)
 
 
-#: Fast DDS threads that never carry the loop's samples: its asynchronous writer thread
-#: (discovery announcements, asynchronous writers).
-DDS_HELPER_THREADS = ('dds.asyn',)
+class RealtimeHold:
+    """Keep a SCHED_FIFO process at normal priority while its DDS threads are created.
 
-
-def demote_dds_helpers() -> list[int]:
-    """Run Fast DDS's helper threads at normal priority; the thread ids changed.
-
-    A process started SCHED_FIFO (``--rt-priority``) gives every thread that priority. Here
-    Fast DDS's asynchronous writer thread (``dds.asyn.*``) was seen spinning for minutes at
-    the loop's priority, on the loop's CPU: it then starved the node's own receive threads,
-    which never ran again (the node answered nothing, its inputs "went silent" for the
-    others). At normal priority it can spin only while the realtime threads have nothing to
-    do, and those it may wait for preempt it. Linux only; a process at normal priority is
-    left as it is.
+    A process started under ``chrt -f N`` (``--rt-priority``) gives every thread it
+    creates that priority. Fast DDS's asynchronous writer thread (``dds.asyn.*``) was seen
+    spinning from the moment it existed (finding F4), and at the loop's priority, on the
+    loop's CPU, it kept the main thread of the same priority off the CPU for good: the
+    node never came up, and every later process on that CPU waited behind it. So the main
+    thread drops to normal priority before the DDS participant exists (:meth:`hold`):
+    every DDS thread starts at normal priority, with time slicing. Once the nodes exist
+    (:meth:`release`), every thread gets the loop's priority back, the helper included:
+    Fast DDS sends a reliable writer's repairs from that thread, and below the loop's
+    priority they starved (a link-down test across hosts failed 3 of 3 with it at normal
+    priority, 2 of 3 at SCHED_FIFO 1). Linux only; a process at normal priority is left
+    as it is.
     """
+
+    def __init__(self) -> None:
+        self.policy: int | None = None
+        self.priority = 0
+
+    def hold(self) -> bool:
+        """Drop the calling thread to normal priority if it is realtime; True if it was."""
+        import os
+
+        if not hasattr(os, 'sched_getscheduler'):
+            return False
+        policy = os.sched_getscheduler(0)
+        if policy not in (os.SCHED_FIFO, os.SCHED_RR):
+            return False
+        self.policy, self.priority = policy, os.sched_getparam(0).sched_priority
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return True
+
+    def release(self) -> list[int]:
+        """Give the held priority back to every thread of the process; their ids."""
+        import os
+
+        if self.policy is None:
+            return []
+        changed = []
+        for tid in _thread_names():
+            try:
+                os.sched_setscheduler(int(tid), self.policy, os.sched_param(self.priority))
+                changed.append(int(tid))
+            except OSError:  # the thread has ended
+                continue
+        self.policy = None
+        return changed
+
+
+def _thread_names() -> dict[str, str]:
+    """``{thread id: name}`` of this process's threads (empty where /proc is missing)."""
     import os
 
-    if not hasattr(os, 'sched_getscheduler'):
-        return []
-    changed = []
+    out = {}
     try:
         tids = os.listdir('/proc/self/task')
     except OSError:
-        return []
+        return {}
     for tid in tids:
         try:
             with open(f'/proc/self/task/{tid}/comm') as f:
-                name = f.read().strip()
-            if not name.startswith(DDS_HELPER_THREADS):
-                continue
-            if os.sched_getscheduler(int(tid)) in (os.SCHED_FIFO, os.SCHED_RR):
-                os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
-                changed.append(int(tid))
-        except (OSError, ValueError):
+                out[tid] = f.read().strip()
+        except OSError:
             continue
-    return changed
+    return out
 
 
 class SpinGuard:
@@ -314,6 +344,8 @@ def run(
         print(f'error: {exc}', file=sys.stderr, flush=True)
         return 2
     argv = list(args) if args is not None else list(sys.argv)
+    realtime = RealtimeHold()
+    realtime.hold()  # no DDS thread starts at the loop's priority (finding F4)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
@@ -333,7 +365,7 @@ def run(
         for node in nodes:
             assert isinstance(node, Node), f'{node!r} is not an rclpy node'
             ex.add_node(node)
-        demote_dds_helpers()
+        realtime.release()  # the loop's priority back, to every thread (finding F4)
         # Everything built so far (the plant's ground record: ~10^6 Python floats in lists)
         # lives for the whole run; keep the cyclic garbage collector from scanning it: its
         # full passes otherwise stall a 1 kHz loop by ~50 ms.

@@ -1,0 +1,56 @@
+"""A node started realtime by the launcher: every thread at the loop's priority once up (F4).
+
+Real rclpy, real Fast DDS, a real node process started by ``pneutdc-launch``'s
+``GraphProcess`` with ``--rt-priority``: the whole path of ``chrt``, ``spin.run``'s
+``RealtimeHold`` and its release.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root here')
+def test_a_node_started_realtime_by_the_launcher_runs_every_thread_realtime(tmp_path):
+    # The whole path: pneutdc-launch's chrt, spin.run's hold and release, a real node.
+    import time
+
+    from pneutdc_analysis.graphvalues import default_config_path
+    from pneutdc_bringup.launcher import GraphProcess, LaunchSpec
+    from pneutdc_common.ros.domain import pick_domain_id
+
+    spec = LaunchSpec(
+        nodes=['state_estimator'],
+        params_file=default_config_path(),
+        domain_id=pick_domain_id(),
+        log_dir=tmp_path,
+        manage_lifecycle=False,
+        rt_priority=20,
+    )
+    graph = GraphProcess(spec)
+    graph.start()
+    try:
+        pid = graph.procs['state_estimator'].pid
+        t_end = time.monotonic() + 30
+        while True:  # until the node spins: its main thread back at the loop's priority
+            got = {}
+            for tid in os.listdir(f'/proc/{pid}/task'):
+                try:
+                    name = open(f'/proc/{pid}/task/{tid}/comm').read().strip()
+                    got[f'{name}:{tid}'] = os.sched_getscheduler(int(tid))
+                except OSError:
+                    continue
+            if got.get(f'python:{pid}') == os.SCHED_FIFO and any('dds.asyn' in k for k in got):
+                break
+            assert graph.failed() == {} and time.monotonic() < t_end, got
+            time.sleep(0.1)
+        assert os.sched_getparam(pid).sched_priority == 21  # the chain: one above the plant
+        for k, policy in got.items():
+            if k.startswith('dds.'):
+                assert policy == os.SCHED_FIFO, (k, policy)
+    finally:
+        graph.stop()
