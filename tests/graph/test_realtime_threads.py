@@ -50,7 +50,9 @@ def test_a_node_started_realtime_by_the_launcher_runs_every_thread_realtime(tmp_
             time.sleep(0.1)
         assert os.sched_getparam(pid).sched_priority == 21  # the chain: one above the plant
         for k, policy in got.items():
-            if k.startswith('dds.'):
-                assert policy == os.SCHED_FIFO, (k, policy)
+            # Fast DDS's threads time-sliced at the loop's priority (F4), the others FIFO
+            want = os.SCHED_RR if k.startswith('dds.') else os.SCHED_FIFO
+            assert policy == want, (k, policy)
+            assert os.sched_getparam(int(k.split(':')[1])).sched_priority == 21, k
     finally:
         graph.stop()

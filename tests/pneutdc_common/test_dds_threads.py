@@ -3,7 +3,7 @@
 Finding F4: Fast DDS's asynchronous writer thread spun from its creation at the loop's
 SCHED_FIFO priority and kept the main thread (same priority, same CPU) off the CPU for good.
 ``RealtimeHold`` keeps the priority off while the participant is created and gives it back
-to every thread once the nodes exist.
+to every thread once the nodes exist, time-sliced (SCHED_RR) for Fast DDS's own threads.
 """
 
 from __future__ import annotations
@@ -56,8 +56,14 @@ def test_dds_threads_start_at_normal_priority_and_all_get_the_loops_priority_bac
     assert any(k.startswith('dds.asyn') for k in dds), got['during']  # the thread in F4
     assert all(p == [os.SCHED_OTHER, 0] for p in dds.values()), got['during']
     # every thread back at the loop's priority, the async writer too: it sends a reliable
-    # writer's repairs, which starved below the loop (design.md F4)
-    assert all(p == [os.SCHED_FIFO, 12] for p in got['after'].values()), got['after']
+    # writer's repairs, which starved below the loop (design.md F4); Fast DDS's threads
+    # time-sliced (SCHED_RR): a spinning async writer at SCHED_FIFO kept an equal-priority
+    # thread it waited for off the CPU for good. Catches a release that leaves any thread
+    # below the loop, or gives the DDS threads SCHED_FIFO.
+    for k, p in got['after'].items():
+        want = os.SCHED_RR if k.startswith('dds.') else os.SCHED_FIFO
+        assert p == [want, 12], (k, p, got['after'])
+    assert [os.SCHED_FIFO, 12] in got['after'].values()  # the main thread
     assert len(got['changed']) == len(got['after'])
 
 

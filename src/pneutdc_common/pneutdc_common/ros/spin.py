@@ -191,9 +191,23 @@ class RealtimeHold:
     (:meth:`release`), every thread gets the loop's priority back, the helper included:
     Fast DDS sends a reliable writer's repairs from that thread, and below the loop's
     priority they starved (a link-down test across hosts failed 3 of 3 with it at normal
-    priority, 2 of 3 at SCHED_FIFO 1). Linux only; a process at normal priority is left
-    as it is.
+    priority, 2 of 3 at SCHED_FIFO 1).
+
+    Fast DDS's own threads (named ``dds.*``) get the priority under SCHED_RR, the others
+    under the process's policy. The asynchronous writer also spun after start-up, at the
+    loop's priority: it busy-waits for another thread of the process to finish removing a
+    sample, and that thread, runnable at the same priority on the same CPU, never got the
+    CPU under SCHED_FIFO, so the node stopped for good (the plant's main thread in a
+    publish, its ``dds.asyn.0.0`` at 100 % CPU). Under SCHED_RR the spinner gives the CPU
+    to equal-priority threads after its time slice (``sched_rr_timeslice_ms``, 100 ms by
+    default), the waiting thread finishes and the spin ends. A thread that blocks each
+    period never uses up a slice, so for a thread that is not spinning SCHED_RR and
+    SCHED_FIFO schedule alike. Linux only; a process at normal priority is left as it is.
     """
+
+    #: Prefix of the names Fast DDS gives its threads (``dds.asyn.0.0``, ``dds.shm.7011``).
+    DDS_THREAD_PREFIX = 'dds.'
+
 
     def __init__(self) -> None:
         self.policy: int | None = None
@@ -213,15 +227,20 @@ class RealtimeHold:
         return True
 
     def release(self) -> list[int]:
-        """Give the held priority back to every thread of the process; their ids."""
+        """Give the held priority back to every thread of the process; their ids.
+
+        Threads named :attr:`DDS_THREAD_PREFIX` get it under SCHED_RR, the others under
+        the held policy.
+        """
         import os
 
         if self.policy is None:
             return []
         changed = []
-        for tid in _thread_names():
+        for tid, name in _thread_names().items():
+            policy = os.SCHED_RR if name.startswith(self.DDS_THREAD_PREFIX) else self.policy
             try:
-                os.sched_setscheduler(int(tid), self.policy, os.sched_param(self.priority))
+                os.sched_setscheduler(int(tid), policy, os.sched_param(self.priority))
                 changed.append(int(tid))
             except OSError:  # the thread has ended
                 continue
