@@ -325,6 +325,34 @@ def test_bad_samples_on_every_input_are_rejected_and_counted(tmp_path):
         while not all(i.armed for i in injectors.values()):
             client.ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < t_end and graph.failed() == {}
+        # armed means our writers know the loop's readers; the readers must know our
+        # writers too, or they drop what we send (best effort at once, reliable once our
+        # writer is gone): a run lost every NaN and inf demand. Each node names the
+        # publishers of its inputs in its reports; wait until they name us.
+        me = f'/{client.node.get_name()}'
+        seen_by = {
+            'estimator': ('payload_accel_publishers', 'chamber_pressure_publishers'),
+            'tdc': ('state_estimate_publishers',),
+            'compensator': ('pressure_demand_publishers', 'chamber_pressure_publishers'),
+            'plant': ('command_publishers',),
+        }
+        named: set[tuple[str, str]] = set()
+
+        def on_diagnostics(msg) -> None:
+            for st in msg.status:
+                values = {kv.key: kv.value for kv in st.values}
+                for key in seen_by.get(st.name.split(': ')[-1], ()):
+                    if me in values.get(key, '').split(','):
+                        named.add((st.name.split(': ')[-1], key))
+
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        sub = client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
+        want = {(role, key) for role, keys in seen_by.items() for key in keys}
+        while not want <= named:
+            client.ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < t_end and graph.failed() == {}, want - named
+        client.node.destroy_subscription(sub)
         t_forged = time.time_ns()
         for topic, inj in injectors.items():
             kinds = ['nan', 'inf'] if topic == 'valve/command' else FAULT_KINDS

@@ -131,7 +131,9 @@ def test_held_back_bag_from_another_writer_is_matched_by_the_curve_file(foreign_
     import pandas as pd
 
     df = pd.read_csv(out / 'transmissibility.csv')
-    documented = (ROOT / 'src/pneutdc_analysis/pneutdc_analysis/curves.py').read_text()
+    import pneutdc_analysis.curves as curves_module
+
+    documented = Path(curves_module.__file__).read_text()  # the module's docstring names the columns
     for column in df.columns:
         name = column.split(' [')[0].replace('active_', '<side>_')
         assert f'``{name}``' in documented, column

@@ -13,7 +13,9 @@ import pytest
 from pneutdc_analysis import sim_cli
 from pneutdc_bringup import launcher
 
-README = Path(__file__).resolve().parents[2] / 'README.md'
+#: A file that exists wherever the tests run (the mutation tree has no README): a bag path
+#: that is already taken
+TAKEN = Path(__file__).resolve()
 
 
 @pytest.mark.parametrize(
@@ -32,7 +34,7 @@ README = Path(__file__).resolve().parents[2] / 'README.md'
         (['--domain-id', '-5'], '--domain-id -5: a ROS_DOMAIN_ID is an integer in 0..232'),
         (['--params', '/no/such.yaml'], '--params /no/such.yaml: no such file'),
         (['--namespace', '9bad'], "--namespace '9bad': a ROS namespace is names"),
-        (['--record', str(README)], 'already exists; a bag is never overwritten'),
+        (['--record', str(TAKEN)], 'already exists; a bag is never overwritten'),
         (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
     ],
 )

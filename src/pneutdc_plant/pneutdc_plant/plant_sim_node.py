@@ -546,6 +546,14 @@ class PlantSimNode(NodeShell):
             return {}
         return {key: max(p[key] for p in per) for key in per[0]}
 
+    def _command_publishers(self) -> list[str]:
+        """Fully qualified names of the nodes publishing any mount's valve command."""
+        out = set()
+        for m in self.mounts:
+            for info in self.get_publishers_info_by_topic(m.command_topic):
+                out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+        return sorted(out)
+
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK
         message = 'running' if self.gate.started else 'waiting for the controller'
@@ -569,6 +577,8 @@ class PlantSimNode(NodeShell):
             'command_timeouts': sum(m.guard.events for m in self.mounts),
             'bias_on_command_timeout': sum(m.guard.bias_outputs for m in self.mounts),
             'sim_time_s': self.time,
+            # who commands the valve: one node, the compensator (a second is a forger)
+            'command_publishers': ','.join(self._command_publishers()),
             **self.latency_stats(),
         }
         if self.table:
