@@ -133,7 +133,8 @@ def test_held_back_bag_from_another_writer_is_matched_by_the_curve_file(foreign_
     df = pd.read_csv(out / 'transmissibility.csv')
     import pneutdc_analysis.curves as curves_module
 
-    documented = Path(curves_module.__file__).read_text()  # the module's docstring names the columns
+    # the module docstring names the columns
+    documented = Path(curves_module.__file__).read_text()
     for column in df.columns:
         name = column.split(' [')[0].replace('active_', '<side>_')
         assert f'``{name}``' in documented, column

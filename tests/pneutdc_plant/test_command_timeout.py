@@ -76,3 +76,79 @@ def test_before_the_first_command_nothing_times_out():
     guard.command()
     out = run(guard, clock, 12, 3.0)
     assert out[:10] == [3.0] * 10 and out[10:] == [2.5] * 2 and guard.events == 1
+
+
+def test_ticks_and_clock_time_each_bound_the_timeout_on_their_own():
+    # Both must pass: N ticks and N periods. Run together (one tick a period) each check
+    # hides an off-by-one in the other, so each is pushed to its boundary alone.
+    for n in (1, 3, 10):
+        # the clock far past the limit (the plant paused), then ticks without a command:
+        # the n ticks may pass, the (n+1)-th is the bias. Catches > n ticks read as >= n,
+        # a count that starts at 1 or steps by 2.
+        clock = Clock()
+        guard = CommandTimeout(n, MS, 2.5, clock_ns=clock)
+        guard.command()
+        clock.ns += 100 * MS
+        assert [guard.tick(3.0) for _ in range(n)] == [3.0] * n, n
+        assert guard.tick(3.0) == 2.5 and guard.events == 1, n
+        # ticks far past n, the clock exactly at the limit: held; 1 ns more: the bias.
+        # Catches > n periods read as >= n periods.
+        clock = Clock()
+        guard = CommandTimeout(n, MS, 2.5, clock_ns=clock)
+        guard.command()
+        assert [guard.tick(3.0) for _ in range(3 * n + 5)] == [3.0] * (3 * n + 5)
+        clock.ns = n * MS
+        assert guard.tick(3.0) == 3.0 and not guard.timed_out, n
+        clock.ns += 1
+        assert guard.tick(3.0) == 2.5 and guard.timed_out, n
+        # a command resets the tick count: n more ticks held after it
+        guard.command()
+        clock.ns += 100 * MS
+        assert [guard.tick(3.0) for _ in range(n)] == [3.0] * n, n
+        assert guard.tick(3.0) == 2.5 and guard.events == 2, n
+
+
+def test_the_limit_is_samples_times_the_period():
+    # 5 samples of 2 ms: 10 ms. Catches the limit computed as samples / period.
+    clock = Clock()
+    guard = CommandTimeout(5, 2 * MS, 2.5, clock_ns=clock)
+    guard.command()
+    assert [guard.tick(3.0) for _ in range(20)] == [3.0] * 20  # ticks, no clock time
+    clock.ns = 10 * MS
+    assert guard.tick(3.0) == 3.0
+    clock.ns += 1
+    assert guard.tick(3.0) == 2.5
+    assert CommandTimeout(1, 1, 2.5).limit_ns == 1  # the smallest settings are accepted
+
+
+def test_a_new_guard_reports_no_timeout():
+    # Catches a flag that starts as None (a report would say "None", not False).
+    guard = CommandTimeout(10, MS, 2.5, clock_ns=Clock())
+    assert guard.timed_out is False and guard.events == 0 and guard.history == []
+
+
+def test_bad_settings_are_refused_with_their_name_and_unit():
+    # Catches the name or the unit dropped from the message.
+    with pytest.raises(ParameterError, match=r'command_timeout_samples must be >= 1 samples'):
+        CommandTimeout(0, MS, 2.5)
+    with pytest.raises(ParameterError, match=r'period_ns must be >= 1 ns'):
+        CommandTimeout(3, 0, 2.5)
+
+
+def test_the_history_keeps_the_first_100_timeouts_and_each_ends_once():
+    # Catches a history that grows past 100, and a recovery written over the 100th
+    # timeout's end when the 101st timeout ends (the end is written only while open).
+    clock = Clock()
+    guard = CommandTimeout(1, MS, 2.5, clock_ns=clock)
+    ends = []
+    for _ in range(105):
+        guard.command()
+        clock.ns += 5 * MS
+        guard.tick(3.0)
+        guard.tick(3.0)
+        assert guard.timed_out
+        clock.ns += 1 * MS
+        ends.append(clock.ns)
+    guard.command()
+    assert guard.events == 105 and len(guard.history) == 100
+    assert [h[2] for h in guard.history] == ends[:100]

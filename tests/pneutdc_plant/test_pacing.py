@@ -106,3 +106,38 @@ def test_realtime_ticks_count_missed_and_late_commands_and_lateness():
     assert (ticks.missing, ticks.late) == (1, 1)
     assert ticks.lateness.max_ns == 200_000
     assert ticks.remaining_ns(4) == 800_000
+
+
+def test_a_command_that_comes_early_acts_only_when_its_sample_is_due():
+    # A fast chain (or the four-mount table, which waits for several commands per sample)
+    # has a sample's answer in before the pacer is asked: with a latency of 1 it must still
+    # act one interval later. Catches a pacer that applies whatever has come (due counted
+    # from the wrong end, popping while anything waits, one too many, a counter reset).
+    pacer = LockstepPacer(1, 2.5, 1.0, lambda: 0.0)
+    pacer.published()  # sample 0
+    pacer.command(10.0)  # its answer, in at once
+    assert pacer.next_command() == 2.5  # the interval 0-1 still runs on the idle command
+    applied = []
+    for k in range(1, 8):
+        pacer.published()  # sample k
+        pacer.command(10.0 + k)  # its answer, in at once
+        applied.append(pacer.next_command())
+    # interval k -> k+1 is driven by the answer to sample k - 1, never by sample k's
+    assert applied == [10.0 + k - 1 for k in range(1, 8)]
+
+
+def test_a_held_last_command_is_the_latest_and_adds_to_the_missing_count(clock):
+    # Catches the hold counting 1 instead of one more, and holding nothing (None).
+    pacer = LockstepPacer(1, 2.5, 1.0, clock)
+    pacer.published()
+    pacer.next_command()
+    pacer.published()
+    pacer.command(3.0)
+    assert pacer.next_command() == 3.0
+    pacer.published()
+    clock.t = 1.0
+    assert pacer.hold_if_late() and pacer.missing == 1  # one missing already
+    assert pacer.next_command() == 3.0
+    clock.t = 2.0
+    assert pacer.hold_last_if_late() and pacer.missing == 2
+    assert pacer.latest == 3.0 and pacer.answered

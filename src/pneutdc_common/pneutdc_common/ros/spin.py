@@ -208,7 +208,6 @@ class RealtimeHold:
     #: Prefix of the names Fast DDS gives its threads (``dds.asyn.0.0``, ``dds.shm.7011``).
     DDS_THREAD_PREFIX = 'dds.'
 
-
     def __init__(self) -> None:
         self.policy: int | None = None
         self.priority = 0
