@@ -119,3 +119,131 @@ def test_watchdog_refusals_name_the_setting_and_its_unit():
         SilenceWatchdog(0.0, 0.1)
     with pytest.raises(ParameterError, match=r'^period must be > 0 s, got 0.0$'):
         SilenceWatchdog(1.0, 0.0)
+
+
+#: A period exact in binary (1/512 s), so sums of arrival gaps are exact.
+P_NS = 1_953_125
+P = P_NS / 1e9
+
+
+def _dyadic(stale_time=None, limit=5):
+    return StaleChannels(
+        StampPairer(('accel', 'pressure'), P_NS, max_fill=limit, max_pending=1000),
+        limit,
+        _CLOCK,
+        stale_time,
+    )
+
+
+class _Clock:
+    t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+_CLOCK = _Clock()
+
+
+def _starve_pressure(s, gap: float, n: int, first: int = 0) -> list[str | None]:
+    """Both channels once, then ``n`` accelerometer samples ``gap`` [s] apart; s.stale each."""
+    _CLOCK.t = 0.0
+    s.push('accel', first * P_NS, (0.0,))
+    s.push('pressure', first * P_NS, (0.0,))
+    out = []
+    for k in range(1, n + 1):
+        _CLOCK.t = k * gap
+        s.push('accel', (first + k) * P_NS, (0.0,))
+        out.append(s.stale)
+    return out
+
+
+def test_arrivals_five_periods_apart_still_feed_and_more_is_a_pause():
+    # The others arriving starve the silent channel; a gap of more than 5 periods is a pause
+    # of the process (not fed). Catches the pause bound at 6 periods, or 5 / period, and a
+    # gap of exactly 5 periods taken as a pause.
+    s = _dyadic(stale_time=40 * P)
+    out = _starve_pressure(s, 5 * P, 12)
+    assert out[:7] == [None] * 7 and out[7] == 'pressure'  # 8 gaps of 5 periods: 40 fed
+    s = _dyadic(stale_time=40 * P)
+    assert _starve_pressure(s, 5.5 * P, 40) == [None] * 40  # every gap a pause: never fed
+
+
+def test_a_channel_that_never_arrived_does_not_hide_another_going_stale():
+    # Three inputs; the third has not sent anything yet (not stale: it is not trailing
+    # anything it ever sent), the pressure stops. Catches the starvation of a channel that
+    # never arrived counted from 1 s instead of 0: it held every check back for a second.
+    s = StaleChannels(
+        StampPairer(('accel', 'pressure', 'third'), P_NS, max_fill=5, max_pending=1000),
+        5,
+        _CLOCK,
+        4 * P,
+    )
+    _CLOCK.t = 0.0
+    s.push('accel', 0, (0.0,))
+    s.push('pressure', 0, (0.0,))
+    out = []
+    for k in range(1, 12):
+        _CLOCK.t = k * P
+        s.push('accel', k * P_NS, (0.0,))
+        out.append(s.stale)
+    assert out[:5] == [None] * 5 and out[5:] == ['pressure'] * 6  # 6 ahead, starved 6
+
+
+def test_a_given_stale_time_is_used_and_the_default_is_one_period():
+    # Catches the stale time always one period, and a period off by a part in 1e9.
+    s = _dyadic(stale_time=10 * P)
+    out = _starve_pressure(s, P, 20)
+    assert out[:9] == [None] * 9 and out[9] == 'pressure'  # 10 periods starved
+    s = _dyadic()
+    out = _starve_pressure(s, P, 10)
+    assert out[5] == 'pressure'  # 6 ahead (> 5), starved 6 periods >= 1
+    s = _dyadic(limit=0)
+    _CLOCK.t = 0.0
+    s.push('accel', 0, (0.0,))
+    s.push('pressure', 0, (0.0,))
+    _CLOCK.t = P * (1 - 1e-12)  # a hair less than one period since the pressure came
+    s.push('accel', P_NS, (0.0,))
+    assert s.stale is None
+    _CLOCK.t = P
+    s.push('accel', 2 * P_NS, (0.0,))
+    assert s.stale == 'pressure'
+
+
+def test_a_channel_that_keeps_arriving_is_not_stale_however_far_its_stamps_trail():
+    # The pressure arrives every period, its stamps 10 samples behind (a skewed clock):
+    # trailing, but not starved. Catches the starvation computed as fed + last arrival.
+    s = _dyadic(stale_time=3 * P)
+    for k in range(40):
+        _CLOCK.t = k * P
+        s.push('accel', (k + 10) * P_NS, (0.0,))
+        s.push('pressure', k * P_NS, (0.0,))
+        assert s.stale is None, k
+    assert s.events == 0
+
+
+def test_a_new_backlog_reports_zero_and_on_time_samples_exactly_zero():
+    # Catches a backlog that starts as None or 1 s (reported before the first sample), and a
+    # stamp scaled by a part in 1e9 (on-time samples would then drift off zero).
+    from pneutdc_common.safety import Backlog
+
+    t = [100.0]
+    b = Backlog(50, clock=lambda: t[0])
+    assert b.now == 0.0 and b.longest == 0.0
+    for k in range(200):  # times exact in binary: d is 100 s for every sample
+        t[0] = 100.0 + k * P
+        assert b.take(k * P_NS) == 0.0, k
+    assert b.longest == 0.0
+    one = Backlog(1, clock=lambda: t[0])  # a window of one sample is allowed
+    t[0] = 5.0
+    assert one.take(0) == 0.0 and one.take(-P_NS) == 0.0  # its own best: always 0
+
+
+def test_a_backlog_window_below_one_sample_is_refused_with_its_name_and_unit():
+    import pytest
+
+    from pneutdc_common.errors import ParameterError
+    from pneutdc_common.safety import Backlog
+
+    with pytest.raises(ParameterError, match=r'window must be >= 1 samples, got 0'):
+        Backlog(0)

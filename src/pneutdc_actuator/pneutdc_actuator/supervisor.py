@@ -408,9 +408,11 @@ class HoldDrift:
             return
         mean = self._sum / self._n
         self._sum, self._n = 0.0, 0
-        if self._ref is None or (self._age >= self.window and self.problem is None):
+        if self._ref is None:
             self._ref, self._age = mean, 0
             return
+        # compared first, then retaken: the mean that closes a window is compared with its
+        # reference too (retaken first, a drift_time of one mean compared nothing at all)
         drift = mean - self._ref
         if abs(drift) > self.band and abs(mean) > abs(self._ref):
             self.problem = (
@@ -418,3 +420,5 @@ class HoldDrift:
                 f's with the valve at its bias {self.bias:g} V: the bias does not hold the '
                 'chamber (identify the hold voltage) or the chamber leaks'
             )
+        elif self._age >= self.window and self.problem is None:
+            self._ref, self._age = mean, 0
