@@ -108,13 +108,26 @@ class Client:
             self.ex.spin_once(timeout_sec=0.1)
             assert time.monotonic() < t_end, f'{client.srv_name} never appeared'
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 10.0, ask_again: float | None = None):
+        """Call and wait for the answer.
+
+        ``ask_again`` [s]: send the request again after that long without an answer (for
+        questions, never for commands). A server that has not yet matched the client's
+        reply reader drops the reply (rmw_fastrtps waits 100 ms for it: "client will not
+        receive response"); under load that was seen in CI, and one question then waited
+        its whole timeout. The launcher asks its lifecycle questions the same way.
+        """
         self.wait(client)
         future = client.call_async(request)
         t_end = time.monotonic() + timeout
+        t_again = None if ask_again is None else time.monotonic() + ask_again
         while not future.done():
             self.ex.spin_once(timeout_sec=0.05)
             assert time.monotonic() < t_end, f'{client.srv_name} did not answer'
+            if t_again is not None and time.monotonic() > t_again:
+                client.remove_pending_request(future)
+                future = client.call_async(request)
+                t_again = time.monotonic() + ask_again
         return future.result()
 
     def client(self, srv_type, name: str):
@@ -133,6 +146,7 @@ class Client:
         answer = self.call(
             self.client(GetParameters, f'{node}/get_parameters'),
             GetParameters.Request(names=list(names)),
+            ask_again=2.0,
         )
         return {n: parameter_value_to_python(v) for n, v in zip(names, answer.values, strict=True)}
 
@@ -155,7 +169,9 @@ class Client:
         """The lifecycle state's label ('unconfigured', 'inactive', 'active', ...)."""
         from lifecycle_msgs.srv import GetState
 
-        answer = self.call(self.client(GetState, f'{node}/get_state'), GetState.Request())
+        answer = self.call(
+            self.client(GetState, f'{node}/get_state'), GetState.Request(), ask_again=2.0
+        )
         return answer.current_state.label
 
     def enable(self, on: bool):
