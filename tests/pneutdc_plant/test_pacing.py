@@ -70,6 +70,11 @@ def test_a_missing_command_is_held_after_the_timeout_and_counted(clock):
     clock.t = 1.0
     assert pacer.hold_if_late() and pacer.missing == 1
     assert pacer.next_command() == 3.0  # the last command, held
+    # the last sample's command late too: held, the latest, one more missing. Catches the
+    # hold counting 1 instead of one more, and holding nothing (None).
+    clock.t = 2.0
+    assert pacer.hold_last_if_late() and pacer.missing == 2
+    assert pacer.latest == 3.0 and pacer.answered
 
 
 def test_the_run_ends_only_when_the_last_sample_is_answered_or_its_command_timed_out(clock):
@@ -124,20 +129,3 @@ def test_a_command_that_comes_early_acts_only_when_its_sample_is_due():
         applied.append(pacer.next_command())
     # interval k -> k+1 is driven by the answer to sample k - 1, never by sample k's
     assert applied == [10.0 + k - 1 for k in range(1, 8)]
-
-
-def test_a_held_last_command_is_the_latest_and_adds_to_the_missing_count(clock):
-    # Catches the hold counting 1 instead of one more, and holding nothing (None).
-    pacer = LockstepPacer(1, 2.5, 1.0, clock)
-    pacer.published()
-    pacer.next_command()
-    pacer.published()
-    pacer.command(3.0)
-    assert pacer.next_command() == 3.0
-    pacer.published()
-    clock.t = 1.0
-    assert pacer.hold_if_late() and pacer.missing == 1  # one missing already
-    assert pacer.next_command() == 3.0
-    clock.t = 2.0
-    assert pacer.hold_last_if_late() and pacer.missing == 2
-    assert pacer.latest == 3.0 and pacer.answered
