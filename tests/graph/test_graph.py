@@ -234,9 +234,14 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
         bad = set_gain(80000.0)
         assert not bad.successful and '(0, 69102)' in bad.reason
         assert set_gain(30000.0).successful
+        # switched on 3 s into the plant's 12 s run, and the plant still running after: the
+        # services can be found late under load, and a TDC switched on after the run leaves
+        # blend 0 throughout the bag
+        graphutil.started(graph)
         time.sleep(3.0)
         res = call(enable, SetBool.Request(data=True))
         assert res.success and 'on' in res.message
+        assert 'finished: ' not in graph.log('plant_sim'), 'TDC switched on after the run'
         assert graph.wait_for('plant_sim', timeout=60) == 0
         time.sleep(1.5)
     finally:
@@ -247,7 +252,9 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
         tmp_path / 'rt_bag', {'/tdc/pressure_demand': 'joint:blend', '/payload/accel': 'imu.z'}
     )
     blend = s['/tdc/pressure_demand'].values
-    assert blend[0] == 0.0 and blend[-1] == 1.0  # off, then switched on live
+    # off, then switched on live (the TDC's and compensator's logs say why if not)
+    why = graph.log('tdc_controller')[-2000:] + graph.log('actuator_compensator')[-2000:]
+    assert blend[0] == 0.0 and blend[-1] == 1.0, why
     stamps = s['/payload/accel'].stamp_ns
     assert np.all(np.diff(stamps) == 1_000_000)  # realtime stamps are the sample times
     plant_log = graph.log('plant_sim')

@@ -51,6 +51,7 @@ from pneutdc_common.cdr import decode_float64
 from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.inputs import publisher_names
 from pneutdc_common.ros.lifecycle import ActiveWatch
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare, given_parameters
@@ -548,11 +549,7 @@ class PlantSimNode(NodeShell):
 
     def _command_publishers(self) -> list[str]:
         """Fully qualified names of the nodes publishing any mount's valve command."""
-        out = set()
-        for m in self.mounts:
-            for info in self.get_publishers_info_by_topic(m.command_topic):
-                out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
-        return sorted(out)
+        return publisher_names(self, [m.command_topic for m in self.mounts])
 
     def _publish_diagnostics(self) -> None:
         level = Diagnostics.OK

@@ -27,7 +27,19 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from pneutdc_common.safety import Clock
 
-__all__ = ['InputWatch', 'OutputWatch', 'policy_name']
+__all__ = ['InputWatch', 'OutputWatch', 'policy_name', 'publisher_names']
+
+
+def publisher_names(node: Node, topics: list[str] | tuple[str, ...]) -> list[str]:
+    """Fully qualified names (``/ns/node``) of the nodes publishing any of ``topics``, sorted.
+
+    A node that publishes several of the topics is named once.
+    """
+    out = set()
+    for topic in topics:
+        for info in node.get_publishers_info_by_topic(topic):
+            out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+    return sorted(out)
 
 
 def policy_name(info: Any) -> str:
@@ -115,11 +127,7 @@ class InputWatch:
 
     def publishers(self) -> list[str]:
         """Fully qualified names of the nodes publishing this topic."""
-        out = []
-        for info in self.node.get_publishers_info_by_topic(self.topic):
-            ns = info.node_namespace.rstrip('/')
-            out.append(f'{ns}/{info.node_name}')
-        return sorted(out)
+        return publisher_names(self.node, [self.topic])
 
     def silence(self) -> float | None:
         """Seconds since the last message (None before the first)."""
