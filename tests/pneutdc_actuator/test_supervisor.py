@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
-from pneutdc_actuator.supervisor import WARM_UP, ValveSupervisor
+from pneutdc_actuator.supervisor import WARM_UP, ValveSupervisor, bias_change_problem
 
 MS = 1_000_000
 BIAS = 2.5
@@ -128,3 +128,14 @@ def test_no_saturation_trip_when_the_watchdog_is_off(clock):
     sup = make(clock, saturation_time=0.0)
     volts = run_in_step(sup, clock, 0, 500, desired=1e5)
     assert sup.fault is None and volts[-1] == 5.0
+
+
+def test_a_live_bias_change_of_exactly_the_step_limit_is_allowed_and_more_refused():
+    # Catches an exclusive step limit (a change of exactly bias_step_limit refused), and a
+    # change allowed while TDC drives the valve. Values exact in binary.
+    assert bias_change_problem(2.5, 2.75, False, 0.25) is None
+    assert bias_change_problem(2.5, 2.25, False, 0.25) is None
+    refused = bias_change_problem(2.5, 2.875, False, 0.25)
+    assert refused.startswith('bias_voltage 2.875 V is 0.375 V from 2.5 V, more than')
+    assert bias_change_problem(2.5, 2.5, True, 0.25) is None  # no change: nothing to refuse
+    assert 'switch TDC off first' in bias_change_problem(2.5, 2.75, True, 0.25)

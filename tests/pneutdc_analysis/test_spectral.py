@@ -232,3 +232,46 @@ def test_first_order_fit_argument_errors():
         fit_first_order(frf, weighting='magic')
     with pytest.raises(RecordError, match='needs 3'):
         fit_first_order(frf, 1.0, 1.3)
+
+
+def test_too_short_record_messages_name_the_segments_and_their_duration():
+    # Catches the one-segment wording used for several, a duration or overlap printed
+    # multiplied instead of divided, and "; it gives 0" added when no segment fits.
+    x = np.random.default_rng(1).standard_normal(4000)
+    with pytest.raises(RecordError) as one:
+        frf_h1(x, x, FS, resolution=0.2)
+    assert str(one.value) == (
+        'record of 4000 samples (4 s at 1000 Hz) is too short for 0.2 Hz resolution: '
+        'one hann segment needs 5000 samples (5 s)'
+    )
+    x = np.random.default_rng(1).standard_normal(40_000)
+    with pytest.raises(RecordError) as many:
+        frf_h1(x, x, FS, resolution=0.2, min_averages=50)
+    assert str(many.value) == (
+        'record of 40000 samples (40 s at 1000 Hz) is too short for 0.2 Hz resolution: '
+        '50 hann segments with 50% overlap need 127500 samples (127.5 s); it gives 15'
+    )
+
+
+def test_frf_h1_averages_with_the_overlap_it_was_given_and_names_its_window():
+    # Catches the spectra taken with scipy's default overlap (half a segment) whatever the
+    # overlap asked, while the segment count reports the one asked; and a lost window name.
+    x = np.random.default_rng(3).standard_normal(20_000)
+    y = np.convolve(x, [0.5, 0.3, 0.2])[: x.size]
+    frf = frf_h1(x, y, FS, resolution=1.0, overlap=0.75)
+    assert frf.nperseg == 1000 and frf.averages == 77 and frf.window == 'hann'
+    _, gxx = signal.welch(x, FS, window='hann', nperseg=1000, noverlap=750)
+    assert np.allclose(frf.input_psd, gxx, rtol=1e-12, atol=0)
+
+
+def test_a_first_order_fit_that_does_not_converge_says_so(monkeypatch):
+    # Catches the failure raised without its reason (least_squares limited to one
+    # evaluation here, so that it stops before converging).
+    from scipy import optimize
+
+    real = optimize.least_squares
+    monkeypatch.setattr(optimize, 'least_squares', lambda *a, **k: real(*a, **k, max_nfev=1))
+    f = np.arange(0.5, 15.0 + 1e-9, 0.2)
+    model = FirstOrderFit(K_VALVE, A_VALVE, 0.012, 0.0, 0.5, 15.0)
+    with pytest.raises(RecordError, match=r'first-order fit over 0.5-15 Hz failed: \S'):
+        fit_first_order(FrequencyResponse.from_arrays(f, model.response(f)))

@@ -230,3 +230,9 @@ def test_a_repeated_message_is_a_duplicate_not_a_second_source():
     assert (q.duplicates, q.conflicting) == (2, 0)
     nan = np.insert(np.where(t == t[3], np.nan, v), 3, np.nan)  # NaN twice: a repeat
     assert align(ref, Series('/p', IMU, nan, tr), 1e-3).payload_quality.conflicting == 0
+    # Catches a NaN against a number taken for a repeat (only NaN against NaN is one).
+    half = np.insert(v, 3, np.nan)  # a NaN where the kept sample has a number
+    assert align(ref, Series('/p', IMU, half, tr), 1e-3).payload_quality.conflicting == 1
+    # Catches the base stream's conflicts left out of its accounting.
+    q = align(Series('/b', IMU, vc, tc), Series('/p', IMU, v, t), 1e-3).base_quality
+    assert (q.duplicates, q.conflicting) == (1, 1)

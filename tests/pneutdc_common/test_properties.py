@@ -242,7 +242,7 @@ def test_stamp_pairer_invariants_on_random_streams(msgs, max_fill, max_pending):
     delivered = sum(len(CHANNELS) - len(s.held) for s in out if not s.fill)
     assert sum(c.accepted.values()) == delivered + c.unpaired
     pushes = len(msgs)
-    refused = c.rejected() + sum(c.far_ahead.values())
+    refused = c.rejected()
     assert sum(c.accepted.values()) + refused == pushes, 'a message neither taken nor counted'
 
 

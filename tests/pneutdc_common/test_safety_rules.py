@@ -222,6 +222,29 @@ def test_a_channel_that_keeps_arriving_is_not_stale_however_far_its_stamps_trail
     assert s.events == 0
 
 
+def test_with_three_inputs_only_the_starved_one_is_stale_not_one_that_trails_but_arrives():
+    # Four mounts' pressures in one pairer (the table controller): one stops, another arrives
+    # every period with stamps 4 samples behind. Catches the starvation of each trailing
+    # channel computed as fed + its last arrival (every trailing channel then looks stale,
+    # and the last one checked, the arriving one, was named).
+    s = StaleChannels(
+        StampPairer(('accel', 'p1', 'p2'), P_NS, max_fill=5, max_pending=1000),
+        2,
+        _CLOCK,
+        3 * P,
+    )
+    _CLOCK.t = 0.0
+    for ch in ('accel', 'p1', 'p2'):
+        s.push(ch, 0, (0.0,))
+    named = []
+    for k in range(1, 20):
+        _CLOCK.t = k * P
+        s.push('accel', k * P_NS, (0.0,))
+        s.push('p2', max(k - 4, 0) * P_NS, (0.0,))  # arrives, 4 samples late
+        named.append(s.stale)
+    assert set(named[4:]) == {'p1'} and s.events == 1
+
+
 def test_a_new_backlog_reports_zero_and_on_time_samples_exactly_zero():
     # Catches a backlog that starts as None or 1 s (reported before the first sample), and a
     # stamp scaled by a part in 1e9 (on-time samples would then drift off zero).

@@ -5,10 +5,12 @@ Each test says which broken implementation it catches.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from pneutdc_common.errors import ParameterError
-from pneutdc_common.samples import StampPairer
+from pneutdc_common.samples import PairerCounters, SkewCheck, StampPairer
 
 P = 1000  # period [ns]
 
@@ -192,3 +194,142 @@ def test_a_value_at_the_limit_is_accepted_and_tuple_limits_apply_per_value():
         'jumps': 0,
         'unpaired_at_start': 0,
     }
+
+
+def test_rejected_totals_every_reason_a_message_is_refused():
+    # Catches a reason left out of (or subtracted from) the total the nodes' WARN reads: a
+    # forger's far-ahead stamps left the estimator's and TDC's status OK.
+    c = PairerCounters(
+        non_finite={'a': 1},
+        out_of_range={'a': 2},
+        stale_stamp={'p': 4},
+        far_ahead={'a': 8},
+        off_grid={'p': 16},
+        wrong_frame={'a': 32},
+        steps={'p': 64},
+    )
+    assert c.rejected() == 127 and c.as_dict()['rejected'] == 127
+    pairer = StampPairer(('a', 'p'), P, max_ahead=10)
+    both(pairer, 0)
+    pairer.push('a', 50 * P, (0.0,))  # a forged stamp 50 periods ahead
+    assert pairer.counters.rejected() == 1
+
+
+def test_the_rejection_count_counts_each_refusal_once():
+    # Catches the cheap "anything rejected" counter starting at 1, counting down or by 2.
+    pairer = StampPairer(('a', 'p'), P)
+    assert pairer.rejections == 0
+    pairer.push('a', 0, (float('nan'),))
+    assert pairer.rejections == 1
+    both(pairer, 0)
+    both(pairer, 0)  # duplicates of a delivered sample
+    assert pairer.rejections == 3
+
+
+def test_a_tolerance_of_exactly_half_a_period_is_taken_and_the_refusal_names_the_range():
+    # Catches an exclusive upper bound, or a range printed as 500.0 or a third of a period.
+    assert StampPairer(('a', 'p'), P, tolerance_ns=P // 2).tolerance == 500
+    with pytest.raises(ParameterError, match=re.escape('= [0, 500] ns, got 501')):
+        StampPairer(('a', 'p'), P, tolerance_ns=501)
+
+
+def test_a_stamp_exactly_the_tolerance_off_the_grid_pairs():
+    # Catches an exclusive tolerance (a stamp at the tolerance rejected as off the grid).
+    pairer = StampPairer(('a', 'p'), P, tolerance_ns=100)
+    pairer.push('a', 0, (0.0,))
+    assert [s.stamp for s in pairer.push('p', 100, (0.0,))] == [0]
+    pairer.push('a', P, (0.0,))
+    assert [s.stamp for s in pairer.push('p', P - 100, (0.0,))] == [P]
+    assert pairer.counters.off_grid == {}
+
+
+def test_the_reference_channel_without_an_offset_stays_on_its_own_stamps():
+    # Catches a default offset other than 0 for a channel not in offsets_ns.
+    pairer = StampPairer(('a', 'p'), P, tolerance_ns=100, offsets_ns={'p': 300})
+    out = []
+    for k in range(5):
+        out += pairer.push('a', k * P, (0.0,)) + pairer.push('p', k * P + 300, (0.0,))
+    assert [s.stamp for s in out] == [k * P for k in range(5)]
+
+
+def test_every_jump_of_the_reference_is_counted_and_the_new_grid_binds_the_others():
+    # Catches regrids or resyncs counted as 1 however many, and a new grid left without an
+    # anchor (the next stamp of any channel, however far off, would then make the grid).
+    pairer = StampPairer(('a', 'p'), P, tolerance_ns=100)
+    both(pairer, 0)
+    pairer.push('a', 1500, (0.0,))  # the reference jumped half a period: a new grid
+    pairer.push('p', 1700, (0.0,))  # 200 ns off that grid: refused
+    assert pairer.counters.regrids == 1 and pairer.counters.off_grid == {'p': 1}
+    pairer.push('a', 3000, (0.0,))  # and again
+    assert pairer.counters.regrids == 2
+    resync = StampPairer(('a', 'p'), P, max_ahead=10, resync=1)
+    both(resync, 0)
+    both(resync, 100 * P)  # the stream restarted (resync=1: at once)
+    both(resync, 300 * P)  # and again
+    assert resync.counters.resyncs == 2
+
+
+def test_a_stamp_exactly_max_ahead_after_the_stream_waits_one_further_is_dropped():
+    # Catches pending samples at exactly max_ahead periods dropped with the farther ones.
+    pairer = StampPairer(('a', 'p'), P, max_ahead=10)
+    pairer.push('p', 10 * P, (9.0,))
+    pairer.push('p', 11 * P, (9.0,))
+    pairer.push('a', 0, (1.0,))  # the first real stamp: 11 P is beyond the window, 10 P not
+    assert pairer.counters.far_ahead == {'p': 1}
+    for k in range(1, 10):
+        both(pairer, k * P, a=1.0, p=2.0)
+    assert [s.values['p'] for s in both(pairer, 10 * P, p=2.0)] == [(9.0,)]  # still waiting
+
+
+def test_a_grid_that_follows_an_early_reference_counts_no_misaligned_stamps():
+    # Catches the distance to the grid measured only one way (a sample just before its grid
+    # time counted as misaligned): a DAQ clock running fast stamps each sample a bit early.
+    pairer = StampPairer(('a', 'p'), P, tolerance_ns=100)
+    out = []
+    for k in range(20):
+        t = k * P - 30 * min(k, 1)  # from the second sample on, 30 ns early
+        out += pairer.push('a', t, (0.0,)) + pairer.push('p', t, (0.0,))
+    assert len(out) == 20 and pairer.counters.misaligned == 0
+
+
+def test_the_skew_is_the_channels_mean_distance_from_the_reference_in_seconds():
+    # Catches the reference's own distance from the grid added instead of removed, a skew
+    # scaled by anything but 1e-9, and a channel that never moved starting at 1 ns.
+    late = StampPairer(('a', 'p'), P, tolerance_ns=400)
+    for k in range(10):
+        late.push('a', k * P, (0.0,))
+        late.push('p', k * P + 300, (0.0,))
+    assert late.skew('p') == 300 / 1e9 and late.skew('a') == 0.0
+    together = StampPairer(('a', 'p'), P, tolerance_ns=100)
+    both(together, 0)
+    for k in range(1, 40):  # both channels stamp 60 ns late from here, as one clock
+        both(together, k * P + 60)
+    assert abs(together.skew('p')) < 10e-9  # the same clock: no skew between them
+    alone = StampPairer(('a', 'p'), P, tolerance_ns=100)
+    alone.push('p', 0, (0.0,))
+    alone.push('p', P, (0.0,))
+    assert alone.skew('p') == 0.0
+
+
+def test_skew_check_is_silent_while_the_stamps_pair_and_clears_after_clear_after():
+    # Catches a check that reports a skew before any stamp was off the grid (a wrong start
+    # or default count), that clears after the first good stamp, or counts the good stamps
+    # from the start rather than from the last off-grid one.
+    pairer = StampPairer(('a', 'p'), P, tolerance_ns=400)
+    check = SkewCheck(pairer, 'p', 'chamber/pressure', 'payload/accel', 0.4, 3)
+    assert check.problem is None
+    for k in range(5):
+        both(pairer, k * P)
+        check.update()
+        assert check.problem is None
+    pairer.push('a', 5 * P, (0.0,))
+    pairer.push('p', 5 * P + 500, (0.0,))  # half a period (0.0005 ms) late: off the grid
+    check.update()
+    assert check.problem.startswith('chamber/pressure is stamped +0.001 ms from payload/accel')
+    for k in range(6, 8):  # two good stamps: not yet clear
+        both(pairer, k * P)
+        check.update()
+        assert check.problem is not None
+    both(pairer, 8 * P)  # the third
+    check.update()
+    assert check.problem is None

@@ -89,11 +89,12 @@ class PairerCounters:
     unpaired: int = 0
 
     def rejected(self) -> int:
-        """Total rejected messages."""
+        """Total rejected messages (a pending message dropped as far ahead included)."""
         return (
             sum(self.non_finite.values())
             + sum(self.out_of_range.values())
             + sum(self.stale_stamp.values())
+            + sum(self.far_ahead.values())
             + sum(self.off_grid.values())
             + sum(self.wrong_frame.values())
             + sum(self.steps.values())
