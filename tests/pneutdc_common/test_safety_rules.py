@@ -126,9 +126,9 @@ P_NS = 1_953_125
 P = P_NS / 1e9
 
 
-def _dyadic(stale_time=None, limit=5):
+def _dyadic(stale_time=None, limit=5, channels=('accel', 'pressure')):
     return StaleChannels(
-        StampPairer(('accel', 'pressure'), P_NS, max_fill=limit, max_pending=1000),
+        StampPairer(channels, P_NS, max_fill=limit, max_pending=1000),
         limit,
         _CLOCK,
         stale_time,
@@ -173,12 +173,7 @@ def test_a_channel_that_never_arrived_does_not_hide_another_going_stale():
     # Three inputs; the third has not sent anything yet (not stale: it is not trailing
     # anything it ever sent), the pressure stops. Catches the starvation of a channel that
     # never arrived counted from 1 s instead of 0: it held every check back for a second.
-    s = StaleChannels(
-        StampPairer(('accel', 'pressure', 'third'), P_NS, max_fill=5, max_pending=1000),
-        5,
-        _CLOCK,
-        4 * P,
-    )
+    s = _dyadic(4 * P, channels=('accel', 'pressure', 'third'))
     _CLOCK.t = 0.0
     s.push('accel', 0, (0.0,))
     s.push('pressure', 0, (0.0,))
@@ -227,12 +222,7 @@ def test_with_three_inputs_only_the_starved_one_is_stale_not_one_that_trails_but
     # every period with stamps 4 samples behind. Catches the starvation of each trailing
     # channel computed as fed + its last arrival (every trailing channel then looks stale,
     # and the last one checked, the arriving one, was named).
-    s = StaleChannels(
-        StampPairer(('accel', 'p1', 'p2'), P_NS, max_fill=5, max_pending=1000),
-        2,
-        _CLOCK,
-        3 * P,
-    )
+    s = _dyadic(3 * P, limit=2, channels=('accel', 'p1', 'p2'))
     _CLOCK.t = 0.0
     for ch in ('accel', 'p1', 'p2'):
         s.push(ch, 0, (0.0,))
