@@ -275,3 +275,23 @@ def test_a_first_order_fit_that_does_not_converge_says_so(monkeypatch):
     model = FirstOrderFit(K_VALVE, A_VALVE, 0.012, 0.0, 0.5, 15.0)
     with pytest.raises(RecordError, match=r'first-order fit over 0.5-15 Hz failed: \S'):
         fit_first_order(FrequencyResponse.from_arrays(f, model.response(f)))
+
+
+def test_a_bin_with_no_input_power_is_nan_without_a_warning():
+    # Catches a zero input PSD taken as a valid bin (H1 = G_xy there instead of NaN), and a
+    # division by it (a RuntimeWarning for every analysis of a band-limited excitation).
+    import warnings
+
+    from pneutdc_analysis.spectral import h1_from_spectra
+
+    f = np.array([0.0, 1.0, 2.0])
+    gxx = np.array([0.0, 4.0, np.nan])
+    gyy = np.array([1.0, 1.0, 1.0])
+    gxy = np.array([0.0 + 0j, 2.0 + 0j, 1.0 + 0j])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        frf = h1_from_spectra(
+            f, gxx, gyy, gxy, averages=1, nperseg=3, noverlap=0, window='hann', sample_rate=3.0
+        )
+    assert np.isnan(frf.response[0]) and frf.response[1] == 0.5 and np.isnan(frf.response[2])
+    assert np.isnan(frf.coherence[0]) and frf.coherence[1] == 1.0

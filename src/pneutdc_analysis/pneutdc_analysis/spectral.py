@@ -469,10 +469,10 @@ def h1_from_spectra(
         As :func:`frf_h1` returns it; :func:`frf_h1` and the pooled and running estimates
         (:mod:`pneutdc_analysis.pooled`) end here.
     """
-    with np.errstate(divide='ignore', invalid='ignore'):
-        response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), np.nan + 0j)
-        denom = gxx * gyy
-        coherence = np.where(denom > 0, np.abs(gxy) ** 2 / np.where(denom > 0, denom, 1.0), np.nan)
+    # every division is by a positive number (or by 1 where the bin is left NaN)
+    response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), np.nan + 0j)
+    denom = gxx * gyy
+    coherence = np.where(denom > 0, np.abs(gxy) ** 2 / np.where(denom > 0, denom, 1.0), np.nan)
     return FrequencyResponse(
         frequency=frequency,
         response=response,
