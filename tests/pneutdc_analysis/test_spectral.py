@@ -293,5 +293,50 @@ def test_a_bin_with_no_input_power_is_nan_without_a_warning():
         frf = h1_from_spectra(
             f, gxx, gyy, gxy, averages=1, nperseg=3, noverlap=0, window='hann', sample_rate=3.0
         )
-    assert np.isnan(frf.response[0]) and frf.response[1] == 0.5 and np.isnan(frf.response[2])
+    empty = frf.response[[0, 2]]
+    assert np.all(np.isnan(empty.real) & np.isnan(empty.imag)) and frf.response[1] == 0.5
     assert np.isnan(frf.coherence[0]) and frf.coherence[1] == 1.0
+    assert frf.sample_rate == 3.0 and frf.resolution == 1.0
+
+
+def test_a_coherence_a_rounding_error_above_one_is_one():
+    # Catches the coherence clipped at anything but 1 (|G_xy|^2 = G_xx G_yy, up to rounding,
+    # for a record with no noise).
+    from pneutdc_analysis.spectral import h1_from_spectra
+
+    one = np.ones(2)
+    frf = h1_from_spectra(
+        np.arange(2.0),
+        one,
+        one,
+        one * (1 + 1e-9) + 0j,
+        averages=1,
+        nperseg=2,
+        noverlap=0,
+        window='hann',
+        sample_rate=2.0,
+    )
+    assert np.all(frf.coherence == 1.0)
+
+
+def test_a_frequency_response_of_mismatched_shapes_is_refused_with_the_shapes():
+    # Catches the shape check passing a 1-D array of the wrong length, and messages that
+    # name the wrong number of points (or fail to be made) for a scalar axis.
+    import dataclasses
+
+    frf = FrequencyResponse.from_arrays(np.arange(3.0), np.ones(3) + 0j)
+    with pytest.raises(ParameterError) as short:
+        dataclasses.replace(frf, response=np.ones(2) + 0j)
+    assert str(short.value) == (
+        'FrequencyResponse.response must be 1-D with the 3 points of the frequency axis, '
+        'got shape (2,)'
+    )
+    with pytest.raises(ParameterError) as scalar:
+        dataclasses.replace(frf, frequency=np.float64(1.0))
+    assert str(scalar.value) == (
+        'FrequencyResponse.frequency must be 1-D with the 0 points of the frequency axis, '
+        'got shape ()'
+    )
+    with pytest.raises(ParameterError) as cross:
+        dataclasses.replace(frf, cross_psd=np.ones(2) + 0j)
+    assert str(cross.value) == 'FrequencyResponse.cross_psd must have shape (3,), got (2,)'

@@ -470,7 +470,7 @@ def h1_from_spectra(
         (:mod:`pneutdc_analysis.pooled`) end here.
     """
     # every division is by a positive number (or by 1 where the bin is left NaN)
-    response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), np.nan + 0j)
+    response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), complex(np.nan, np.nan))
     denom = gxx * gyy
     coherence = np.where(denom > 0, np.abs(gxy) ** 2 / np.where(denom > 0, denom, 1.0), np.nan)
     return FrequencyResponse(
