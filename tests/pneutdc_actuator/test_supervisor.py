@@ -139,3 +139,32 @@ def test_a_live_bias_change_of_exactly_the_step_limit_is_allowed_and_more_refuse
     assert refused.startswith('bias_voltage 2.875 V is 0.375 V from 2.5 V, more than')
     assert bias_change_problem(2.5, 2.5, True, 0.25) is None  # no change: nothing to refuse
     assert 'switch TDC off first' in bias_change_problem(2.5, 2.75, True, 0.25)
+
+
+def test_a_stale_demand_trip_names_the_starvation_in_milliseconds():
+    # Catches the starvation printed with a wrong scale (at 6 ms a part in 1000 does not show
+    # in the rounded figure; at 750 ms it does).
+    from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+
+    t = [0.0]
+    sup = ValveSupervisor(
+        PressureCompensator(CompensatorConfig()),
+        1_000_000,
+        5,
+        5.0,
+        warm_up=2,
+        clock=lambda: t[0],
+        stale_time=0.75,
+    )
+    for k in range(4):  # TDC on, demand and pressure in step
+        t[0] = k * 1e-3
+        sup.lockstep_sample(k * 1_000_000, 0.0, 1.0, 0.0)
+    k = 4
+    while sup.state != 'tripped' and k < 2000:  # the demand stops, the pressure goes on
+        t[0] = k * 1e-3
+        sup.pressure(k * 1_000_000)
+        k += 1
+    assert sup.fault == (
+        'tdc/pressure_demand stale: the newest is 750 samples older than chamber/pressure '
+        '(limit 5), none for 750 ms of pressure samples (stale_time 750 ms)'
+    )

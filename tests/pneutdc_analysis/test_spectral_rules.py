@@ -223,3 +223,38 @@ def test_frf_defaults_and_real_responses_wrapped_as_complex():
     frf = frf_h1(x, x, 1000.0)
     assert frf.resolution == 0.2 and frf.nperseg == 5000
     assert FrequencyResponse.from_arrays([1.0, 2.0], [3.0, 4.0]).response.dtype == complex
+
+
+def test_segmenting_at_its_bounds_and_its_refusals_word_for_word():
+    # Catches an overlap of 0 or a sample rate below 1 Hz refused, a one-sample segment
+    # raised to two, the overlap capped anywhere but nperseg - 1, and refusals without text.
+    from pneutdc_analysis.spectral import segmenting
+    from pneutdc_common.errors import ParameterError
+
+    assert segmenting(1000.0, 1.0, 0.0, 1, 'hann')[:2] == (1000, 0)
+    assert segmenting(0.5, 0.1, 0.5, 1, 'hann')[:2] == (5, 2)
+    assert segmenting(10.0, 10.0, 0.5, 1, 'boxcar')[:2] == (1, 0)
+    assert segmenting(1000.0, 1.0, 0.9999, 1, 'hann')[:2] == (1000, 999)
+    bad = [
+        ((0.0, 1.0, 0.5, 1, 'hann'), 'sample_rate must be a positive number of Hz, got 0.0'),
+        ((1e3, -1.0, 0.5, 1, 'hann'), 'resolution must be a positive number of Hz, got -1.0'),
+        ((1e3, 1.0, 1.0, 1, 'hann'), 'overlap must be a fraction in [0, 1), got 1.0'),
+        ((1e3, 1.0, 0.5, 0, 'hann'), 'min_averages must be an integer >= 1, got 0'),
+        ((1e3, 1.0, 0.5, 1, 'nope'), "unknown window 'nope' for scipy.signal.get_window: "),
+    ]
+    for args, message in bad:
+        with pytest.raises(ParameterError) as refused:
+            segmenting(*args)
+        assert str(refused.value).startswith(message), args
+
+
+def test_frf_h1_uses_the_window_and_detrending_it_was_given():
+    # Catches the window or the detrending left to scipy's defaults (hann, constant).
+    from scipy import signal
+
+    from pneutdc_analysis.spectral import frf_h1
+
+    x = np.random.default_rng(4).standard_normal(8000) + np.linspace(0.0, 5.0, 8000)
+    frf = frf_h1(x, x, 1000.0, resolution=1.0, window='boxcar', detrend='linear')
+    _, gxx = signal.welch(x, 1000.0, window='boxcar', nperseg=1000, detrend='linear')
+    assert np.allclose(frf.input_psd, gxx, rtol=1e-12, atol=0) and frf.window == 'boxcar'

@@ -125,7 +125,6 @@ none for 6 ms of pressure samples (stale_time 1 ms)'
         self.stale_samples = as_int_at_least('stale_samples', stale_samples, 1, 'samples')
         self.warm_up = as_int_at_least('warm_up', warm_up, 0, 'demands')
         as_positive('input_timeout', input_timeout, 's')
-        self._clock = clock
         self._stale_ns = self.stale_samples * self.period_ns
         self._period_s = self.period_ns / 1e9
         self.stale_time = self._period_s if stale_time is None else float(stale_time)
