@@ -168,3 +168,37 @@ def test_a_stale_demand_trip_names_the_starvation_in_milliseconds():
         'tdc/pressure_demand stale: the newest is 750 samples older than chamber/pressure '
         '(limit 5), none for 750 ms of pressure samples (stale_time 750 ms)'
     )
+
+
+@pytest.mark.parametrize(('stale_periods', 'trips_at_pause'), [(6.5, False), (6.0, True)])
+def test_a_pause_of_the_pressure_counts_five_periods_of_starvation_not_its_length(
+    stale_periods, trips_at_pause
+):
+    # 1 period of starvation, then a pause of 10: 1 + 5 = 6 periods counted. Catches the
+    # pause bound at 6 periods or at 5 / period, and a period off by a part in 1e9 (a period
+    # of 1/512 s keeps every time exact in binary, so 6 periods is exactly 6 periods).
+    from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+
+    period_ns = 1_953_125
+    p = period_ns / 1e9
+    t = [0.0]
+    sup = ValveSupervisor(
+        PressureCompensator(CompensatorConfig()),
+        period_ns,
+        5,
+        5.0,
+        warm_up=2,
+        clock=lambda: t[0],
+        stale_time=stale_periods * p,
+    )
+    for k in range(4):
+        t[0] = k * p
+        sup.lockstep_sample(k * period_ns, 0.0, 1.0, 0.0)
+    t[0] = 4 * p
+    sup.pressure(4 * period_ns)  # the demand has stopped: 1 period of starvation
+    t[0] = 14 * p  # the pressure pauses 10 periods (the process held off)
+    sup.pressure(14 * period_ns)
+    assert (sup.state == 'tripped') == trips_at_pause
+    t[0] = 15 * p
+    sup.pressure(15 * period_ns)
+    assert sup.state == 'tripped'

@@ -260,3 +260,14 @@ def test_a_backlog_window_below_one_sample_is_refused_with_its_name_and_unit():
 
     with pytest.raises(ParameterError, match=r'window must be >= 1 samples, got 0'):
         Backlog(0)
+
+
+def test_a_starvation_bound_that_is_not_positive_is_refused_with_its_unit():
+    # Catches the refusal naming no parameter or no unit.
+    import pytest
+
+    from pneutdc_common.errors import ParameterError
+    from pneutdc_common.safety import Starvation
+
+    with pytest.raises(ParameterError, match=r'^max_gap must be > 0 s, got 0\.0$'):
+        Starvation(0.0)
