@@ -138,7 +138,7 @@ NAMED = (
     (
         'H2 = G_yy / G_yx in place of H1 = G_xy / G_xx',
         'pneutdc_analysis/spectral.py',
-        'response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), np.nan + 0j)',
+        'response = np.where(gxx > 0, gxy / np.where(gxx > 0, gxx, 1.0), complex(np.nan, np.nan))',
         'response = np.where(gxx > 0, gyy / np.conj(np.where(gxy != 0, gxy, 1.0)), np.nan + 0j)',
         ['tests/pneutdc_analysis'],
     ),
