@@ -1,7 +1,7 @@
 # pneutdc: two commands do everything on a fresh machine.
 #   make demo   the main job (creates .venv on first use)
 #   make test   the whole test suite, linters and type checker included (creates .venv on first use)
-#   make mutation  mutation testing of the core modules against the fast tests (over 90 minutes)
+#   make mutation  mutation testing of the core modules against the fast tests (long; times in docs/testing.md)
 
 PYTHON ?= python3
 VENV   := .venv
