@@ -90,6 +90,16 @@ def test_filter_constructors_refuse_with_names_units_and_exact_limits():
             lambda: realisable_derivative(500.0, 1e3),
             'derivative_cutoff 500 Hz must be below Nyquist 500 Hz',
         ),
+        (lambda: modified_integrator(0.5, 0.0), 'sample_rate must be > 0 Hz, got 0.0'),
+        (lambda: modified_integrator(-1.0, 1e3), 'integrator_corner must be >= 0 Hz, got -1.0'),
+        (  # a corner exactly at Nyquist is refused (2 pi 500 == pi 1000 in binary too)
+            lambda: modified_integrator(500.0, 1e3),
+            'integrator_corner 500 Hz must be below Nyquist 500 Hz',
+        ),
+        (
+            lambda: modified_integrator(0.5, 1e3, 'euler'),
+            "integrator_method must be one of bilinear, backward_diff, zoh, got 'euler'",
+        ),
         (lambda: SecondOrderSections([[1.0, 2.0, 3.0]]), 'sos must have shape (n, 6), got (1, 3)'),
         (
             lambda: SecondOrderSections([[1.0, 0.0, 0.0, 2.0, 0.0, 0.0]]),
@@ -101,6 +111,7 @@ def test_filter_constructors_refuse_with_names_units_and_exact_limits():
             make()
         assert str(err.value) == message
     assert len(butterworth_lowpass(499.0, 1e3, 1).get_state()) == 2
+    assert abs(modified_integrator(499.0, 1e3).a1) < 1  # just below Nyquist: accepted, stable
     assert realisable_derivative(499.0, 1e3).b0 > 0
     sos = SecondOrderSections([[1, 0, 0, 1, 0, 0]])  # ints are taken as floats
     assert sos.step(0.5) == 0.5 and sos.sos.dtype == float
@@ -113,3 +124,19 @@ def test_realisable_derivative_has_its_corner_where_configured():
     d = realisable_derivative(20.0, 1000.0)
     _, h = signal.freqz([d.b0, d.b1], [1.0, d.a1], worN=[20.0], fs=1000.0)
     assert abs(h[0]) == pytest.approx(2 * np.pi * 20.0 / np.sqrt(2), rel=0.01)
+
+
+@pytest.mark.parametrize('method', ['bilinear', 'backward_diff', 'zoh'])
+def test_each_discretisation_of_the_modified_integrator_is_the_textbook_one(method):
+    # Catches the two numerator coefficients swapped or one taken twice (bilinear has
+    # b0 = b1 and cannot tell; zoh has b0 = 0 and backward_diff b1 = 0), a pole or a
+    # method other than the one asked for: 1/(s + a) with T = 1 ms, a = 2 pi 0.5 rad/s.
+    fs, corner = 1e3, 0.5
+    a, t = 2.0 * np.pi * corner, 1.0 / fs
+    want = {
+        'bilinear': (t / (2 + a * t), t / (2 + a * t), -(2 - a * t) / (2 + a * t)),
+        'backward_diff': (t / (1 + a * t), 0.0, -1.0 / (1 + a * t)),
+        'zoh': (0.0, (1 - np.exp(-a * t)) / a, -np.exp(-a * t)),
+    }[method]
+    mi = modified_integrator(corner, fs, method)
+    assert (mi.b0, mi.b1, mi.a1) == pytest.approx(want, rel=1e-9, abs=1e-15)

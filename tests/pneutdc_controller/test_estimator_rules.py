@@ -8,6 +8,7 @@ from __future__ import annotations
 import pytest
 
 from pneutdc_common.errors import ParameterError
+from pneutdc_common.filters import modified_integrator
 from pneutdc_controller.estimator import EstimatorConfig, StateEstimator
 
 
@@ -76,4 +77,8 @@ def test_estimator_uses_its_configured_order_method_and_limits():
     for method in ('bilinear', 'zoh', 'backward_diff'):
         e = StateEstimator(EstimatorConfig(integrator_method=method))
         outs[method] = [e.step(1.0, 0.0).velocity for _ in range(3)]
+        # and the displacement is integrated the same way as the velocity (Eq. 12 twice)
+        want = modified_integrator(0.5, 1000.0, method)
+        for integ in (e.velocity_integrator, e.displacement_integrator):
+            assert (integ.b0, integ.b1, integ.a1) == (want.b0, want.b1, want.a1), method
     assert len({tuple(v) for v in outs.values()}) == 3

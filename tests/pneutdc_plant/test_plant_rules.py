@@ -154,8 +154,13 @@ def test_valve_bias_may_sit_at_either_end_of_the_range():
 
 def test_isolator_interpolations_settings_and_inputs_are_checked(table1):
     # Catches the interpolation argument dropped, the sample period not recorded, a message
-    # without its name or unit, or base samples of the wrong count taken silently.
+    # without its name or unit, base samples of the wrong count taken silently, or defaults
+    # other than the paper's (1 kHz, cubic) and parameters not kept.
     from pneutdc_plant.isolator import discretise
+
+    default = Isolator(table1)
+    assert default.params is table1 and default.sample_rate == 1000.0
+    assert (default.behind, default.ahead, default.model.sample_period) == (1, 2, 1e-3)
 
     for name, (behind, ahead) in {'zoh': (0, 0), 'linear': (0, 1), 'cubic': (1, 2)}.items():
         iso = Isolator(table1, 1000.0, name)

@@ -206,9 +206,8 @@ def modified_integrator(
             f'integrator_method must be one of {", ".join(INTEGRATOR_METHODS)}, got {method!r}'
         )
     num, den, _ = signal.cont2discrete(([1.0], [1.0, a]), 1.0 / fs, method=method)
-    num = np.atleast_1d(np.squeeze(num))
-    b0, b1 = (float(num[0]), float(num[1])) if num.size == 2 else (0.0, float(num[0]))
-    return FirstOrderSection(b0, b1, float(den[1]))
+    b0, b1 = np.ravel(num)  # a first-order numerator over den's two powers of z, every method
+    return FirstOrderSection(float(b0), float(b1), float(den[1]))
 
 
 def realisable_derivative(cutoff: float, sample_rate: float) -> FirstOrderSection:
