@@ -52,6 +52,8 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGE = ROOT / 'build' / 'mutation'
 #: The first tier's run directories, one per package (:func:`mirror_tier`).
 MIRROR = ROOT / 'build' / 'mutation-mirror'
+#: A mutant name pattern that matches no mutant (a run with it only refreshes mutmut's stats).
+NO_MUTANT = 'no-mutant-is-named-like-this*'
 #: mutmut's verdicts that count as killed.
 KILLED = ('killed', 'timeout', 'segfault')
 EQUIVALENTS = ROOT / 'tests' / 'mutation_equivalents.txt'
@@ -125,8 +127,11 @@ def stage(where: Path = STAGE, cores: tuple[str, ...] = CORES, tests: list[str] 
     )
 
 
-def run_mutmut(where: Path, jobs: int, patterns: list[str]) -> int:
-    """``mutmut run`` in ``where`` (output in its ``mutmut.log``); its exit status."""
+def run_mutmut(where: Path, jobs: int, patterns: list[str], expect: str = '') -> int:
+    """``mutmut run`` in ``where`` (output in its ``mutmut.log``); its exit status.
+
+    ``expect``: the run is meant to stop with this text in its output (0 if it did).
+    """
     env = dict(os.environ, PYTHONHASHSEED='0', OMP_NUM_THREADS='1', OPENBLAS_NUM_THREADS='1')
     cmd = [str(Path(sys.executable).with_name('mutmut')), 'run', '--max-children', str(jobs)]
     log = where / 'mutmut.log'
@@ -139,6 +144,11 @@ def run_mutmut(where: Path, jobs: int, patterns: list[str]) -> int:
         rc = subprocess.run(
             [*cmd, *patterns], cwd=where, env=env, stdout=out, stderr=subprocess.STDOUT
         )
+    if expect:
+        if rc.returncode and expect in log.read_text():
+            return 0
+        print(f'mutmut run {patterns} did not stop with {expect!r}', file=sys.stderr)
+        return rc.returncode or 1
     if rc.returncode:
         print(log.read_text()[-3000:], file=sys.stderr)
         print(f'mutmut run failed with exit status {rc.returncode}', file=sys.stderr)
@@ -159,7 +169,8 @@ def mirror_tier(jobs: int) -> int:
     mutated function. The first tier takes minutes where the second takes an hour: the
     slow fast tests (closed-loop simulations, the commissioning steps) execute the models
     of every package. Mutants already decided in :data:`STAGE` are not run again here, and
-    what this tier kills is written into :data:`STAGE`'s results.
+    what this tier kills is written into :data:`STAGE`'s results (after mutmut has there
+    forgotten what changed tests may have changed).
     """
     decided = _metas(STAGE)
     for pkg in PACKAGES:
@@ -176,7 +187,14 @@ def mirror_tier(jobs: int) -> int:
         rc = run_mutmut(where, jobs, [])
         if rc:
             return rc
-        for rel, meta in _metas(where).items():
+    # mutmut forgets, at the start of a run, the verdicts on every function that a changed
+    # test file covers: let it do that in STAGE first (a run that selects no mutant does it
+    # and stops), then give STAGE the first tier's kills
+    rc = run_mutmut(STAGE, jobs, [NO_MUTANT], expect='nothing matches')
+    if rc:
+        return rc
+    for pkg in PACKAGES:
+        for rel, meta in _metas(MIRROR / pkg).items():
             _take_kills(meta, STAGE / 'mutants' / rel)
     return 0
 

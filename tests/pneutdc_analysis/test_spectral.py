@@ -69,8 +69,15 @@ def test_segment_count_edge_cases():
     assert segment_count(7500, 5000, 2500) == 2
     assert segment_count(4999, 5000, 2500) == 0
     assert segment_count(10_000, 1000, 0) == 10
-    with pytest.raises(ParameterError):
-        segment_count(10_000, 1000, 1000)
+    # a one-sample segment is the least there is, and allowed (catches nperseg > 1 required)
+    assert segment_count(10, 1, 0) == 10
+    for nperseg, noverlap in ((1000, 1000), (0, 0), (1000, -1)):  # the refusal, word for word
+        with pytest.raises(ParameterError) as err:
+            segment_count(10_000, nperseg, noverlap)
+        assert str(err.value) == (
+            'segments need nperseg >= 1 and 0 <= noverlap < nperseg, '
+            f'got nperseg={nperseg}, noverlap={noverlap}'
+        )
 
 
 def test_too_short_record_names_needed_samples():
