@@ -440,6 +440,24 @@ def test_live_core_band_rms_equals_the_offline_analysis_and_restarts_at_a_switch
     assert after[0].values['rms_1.6-10Hz'] == pytest.approx(0.1, rel=1e-6)
 
 
+def test_live_core_counts_an_unpaired_sample_in_the_average_only_when_it_falls_inside():
+    # Catches a sample that came before the other topic's first (its subscription matched
+    # later) reported as a hole in the average, a hole inside the average not reported, and
+    # the count not restarted with the average at a switch.
+    live = LiveTransmissibility(FS, 0.5, publish_period=5.0, restart_after=1.0)
+    live.set_tdc(True)
+    live.add_base(0, 0.0)  # the payload stream starts one sample later
+    for k in range(1, 6_000):
+        live.add_base(k * MS, float(k % 7))
+        if k != 3_000:  # and loses one sample inside the average
+            live.add_payload(k * MS, float(k % 5))
+    status = live.step()[-1].values
+    assert (status['dropped_samples'], status['dropped_samples_total']) == (1, 2)
+    live.set_tdc(False)
+    assert live.status().values['dropped_samples'] == 0
+    assert live.status().values['dropped_samples_total'] == 2
+
+
 def _frf(coherence: np.ndarray) -> spectral.FrequencyResponse:
     f = np.arange(coherence.size) * 0.5
     frf = spectral.FrequencyResponse.from_arrays(f, np.ones(f.size), coherence)

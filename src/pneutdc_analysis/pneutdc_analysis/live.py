@@ -99,7 +99,8 @@ class LiveTransmissibility:
         self._first: int | None = None
         self._next: int | None = None
         self.switches = 0
-        self.dropped = 0
+        #: Samples without a partner inside the average being reported, and in all.
+        self.dropped = self.dropped_total = 0
 
     #: Newest seconds of each stream held back from pairing (see :meth:`step`).
     HOLD = 0.1
@@ -121,6 +122,7 @@ class LiveTransmissibility:
             self._wait_until = self._newest + self.restart_ns
             self.run.restart()
             self._first = self._next = None
+            self.dropped = 0
         self.tdc = bool(active)
 
     def step(self) -> list[LiveStatus]:
@@ -128,7 +130,10 @@ class LiveTransmissibility:
 
         The newest :attr:`HOLD` seconds of each stream wait (a sample of one topic may
         arrive a little after the other's); a sample older than what was fed that still has
-        no partner is counted in ``dropped_samples``.
+        no partner is counted in ``dropped_samples_total`` and, when it falls inside the
+        average being reported (after its first sample), in ``dropped_samples``: a sample of
+        one topic that arrives before the other topic's subscription has matched is not a
+        hole in the average.
         """
         out: list[LiveStatus] = []
         if not self._base or not self._payload:
@@ -137,11 +142,15 @@ class LiveTransmissibility:
         common = sorted(k for k in self._base.keys() & self._payload.keys() if k <= horizon)
         stale = [k for d in (self._base, self._payload) for k in d if k <= horizon]
         ready = set(common)
+        first = self._first  # of the average being reported (this step may start it)
+        if first is None:
+            first = next((k for k in common if k > self._last and k >= self._wait_until), None)
         for k in stale:
             if k not in ready:
                 self._base.pop(k, None)
                 self._payload.pop(k, None)
-                self.dropped += 1
+                self.dropped_total += 1
+                self.dropped += first is not None and k > first
         if not common:
             return out
         stamps = np.asarray(common, dtype=np.int64)
@@ -183,6 +192,7 @@ class LiveTransmissibility:
             'last_stamp_s': self._last * 1e-9,
             'switches': self.switches,
             'dropped_samples': self.dropped,
+            'dropped_samples_total': self.dropped_total,
         }
         try:
             frf = self.run.result()
