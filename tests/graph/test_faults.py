@@ -269,11 +269,18 @@ def test_stale_input_needs_an_explicit_re_arm(tmp_path):
     # The compensator names what it saw. A TDC stopped while it held the lock of a shared-memory
     # port it shares with the plant (the compensator's) blocks the plant's publishing until
     # it runs again (design.md F8; benchmarks/bench_freeze.py: 2 of 150 stops here): the
-    # pressure stops too and the first trip must name it; otherwise it is the stale demand.
+    # pressure stops too. The first trip names what the compensator saw first: the stale
+    # demand (5 ms after the freeze) when the plant was still publishing then, even if it
+    # stalled after (seen once in CI: the plant 0.79 s behind, the trip on the demand), or
+    # the missing pressure, which is the truth only for a plant that did stall.
     held = plant_held_s(diags, frozen, thawed)
-    want = 'chamber/pressure: no sample' if held > 0.3 else 'tdc/pressure_demand stale'
     print(f'the plant fell {held:.2f} s behind the wall clock during the freeze')
-    assert comp and want in comp[0][3], (held, comp[:1])
+    assert comp, 'the compensator did not trip during the freeze'
+    first = comp[0][3]
+    if 'chamber/pressure: no sample' in first:
+        assert held > 0.3, f'a pressure trip, but the plant ran on ({held:.2f} s): {first}'
+    else:
+        assert 'tdc/pressure_demand stale' in first, (held, first)
 
 
 def plant_held_s(diags: list, frozen: int, thawed: int) -> float:
