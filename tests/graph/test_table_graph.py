@@ -18,6 +18,7 @@ import pytest
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_analysis.table_bags import load_table_bag, table_structure
 from pneutdc_analysis.table_sim import simulate_table
 from pneutdc_bringup.launcher import LaunchSpec
 from pneutdc_bringup.table_launch import TableSpec, launch_table, table_values
@@ -85,6 +86,16 @@ def _run_and_compare(tmp: Path, structure: str, compose: str) -> None:
         assert np.all(commands[N:] == BIAS) and commands.size <= N + 2, name
     # the TDCs acted: the commands are not the bias
     assert np.max(np.abs(offline['valve_voltage'] - BIAS)) > 1e-3
+    # the table reader of the analysis puts the graph's four mounts on one time base: the
+    # offline samples, the absolute pressures, TDC on throughout (its demands' blend)
+    rec = load_table_bag(tmp / 'bag')
+    assert rec.quality['common']['analysed_samples'] == N and rec.quality['common']['gaps'] == 0
+    for name in ('base_accel', 'payload_accel'):
+        assert np.array_equal(rec.result[name], offline[name]), name
+    assert np.array_equal(rec.result['chamber_pressure'], p0 + offline['chamber_pressure'])
+    assert table_structure(tmp / 'bag') == structure
+    for r in rec.mounts:
+        assert r.levels is not None and r.levels.on_fraction(r.mask) == 1.0
 
 
 def test_lockstep_modal_table_graph_reproduces_the_offline_table_bit_for_bit(tmp_path):

@@ -607,20 +607,24 @@ def print_table_summary(summary: Mapping[str, Any]) -> None:
         ]
         verdict = 'all met' if not missed else 'missed: ' + ', '.join(missed)
         print(f'targets ({targets}), {side}: {verdict}')
-    bound = summary['warp']['bound']
+    bound = summary['warp'].get('bound')
     for side, w in summary['warp'].items():
         if side == 'bound':
             continue
+        if 'skipped' in w:
+            print(f'warp {side}: not measured ({w["skipped"]})')
+            continue
         print(
-            f'warp {side}: rms {w["rms"]:.4g} Pa, peak {w["peak"]:.4g} Pa over {w["duration"]:g} s'
+            f'warp {side}{" (measured pressures)" if w.get("measured") else ""}: rms '
+            f'{w["rms"]:.4g} Pa, peak {w["peak"]:.4g} Pa over {w["duration"]:g} s'
             + (
                 f' (bound: stationary rms {bound["stationary_rms"]:.4g} Pa, peak '
                 f'{bound["peak_bound"]:.4g} Pa)'
-                if side == 'modal'
+                if side == 'modal' and bound is not None
                 else ''
             )
         )
-    for side, poles in summary['stability'].items():
+    for side, poles in summary.get('stability', {}).items():
         print(
             f'poles {side}: stable {poles["stable"]}, spectral radius '
             f'{poles["spectral_radius"]:.6f}, {poles["marginal_poles_at_1"]} marginal at z = 1'

@@ -65,7 +65,9 @@ __all__ = [
     'analyse_bags',
     'cli',
     'load_record',
+    'load_records',
     'main',
+    'tdc_quality',
 ]
 
 #: Field of the base and payload messages analysed by default (sensor_msgs/Imu).
@@ -273,31 +275,75 @@ def load_record(
         For base = payload, an unknown field, both ``skip`` and ``start``, or a window
         outside the record.
     """
+    return load_records(
+        path,
+        [(base_topic, payload_topic)],
+        skip,
+        base_field=base_field,
+        payload_field=payload_field,
+        start=start,
+        end=end,
+        ramp=ramp,
+    )[0][0]
+
+
+def load_records(
+    path: str | Path,
+    pairs: Sequence[tuple[str, str]],
+    skip: float = 0.0,
+    *,
+    base_field: str = DEFAULT_FIELD,
+    payload_field: str = DEFAULT_FIELD,
+    start: TimeBound | None = None,
+    end: TimeBound | None = None,
+    ramp: float = 0.1,
+    also: Mapping[str, str] | None = None,
+) -> tuple[list[BagRecord], dict[str, bags.Series]]:
+    """:func:`load_record` for several (base, payload) topic pairs of one bag, read once.
+
+    Each pair is aligned, windowed and given its TDC state from the ``tdc/pressure_demand``
+    or ``tdc/active`` of its own namespace (the four mounts of a table: ``mount_fl/...``).
+    ``also`` (topic -> field selector) names further topics read in the same pass, each
+    optional: they are returned as read, in the second item, when the bag has them. The
+    other parameters and the errors are :func:`load_record`'s.
+    """
     path = Path(path)
-    base_name, payload_name = _full(base_topic), _full(payload_topic)
-    check_distinct((base_name, base_field), (payload_name, payload_field), f'bag {path}')
+    names = [(_full(b), _full(p)) for b, p in pairs]
+    for base_name, payload_name in names:
+        check_distinct((base_name, base_field), (payload_name, payload_field), f'bag {path}')
     if skip and start is not None:
         raise ConfigurationError(
             f'bag {path}: give --skip ({skip:g} s) or --start ({start}), not both'
         )
     if skip:
         start = TimeBound(float(skip))
-    active_name = _sibling(base_name, topics.TDC_ACTIVE)
-    demand_name = _sibling(base_name, topics.PRESSURE_DEMAND)
     diag_name = topics.DIAGNOSTICS
-    wanted = {base_name: base_field, payload_name: payload_field}
-    extra = {active_name: 'bool', demand_name: 'joint:blend', diag_name: _GAIN_SELECTOR}
+    wanted: dict[str, str] = {}
+    for base_name, payload_name in names:
+        wanted.setdefault(base_name, base_field)
+        wanted.setdefault(payload_name, payload_field)
+    extra: dict[str, str] = {}
+    for base_name, _ in names:
+        extra[_sibling(base_name, topics.TDC_ACTIVE)] = 'bool'
+        extra[_sibling(base_name, topics.PRESSURE_DEMAND)] = 'joint:blend'
+    extra[diag_name] = _GAIN_SELECTOR
     for name, sel in extra.items():
         wanted.setdefault(name, sel)
+    more = {_full(n): sel for n, sel in (also or {}).items() if _full(n) not in wanted}
+    wanted.update(more)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
-        try:
-            series = bags.read_series(path, wanted, optional=[n for n in extra if n in wanted])
-        except RecordError as exc:
-            if 'joint' not in str(exc) or demand_name not in str(exc):
-                raise
-            wanted.pop(demand_name)  # a demand topic without a blend: not ours
-            series = bags.read_series(path, wanted, optional=[n for n in extra if n in wanted])
+        while True:
+            try:
+                optional = [n for n in extra if n in wanted and wanted[n] == extra[n]]
+                optional += list(more)
+                series = bags.read_series(path, wanted, optional=optional)
+                break
+            except RecordError as exc:
+                demands = [n for n in optional if extra.get(n) == 'joint:blend' and n in str(exc)]
+                if 'joint' not in str(exc) or not demands:
+                    raise
+                wanted.pop(demands[0])  # a demand topic without a blend: not ours
     notes = []
     for w in caught:  # the recovery is reported in the quality (and by the CLI), once
         if issubclass(w.category, bags.BagRecoveredWarning):
@@ -305,6 +351,45 @@ def load_record(
             notes.append(text.removeprefix(f'bag {path} was recovered: '))
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    ours = {n: v for n, v in series.items() if n not in extra or wanted[n] == extra[n]}
+    gain = None
+    if diag_name in ours:
+        g = series[diag_name].values
+        g = g[np.isfinite(g)]
+        gain = float(g[-1]) if g.size else None
+    records = [
+        _record(
+            path,
+            series,
+            ours,
+            base_name,
+            payload_name,
+            start,
+            end,
+            ramp,
+            gain,
+            notes,
+            (base_field, payload_field),
+        )  # fmt: skip
+        for base_name, payload_name in names
+    ]
+    return records, {n: series[n] for n in more if n in series}
+
+
+def _record(
+    path: Path,
+    series: Mapping[str, bags.Series],
+    ours: Mapping[str, bags.Series],
+    base_name: str,
+    payload_name: str,
+    start: TimeBound | None,
+    end: TimeBound | None,
+    ramp: float,
+    gain: float | None,
+    notes: Sequence[str],
+    fields: tuple[str, str],
+) -> BagRecord:
+    """One pair of :func:`load_records`: aligned, windowed, with its TDC state."""
     base, payload = series[base_name], series[payload_name]
     dt = np.diff(base.times_ns())
     dt = dt[dt > 0]
@@ -319,13 +404,9 @@ def load_record(
     if mask.sum() < 2:
         raise RecordError(f'bag {path}: fewer than 2 samples in the analysed window')
     fs = 1.0 / period
-    ours = {n: v for n, v in series.items() if n not in extra or wanted[n] == extra[n]}
+    active_name = _sibling(base_name, topics.TDC_ACTIVE)
+    demand_name = _sibling(base_name, topics.PRESSURE_DEMAND)
     levels = _levels(ours, aligned, base, active_name, demand_name, ramp)
-    gain = None
-    if diag_name in ours:
-        g = series[diag_name].values
-        g = g[np.isfinite(g)]
-        gain = float(g[-1]) if g.size else None
     t0 = float(aligned.time[0])
     quality = {
         'bag': str(path),
@@ -352,7 +433,7 @@ def load_record(
         (lo, hi),
         levels,
         gain,
-        all(f.startswith(_ACCELERATION_FIELDS) for f in (base_field, payload_field)),
+        all(f.startswith(_ACCELERATION_FIELDS) for f in fields),
         quality,
     )
 
@@ -397,7 +478,8 @@ def _bound(value: TimeBound | str | float | None, name: str) -> TimeBound | None
     return TimeBound.parse(value, name)
 
 
-def _tdc_quality(rec: BagRecord, mask: np.ndarray) -> dict[str, Any]:
+def tdc_quality(rec: BagRecord, mask: np.ndarray) -> dict[str, Any]:
+    """TDC over ``mask``: ``source``, ``switches``, ``on_fraction``, ``mixed``, ``gain``."""
     lv = rec.levels
     if lv is None:
         return {'source': None, 'switches': None, 'on_fraction': None, 'mixed': False,
@@ -566,7 +648,7 @@ def analyse_bags(
             q = dict(rec.quality)
             q['samples'] = int(in_stretch.sum())
             q['duration'] = float(in_stretch.sum() / rec.sample_rate)
-            q['tdc'] = _tdc_quality(rec, in_stretch)
+            q['tdc'] = tdc_quality(rec, in_stretch)
             q['trips'] = _trips(rec.path)
             quality[side] = q
             selection[side] = _selection(rec, ranges, True, settle)
@@ -587,7 +669,7 @@ def analyse_bags(
             loaded[side] = rec
             records[side] = rec.record
             q = dict(rec.quality)
-            q['tdc'] = _tdc_quality(rec, rec.mask)
+            q['tdc'] = tdc_quality(rec, rec.mask)
             q['trips'] = _trips(rec.path)
             if (w := _mixing_warning(side, rec, q['tdc'])) is not None:
                 warns.append(w)
@@ -809,6 +891,12 @@ def _parser() -> argparse.ArgumentParser:
         '--bag-plots', action='store_true', help='many bags: also draw the plots of each bag'
     )
     p.add_argument('--list', type=Path, metavar='BAG', help='list the topics of a bag and exit')
+    p.add_argument(
+        '--table',
+        action='store_true',
+        help='four-mount table bags (--passive, --active): per-mount and modal 3 x 3 '
+        'transmissibility, the warp; the geometry from --config (docs/table.md)',
+    )
     return p
 
 
@@ -882,6 +970,8 @@ def _cli(args: argparse.Namespace, prog: str) -> int:
             raise ConfigurationError(f'--jobs must be at least 1, got {args.jobs}')
         out = args.out or Path('runs') / f'analysis-{datetime.now():%Y%m%d-%H%M%S}'
         options = analysis_options(args)
+        if args.table:
+            return _table_cli(args, options, out, prog)
         if args.bags and (args.passive or args.active):
             raise ConfigurationError('give bags as arguments or with --passive/--active, not both')
         if args.bags:
@@ -911,6 +1001,56 @@ def _cli(args: argparse.Namespace, prog: str) -> int:
     except (PneutdcError, ValueError, OSError) as exc:
         print(f'{prog}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return 2
+
+
+#: Options ``--table`` does not read, with the value each has when not given.
+_NOT_TABLE = {
+    'bags': [],
+    'base_topic': topics.BASE_ACCEL,
+    'payload_topic': topics.PAYLOAD_ACCEL,
+    'base_field': DEFAULT_FIELD,
+    'payload_field': DEFAULT_FIELD,
+    'split_by_tdc': False,
+    'format': 'csv',
+    'overlay': [],
+    'jobs': 1,
+    'bag_plots': False,
+    'settle': DEFAULT_SETTLE,
+    'coherence_threshold': COHERENCE_THRESHOLD,
+}
+
+
+def _table_cli(args: argparse.Namespace, options: dict[str, Any], out: Path, prog: str) -> int:
+    """``--table``: a passive table bag and an active one (:mod:`pneutdc_analysis.table_bags`)."""
+    from pneutdc_analysis.table_bags import analyse_table_bags
+    from pneutdc_analysis.table_report import print_table_summary
+
+    for name, default in _NOT_TABLE.items():
+        given = getattr(args, name)
+        if given != default:
+            flag = 'a BAG argument' if name == 'bags' else '--' + name.replace('_', '-')
+            raise ConfigurationError(
+                f'--table reads every mount_xx/ topic with --passive and --active; {flag} '
+                f'({given}) is not used by it'
+            )
+    if args.passive is None:
+        raise ConfigurationError('--table needs --passive BAG (and --active BAG to compare)')
+    summary = analyse_table_bags(
+        args.passive,
+        args.active,
+        out,
+        _config_values(args.config),
+        resolution=options['resolution'],
+        skip=options['skip'],
+        start=options['start'],
+        end=options['end'],
+        plots=not args.no_plots,
+    )
+    for line in summary['warnings']:
+        print(f'{prog}: warning: {line}', file=sys.stderr, flush=True)
+    print_table_summary(summary)
+    print(f'wrote {out}: {", ".join(summary["files"])}')
+    return _verdict(summary, args, prog)
 
 
 def _trips(path: Path) -> list[dict[str, Any]] | None:
