@@ -287,13 +287,21 @@ def link_down(tmp: Path, repeats: int) -> None:
             print(f'  run {i + 1}: the plant never timed out after the link went down')
             continue
         last, tripped, _ = events[0]
-        back = events[-1][2]  # the end of the last timeout: commands flow steadily again
+        # the timeout the link's return ends: the first to end after the link is up (a later
+        # one, e.g. after a pause of the host, is not the recovery and is counted apart)
+        ending = [e for e in events if e[2] and e[2] > marks['up']]
+        back = ending[0][2] if ending else None
         back_s = f'{(back - marks["up"]) / 1e9:.2f} s' if back else 'never'
+        later = ending[1:]
+        longest = max(((e[2] - e[1]) / 1e6 for e in later), default=0.0)
+        later_s = (
+            f'{len(later)} later timeout(s), longest {longest:.1f} ms' if later else 'none later'
+        )
         print(
             f'  run {i + 1}: link down (ip link set returned) -> valve at bias on the rig side '
             f'{(tripped - marks["down"]) / 1e6:.1f} ms; last command -> bias '
             f'{(tripped - last) / 1e6:.1f} ms; link up -> commands steady at the rig again '
-            f'{back_s}; bias samples {result["bias_on_command_timeout"]}; timeouts '
+            f'{back_s} ({later_s}); bias samples {result["bias_on_command_timeout"]}; timeouts '
             f'{result["command_timeouts"]} ({len(events)} after the cut); compensator trips '
             f'{len(trips["compensator"])}, TDC trips {len(trips["tdc"])}; applied '
             f'{result["applied_command_min"]:.3f} .. {result["applied_command_max"]:.3f} V, '

@@ -5,23 +5,31 @@ of the passive top to 5 % where the multiple coherence exceeds 0.95. This record
 with ``pneutdc-launch --table`` (lockstep, recorder on, default table and floor, seed 0):
 the passive table for ``--passive-seconds``, and the active one with ``--structure`` for
 ``--active-seconds``, and analyses them with ``pneutdc-transmissibility --table`` (the first
-``--skip`` seconds left out). It prints the command line's report: the band rms per mode, the
+``--skip`` seconds left out). The floor record (``plant_sim.ground_period``) is made as long as
+the longer run, so that nothing repeats within it, as ``pneutdc-sim table`` does: the passive
+bag then holds the very samples of that command's passive run (the lockstep graph reproduces
+the offline table bit for bit), and its check must give the offline figure.
+
+It prints the command line's report: the band rms per mode, the
 passive/active ratios, the warp of the measured chamber pressures, and the largest row error
 of the passive 3 x 3 H1 against the analytic top (0.05 Hz, where the multiple coherence
 > 0.95, 1-100 Hz), then the wall time of each step.
 
-    .venv/bin/python benchmarks/bench_table_bags.py [--passive-seconds 300]
-        [--active-seconds 140] [--structure modal|per-mount] [--skip 10] [--out DIR]
+    .venv/bin/python benchmarks/bench_table_bags.py [--passive-seconds 610]
+        [--active-seconds 70] [--structure modal|per-mount] [--skip 10] [--out DIR]
 
 The lockstep graph runs at about 0.4x real time on this machine: the defaults take about
-25 minutes. The floor record (``ground_period``, 400 s) must not repeat within the passive
-bag, so ``--passive-seconds`` is refused above it.
+35 minutes. With 600 s after the skip the check has 87 averages at 0.05 Hz, as offline. A
+first run over 290 s (41 averages, the default floor record) gave 5.6 % (heave), where the
+offline 600 s check gives 3.0 %: the largest error over 1 981 bins per output grows as the
+averages get fewer (H1's random error goes as one over their square root).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from pathlib import Path
 import subprocess
@@ -31,7 +39,7 @@ import time
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-FLOOR_RECORD = 400.0
+FLOOR_RECORD = 400.0  # plant_sim.ground_period's default [s]
 
 
 def run(cmd: list[str], log: Path) -> float:
@@ -48,18 +56,20 @@ def run(cmd: list[str], log: Path) -> float:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument('--passive-seconds', type=float, default=300.0)
-    p.add_argument('--active-seconds', type=float, default=140.0)
+    p.add_argument('--passive-seconds', type=float, default=610.0)
+    p.add_argument('--active-seconds', type=float, default=70.0)
     p.add_argument('--structure', choices=('modal', 'per-mount'), default='modal')
     p.add_argument('--skip', type=float, default=10.0, help='seconds left out at the start')
     p.add_argument('--out', type=Path, default=None, help='keep the bags and results here')
     args = p.parse_args()
+    if not 0.0 <= args.skip < 3600.0:
+        p.error(f'--skip {args.skip}: must be in [0, 3600) s')
     for name in ('passive_seconds', 'active_seconds'):
         value = getattr(args, name)
-        if not args.skip + 20.0 <= value <= FLOOR_RECORD:
+        if not args.skip + 20.0 <= value <= 3600.0:
             p.error(
-                f'--{name.replace("_", "-")} {value}: must be in [skip + 20, {FLOOR_RECORD:g}] s '
-                '(20 s of record at least; the floor record must not repeat)'
+                f'--{name.replace("_", "-")} {value}: must be in [skip + 20, 3600] s '
+                '(20 s of record at least)'
             )
     out = args.out or Path(tempfile.mkdtemp(prefix='table-bags-'))
     out.mkdir(parents=True, exist_ok=True)
@@ -67,7 +77,9 @@ def main() -> int:
         if (out / name).exists():
             p.error(f'--out {out}: {out / name} exists; give a new directory')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    launch = [str(BIN / 'pneutdc-launch'), '--table', '--domain-id', 'auto']
+    floor = max(FLOOR_RECORD, math.ceil(max(args.passive_seconds, args.active_seconds)))
+    launch = [str(BIN / 'pneutdc-launch'), '--table', '--domain-id', 'auto', '--set',
+              f'plant_sim.ground_period={floor:g}']  # fmt: skip
     walls = {}
     walls['passive'] = run(
         [*launch, '--mode', 'passive', '--duration', f'{args.passive_seconds:g}',

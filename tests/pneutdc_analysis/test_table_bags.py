@@ -245,3 +245,13 @@ def test_the_structure_is_named_from_the_topics(table_runs):
     values, table, runs, bags = table_runs
     assert table_structure(bags['modal']) == 'modal'
     assert table_structure(bags['passive']) == 'active'  # no demands: not named
+
+
+@pytest.mark.parametrize('value', ['0', 'nan', '-0.5', 'inf'])
+def test_a_resolution_that_is_not_a_positive_number_is_refused(table_runs, tmp_path, value):
+    values, table, runs, bags = table_runs
+    proc = run_cli('--table', '--passive', bags['passive'], '--out', tmp_path, '--resolution',
+                   value)  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert f'--resolution must be a number > 0, got {float(value)}' in lines[0], lines[0]

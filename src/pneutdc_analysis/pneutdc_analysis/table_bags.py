@@ -61,6 +61,7 @@ from pneutdc_analysis.trust import (
     Flag,
     as_dicts,
     summary_flags,
+    trip_flags,
     trips_in_bag,
 )
 from pneutdc_common import topics
@@ -266,14 +267,7 @@ def _flags(summary: Mapping[str, Any], side: str, rec: TableBagRecord) -> list[F
                 "the figure is not the active table's",
             )
         )
-    for trip in q.get('trips') or []:
-        flags.append(
-            Flag(
-                'trips',
-                side,
-                f'{side}: {trip["node"]} tripped at {trip["time"]:.2f} s: {trip["cause"]}',
-            )  # fmt: skip
-        )
+    flags += trip_flags(side, q.get('trips'))
     common = q['common']
     if common['gaps']:
         flags.append(

@@ -937,7 +937,10 @@ def analysis_options(args: argparse.Namespace) -> dict[str, Any]:
     for name in ('resolution', 'settle', 'coherence_threshold'):
         value = getattr(args, name)
         if not math.isfinite(value) or value < 0 or (name == 'resolution' and value == 0):
-            raise ConfigurationError(f'--{name.replace("_", "-")} must be >= 0, got {value}')
+            bound = '> 0' if name == 'resolution' else '>= 0'
+            raise ConfigurationError(
+                f'--{name.replace("_", "-")} must be a number {bound}, got {value}'
+            )
     if not 0 <= args.coherence_threshold <= 1:
         raise ConfigurationError(
             f'--coherence-threshold must be in [0, 1], got {args.coherence_threshold}'

@@ -40,6 +40,7 @@ __all__ = [
     'Trip',
     'record_flags',
     'summary_flags',
+    'trip_flags',
     'trips_in_bag',
 ]
 
@@ -155,14 +156,7 @@ def summary_flags(summary: Mapping[str, Any]) -> list[Flag]:
                     "not the active table's",
                 )
             )
-        for trip in q.get('trips') or []:
-            flags.append(
-                Flag(
-                    'trips',
-                    side,
-                    f'{side}: {trip["node"]} tripped at {trip["time"]:.2f} s: {trip["cause"]}',
-                )
-            )
+        flags += trip_flags(side, q.get('trips'))
         coherence = figures.get('min_coherence_1.6-10Hz')
         if coherence is not None and coherence < MIN_COHERENCE:
             flags.append(
@@ -194,6 +188,14 @@ def summary_flags(summary: Mapping[str, Any]) -> list[Flag]:
             if key.startswith('rms_') and isinstance(value, float) and not math.isfinite(value):
                 flags.append(Flag('absurd', side, f'{side}: {key} is {value}'))
     return flags
+
+
+def trip_flags(side: str, trips: list[Mapping[str, Any]] | None) -> list[Flag]:
+    """One ``trips`` flag per trip of a record (the dicts of :class:`Trip`)."""
+    return [
+        Flag('trips', side, f'{side}: {t["node"]} tripped at {t["time"]:.2f} s: {t["cause"]}')
+        for t in trips or []
+    ]
 
 
 def as_dicts(flags: list[Flag]) -> list[dict[str, str]]:
