@@ -125,7 +125,10 @@ def test_a_table_bag_analyses_exactly_as_the_offline_table(table_runs, tmp_path)
         got = summary['warp'][side]
         assert got['rms'] == pytest.approx(want['rms'], rel=1e-9, abs=1e-9), side
         assert got['measured'] is True
-    assert 'within_peak_bound' in summary['warp']['modal'] and 'bound' in summary['warp']
+    # the measured warp is the sensors' noise through (delta + h): against its own bound
+    modal = summary['warp']['modal']
+    assert modal['within_peak_bound'] is True
+    assert 0.95 < modal['rms_over_stationary_rms'] < 1.05, modal['rms_over_stationary_rms']
     q = summary['data_quality']['modal']
     assert q['common'] == {
         'samples': 12_000, 'gaps': 0, 'missing': 0, 'analysed_samples': 12_000,

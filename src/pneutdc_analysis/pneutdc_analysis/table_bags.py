@@ -369,8 +369,10 @@ def analyse_table_bags(
     bound = warp_bound(values) if 'modal' in runs else None
     if bound is not None:
         warp['bound'] = bound
-        if 'rms' in warp.get('modal', {}):
-            warp['modal']['within_peak_bound'] = bool(warp['modal']['peak'] <= bound['peak_bound'])
+        modal = warp.get('modal', {})
+        if 'rms' in modal:  # measured pressures: the bound of the measured warp
+            modal['within_peak_bound'] = bool(modal['peak'] <= bound['measured_peak_bound'])
+            modal['rms_over_stationary_rms'] = modal['rms'] / bound['measured_stationary_rms']
     quality: dict[str, Any] = {}
     for side, rec in loaded.items():
         q = dict(rec.quality)

@@ -252,6 +252,11 @@ def warp_bound(values: GraphValues, samples: int = 20_000) -> dict[str, float]:
     noise (rms sigma_n |c|_2). Its impulse response h is measured by stepping the very
     compensator, supervisor and valve objects; the stationary rms is
     sigma_n |c|_2 sqrt(sum h^2).
+
+    The warp of the *measured* pressures (what a bag holds) adds the sensors' noise itself:
+    (delta + h) applied to that noise, so its stationary rms is sigma_n |c|_2
+    sqrt(sum (delta + h)^2) (``measured_stationary_rms``; ``measured_peak_bound`` the same
+    multiple of it).
     """
     plant = values['plant_sim']
     comp_values = values['actuator_compensator']
@@ -281,6 +286,9 @@ def warp_bound(values: GraphValues, samples: int = 20_000) -> dict[str, float]:
         if k >= start:
             response.append(valve.pressure)
     gain = math.sqrt(float(np.sum(np.square(response))))
+    with_noise = np.asarray(response)
+    with_noise[0] += 1.0  # the sensor noise itself, in the sample it is read
+    measured_gain = math.sqrt(float(np.sum(np.square(with_noise))))
     table = build_table_parameters(plant)
     c = warp_combination(table.kinematics)
     noise = float(plant['pressure_noise']) * float(np.linalg.norm(c))
@@ -289,6 +297,8 @@ def warp_bound(values: GraphValues, samples: int = 20_000) -> dict[str, float]:
         'noise_gain': gain,
         'stationary_rms': noise * gain,
         'peak_bound': WARP_PEAK_FACTOR * noise * gain,
+        'measured_stationary_rms': noise * measured_gain,
+        'measured_peak_bound': WARP_PEAK_FACTOR * noise * measured_gain,
     }
 
 
@@ -614,12 +624,13 @@ def print_table_summary(summary: Mapping[str, Any]) -> None:
         if 'skipped' in w:
             print(f'warp {side}: not measured ({w["skipped"]})')
             continue
+        pre = 'measured_' if w.get('measured') else ''
         print(
             f'warp {side}{" (measured pressures)" if w.get("measured") else ""}: rms '
             f'{w["rms"]:.4g} Pa, peak {w["peak"]:.4g} Pa over {w["duration"]:g} s'
             + (
-                f' (bound: stationary rms {bound["stationary_rms"]:.4g} Pa, peak '
-                f'{bound["peak_bound"]:.4g} Pa)'
+                f' (bound: stationary rms {bound[pre + "stationary_rms"]:.4g} Pa, peak '
+                f'{bound[pre + "peak_bound"]:.4g} Pa)'
                 if side == 'modal' and bound is not None
                 else ''
             )
