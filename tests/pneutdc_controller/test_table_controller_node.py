@@ -20,6 +20,8 @@ from pneutdc_common.cdr import ImuCodec, PressureCodec, decode_named
 from pneutdc_common.rigid import MOUNT_NAMES
 
 MS = 1_000_000
+#: Static pressures of the four mounts [Pa] (fl, fr, rl, rr; an off-centre load).
+P0 = (228_600.0, 214_300.0, 236_100.0, 221_800.0)
 pytestmark = pytest.mark.ros
 
 
@@ -30,11 +32,11 @@ class Rig:
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import FluidPressure, Imu
 
-        from pneutdc_analysis.graphvalues import graph_values
         from pneutdc_controller.table_controller_node import TableControllerNode
-        from pneutdc_plant.config import build_table_parameters
 
-        p0 = build_table_parameters(graph_values()['plant_sim']).static_pressures
+        # each mount's absolute static pressure P0_i (the launcher gives the plant's; any
+        # plausible values serve: the node reads each chamber's pressure about its own)
+        p0 = P0
         params = [
             Parameter(f'static_pressure_{m}', value=float(p))
             for m, p in zip(MOUNT_NAMES, p0, strict=True)
