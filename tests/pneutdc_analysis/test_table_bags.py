@@ -258,3 +258,17 @@ def test_a_resolution_that_is_not_a_positive_number_is_refused(table_runs, tmp_p
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert f'--resolution must be a number > 0, got {float(value)}' in lines[0], lines[0]
+
+
+def test_the_single_mount_analysis_of_a_table_bag_points_to_table(table_runs, tmp_path):
+    values, table, runs, bags = table_runs
+    proc = run_cli('--passive', bags['passive'], '--out', tmp_path, '--no-plots')
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert '/base/accel, /payload/accel not found' in lines[0]
+    assert lines[0].endswith('pneutdc-transmissibility --table analyses it)'), lines[0]
+    # with --table, a missing mount is named, without the pointer to --table
+    gone = write_table_bag(tmp_path / 'three', runs['passive'], np.asarray(table.static_pressures),
+                           leave_out=_t(1, topics.PAYLOAD_ACCEL))  # fmt: skip
+    proc = run_cli('--table', '--passive', gone, '--out', tmp_path / 'o', '--no-plots')
+    assert '/mount_fr/payload/accel' in proc.stderr and '--table analyses' not in proc.stderr

@@ -341,6 +341,13 @@ def load_records(
                 break
             except RecordError as exc:
                 demands = [n for n in optional if extra.get(n) == 'joint:blend' and n in str(exc)]
+                table = '/' + topics.mount_topic(0, topics.BASE_ACCEL)
+                mounts = any(b.startswith('/mount_') for b, _ in names)
+                if not mounts and 'not found' in str(exc) and f'{table} (' in str(exc):
+                    raise RecordError(
+                        f'{exc} (the bag of a four-mount table: pneutdc-transmissibility '
+                        '--table analyses it)'
+                    ) from None
                 if 'joint' not in str(exc) or not demands:
                     raise
                 wanted.pop(demands[0])  # a demand topic without a blend: not ours
