@@ -272,3 +272,19 @@ def test_the_single_mount_analysis_of_a_table_bag_points_to_table(table_runs, tm
                            leave_out=_t(1, topics.PAYLOAD_ACCEL))  # fmt: skip
     proc = run_cli('--table', '--passive', gone, '--out', tmp_path / 'o', '--no-plots')
     assert '/mount_fr/payload/accel' in proc.stderr and '--table analyses' not in proc.stderr
+
+
+def test_a_parameter_file_of_another_table_is_flagged(table_runs, tmp_path):
+    values, table, runs, bags = table_runs
+    # the bag's mounts carry 5 % more load at the front than the parameter file says
+    p0 = np.asarray(table.static_pressures) * np.array([1.05, 1.05, 1.0, 1.0])
+    other = write_table_bag(tmp_path / 'heavier', runs['passive'], p0)
+    summary = analyse_table_bags(other, None, tmp_path / 'o', values, resolution=RESOLUTION,
+                                 plots=False)  # fmt: skip
+    model = [f['message'] for f in summary['flags'] if f['kind'] == 'model']
+    assert len(model) == 1 and 'fl ' in model[0] and 'fr ' in model[0], model
+    assert 'rl ' not in model[0] and 'not the one recorded' in model[0]
+    # the bags of the parameter file's own table are not flagged
+    ok = analyse_table_bags(bags['passive'], None, tmp_path / 'p', values,
+                            resolution=RESOLUTION, plots=False)  # fmt: skip
+    assert not [f for f in ok['flags'] if f['kind'] == 'model']

@@ -293,6 +293,43 @@ def _flags(summary: Mapping[str, Any], side: str, rec: TableBagRecord) -> list[F
     return flags
 
 
+#: Largest relative difference between a mount's mean measured pressure and the static
+#: pressure of the parameter file before the file is taken for another table's.
+STATIC_PRESSURE_TOLERANCE = 0.02
+
+
+def _model_flags(runs: Mapping[str, TableResult], p0: np.ndarray) -> list[Flag]:
+    """A ``model`` flag per record whose mounts do not carry the parameter file's loads.
+
+    Each mount's mean absolute chamber pressure is its static pressure P0_i (the TDC's demand
+    has no mean): one off by more than :data:`STATIC_PRESSURE_TOLERANCE` says the file's mass,
+    CoG or mounts are not the table's, and the modal figures and the warp built on it are not
+    the table's either.
+    """
+    flags = []
+    for side, r in runs.items():
+        pressure = r.channels.get('chamber_pressure')
+        if pressure is None:
+            continue
+        mean = np.nanmean(pressure, axis=0)
+        off = [
+            f'{m} {mu / 1e3:.1f} kPa against {p / 1e3:.1f} kPa'
+            for m, mu, p in zip(MOUNT_NAMES, mean, p0, strict=True)
+            if np.isfinite(mu) and abs(mu - p) > STATIC_PRESSURE_TOLERANCE * p
+        ]
+        if off:
+            flags.append(
+                Flag(
+                    'model',
+                    side,
+                    f"{side}: the mounts' mean pressures are not the static pressures of the "
+                    f'parameter file ({", ".join(off)}): its table (mass, CoG, mounts) is not '
+                    'the one recorded, and the modal figures and the warp rest on it',
+                )
+            )
+    return flags
+
+
 def analyse_table_bags(
     passive: str | Path,
     active: str | Path | None,
@@ -398,6 +435,7 @@ def analyse_table_bags(
         'passive_vs_analytic': passive_vs_analytic(table, runs['passive']),
     }
     flags = [f for side, rec in loaded.items() for f in _flags(summary, side, rec)]
+    flags += _model_flags(runs, p0)
     summary['flags'] = as_dicts(flags)
     summary['warnings'] = [f.message for f in flags]
     out = Path(out_dir)
