@@ -288,3 +288,17 @@ def test_a_parameter_file_of_another_table_is_flagged(table_runs, tmp_path):
     ok = analyse_table_bags(bags['passive'], None, tmp_path / 'p', values,
                             resolution=RESOLUTION, plots=False)  # fmt: skip
     assert not [f for f in ok['flags'] if f['kind'] == 'model']
+
+
+def test_a_mount_without_pressures_leaves_the_warp_out_and_says_why(table_runs, tmp_path):
+    values, table, runs, bags = table_runs
+    bag = write_table_bag(tmp_path / 'no_rl_pressure', runs['passive'],
+                          np.asarray(table.static_pressures),
+                          leave_out=_t(2, topics.CHAMBER_PRESSURE))  # fmt: skip
+    proc = run_cli('--table', '--passive', bag, '--out', tmp_path / 'o', '--no-plots',
+                   '--resolution', RESOLUTION)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert 'warp passive: not measured (12000 missing chamber pressure samples' in proc.stdout
+    assert 'RuntimeWarning' not in proc.stderr and 'empty slice' not in proc.stderr
+    summary = json.loads((tmp_path / 'o' / 'summary.json').read_text())
+    assert not [f for f in summary['flags'] if f['kind'] == 'model']

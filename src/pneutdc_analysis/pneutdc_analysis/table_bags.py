@@ -29,7 +29,7 @@ four mounts not sharing their samples, low multiple coherence of a mode).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 import math
 from pathlib import Path
 from typing import Any
@@ -62,7 +62,7 @@ from pneutdc_analysis.trust import (
     as_dicts,
     summary_flags,
     trip_flags,
-    trips_in_bag,
+    trip_records,
 )
 from pneutdc_common import topics
 from pneutdc_common.errors import RecordError
@@ -166,19 +166,14 @@ def load_table_bag(
     longest = int(np.argmax(np.diff(edges)))
     lo, hi = int(edges[longest]), int(edges[longest + 1])
     keep = common[lo:hi]
-    channels: dict[str, np.ndarray] = {}
     base = np.empty((keep.size, 4))
     payload = np.empty((keep.size, 4))
-    time = np.empty(keep.size)
     for i, (r, t) in enumerate(zip(recs, ticks, strict=True)):
         at = np.searchsorted(t, keep)
         base[:, i] = r.base[r.mask][at]
         payload[:, i] = r.payload[r.mask][at]
-        if i == 0:
-            time = r.time[r.mask][at]
-    channels['time'] = time
-    channels['base_accel'] = base
-    channels['payload_accel'] = payload
+    time = recs[0].time[recs[0].mask][np.searchsorted(ticks[0], keep)]
+    channels = {'time': time, 'base_accel': base, 'payload_accel': payload}
     source = recs[0].quality['time_source']
     if more:
         pressure = np.full((keep.size, 4), np.nan)
@@ -311,12 +306,11 @@ def _model_flags(runs: Mapping[str, TableResult], p0: np.ndarray) -> list[Flag]:
         pressure = r.channels.get('chamber_pressure')
         if pressure is None:
             continue
-        mean = np.nanmean(pressure, axis=0)
-        off = [
-            f'{m} {mu / 1e3:.1f} kPa against {p / 1e3:.1f} kPa'
-            for m, mu, p in zip(MOUNT_NAMES, mean, p0, strict=True)
-            if np.isfinite(mu) and abs(mu - p) > STATIC_PRESSURE_TOLERANCE * p
-        ]
+        off = []
+        for m, column, p in zip(MOUNT_NAMES, pressure.T, p0, strict=True):
+            read = column[np.isfinite(column)]  # (a mount without pressures: nothing to judge)
+            if read.size and abs(read.mean() - p) > STATIC_PRESSURE_TOLERANCE * p:
+                off.append(f'{m} {read.mean() / 1e3:.1f} kPa against {p / 1e3:.1f} kPa')
         if off:
             flags.append(
                 Flag(
@@ -414,8 +408,7 @@ def analyse_table_bags(
     for side, rec in loaded.items():
         q = dict(rec.quality)
         q['tdc'] = _side_tdc(rec)
-        trips = trips_in_bag(rec.path)
-        q['trips'] = None if trips is None else [asdict(t) for t in trips]
+        q['trips'] = trip_records(rec.path)
         quality[side] = q
     summary: dict[str, Any] = {
         'scenario': 'table',

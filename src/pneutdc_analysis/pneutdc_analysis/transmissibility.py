@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import datetime
 import math
 from pathlib import Path
@@ -53,7 +53,7 @@ from pneutdc_analysis.selection import (
     tdc_levels,
     window_mask,
 )
-from pneutdc_analysis.trust import as_dicts, record_flags, summary_flags, trips_in_bag
+from pneutdc_analysis.trust import as_dicts, record_flags, summary_flags, trip_records
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError, RecordError
 from pneutdc_common.paramspec import ParamSpec
@@ -656,7 +656,7 @@ def analyse_bags(
             q['samples'] = int(in_stretch.sum())
             q['duration'] = float(in_stretch.sum() / rec.sample_rate)
             q['tdc'] = tdc_quality(rec, in_stretch)
-            q['trips'] = _trips(rec.path)
+            q['trips'] = trip_records(rec.path)
             quality[side] = q
             selection[side] = _selection(rec, ranges, True, settle)
         if not records:
@@ -677,7 +677,7 @@ def analyse_bags(
             records[side] = rec.record
             q = dict(rec.quality)
             q['tdc'] = tdc_quality(rec, rec.mask)
-            q['trips'] = _trips(rec.path)
+            q['trips'] = trip_records(rec.path)
             if (w := _mixing_warning(side, rec, q['tdc'])) is not None:
                 warns.append(w)
             quality[side] = q
@@ -1061,11 +1061,6 @@ def _table_cli(args: argparse.Namespace, options: dict[str, Any], out: Path, pro
     print_table_summary(summary)
     print(f'wrote {out}: {", ".join(summary["files"])}')
     return _verdict(summary, args, prog)
-
-
-def _trips(path: Path) -> list[dict[str, Any]] | None:
-    trips = trips_in_bag(path)
-    return None if trips is None else [asdict(t) for t in trips]
 
 
 def _verdict(summary: dict[str, Any], args: argparse.Namespace, prog: str) -> int:

@@ -41,6 +41,7 @@ __all__ = [
     'record_flags',
     'summary_flags',
     'trip_flags',
+    'trip_records',
     'trips_in_bag',
 ]
 
@@ -84,6 +85,12 @@ def trips_in_bag(path: str | Path) -> list[Trip] | None:
         return _trips(Path(path))
     except (AnyReaderError, OSError, ValueError):  # a bag without metadata (being recovered)
         return None
+
+
+def trip_records(path: str | Path) -> list[dict[str, Any]] | None:
+    """:func:`trips_in_bag` as JSON-ready dicts (``time``, ``node``, ``cause``), None alike."""
+    trips = trips_in_bag(path)
+    return None if trips is None else [asdict(t) for t in trips]
 
 
 def _trips(path: Path) -> list[Trip]:
