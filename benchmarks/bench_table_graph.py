@@ -16,7 +16,7 @@ nothing.
 Usage::
 
     .venv/bin/python benchmarks/bench_table_graph.py [--seconds 60] [--structure modal]
-        [--compose none per-mount all] [--rt-priority 50 --cpus 1]
+        [--compose none per-mount all] [--rt-priority 50 --cpus 1] [--intra-process]
 """
 
 from __future__ import annotations
@@ -43,10 +43,16 @@ STALE = {'stale_samples': 5, 'stale_time': 0.005}
 
 
 def run_grouping(
-    tmp: Path, structure: str, compose: str, seconds: float, rt_priority: int, cpus: str | None
+    tmp: Path,
+    structure: str,
+    compose: str,
+    seconds: float,
+    rt_priority: int,
+    cpus: str | None,
+    intra_process: bool = False,
 ) -> dict:
     """One realtime run; the plant's stats, the CPU per process, the recorded counts."""
-    name = f'{structure}_{compose}'
+    name = f'{structure}_{compose}{"_intra" if intra_process else ""}'
     stats = tmp / f'{name}_stats.json'
     user = {'actuator_compensator': dict(STALE)}
     if structure == 'per_mount':
@@ -69,6 +75,7 @@ def run_grouping(
         bag=tmp / f'{name}_bag',
         stats_file=stats,
         user=user,
+        intra_process=intra_process,
     )
     graph = TableGraph(spec)
     sampler = CpuSampler()
@@ -196,11 +203,20 @@ def main() -> None:
         help='wait up to this long [s] for the machine to be quiet before each run (0: no wait)',
     )
     p.add_argument('--idle-below', type=float, default=30.0, help='quiet: below this CPU %%')
+    p.add_argument(
+        '--intra-process',
+        action='store_true',
+        help='messages between the nodes of a process in-process (pneutdc-launch '
+        "--intra-process; the recorder in the plant's process)",
+    )
     args = p.parse_args()
     structure = STRUCTURES[args.structure]
     rt = f', SCHED_FIFO {args.rt_priority}' if args.rt_priority else ''
     pinned = f', pinned to CPU {args.cpus}' if args.cpus else ''
-    print(f'four-mount table, realtime {args.seconds:g} s at 1 kHz, recorder on{rt}{pinned}')
+    intra = ', in-process delivery' if args.intra_process else ''
+    print(
+        f'four-mount table, realtime {args.seconds:g} s at 1 kHz, recorder on{rt}{pinned}{intra}'
+    )
     with tempfile.TemporaryDirectory() as tmpdir:
         for compose in args.compose:
             if args.wait_idle > 0:
@@ -209,7 +225,13 @@ def main() -> None:
                 busy = machine_busy_percent()
             print(f'(machine busy before the run: {busy:.0f} % of one core)')
             r = run_grouping(
-                Path(tmpdir), structure, compose, args.seconds, args.rt_priority, args.cpus
+                Path(tmpdir),
+                structure,
+                compose,
+                args.seconds,
+                args.rt_priority,
+                args.cpus,
+                args.intra_process,
             )
             report(args.structure, compose, r, args.seconds)
 

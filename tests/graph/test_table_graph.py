@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -33,8 +34,9 @@ N = int(DURATION * 1000)
 BIAS = 2.5
 
 
-def _spec(tmp: Path, structure: str, compose: str) -> TableSpec:
+def _spec(tmp: Path, structure: str, compose: str, intra_process: bool = False) -> TableSpec:
     return TableSpec(
+        intra_process=intra_process,
         structure=structure,
         compose=compose,
         clock_mode='lockstep',
@@ -50,10 +52,13 @@ def _spec(tmp: Path, structure: str, compose: str) -> TableSpec:
     )
 
 
-def _run_and_compare(tmp: Path, structure: str, compose: str) -> None:
-    spec = _spec(tmp, structure, compose)
+def _run_and_compare(
+    tmp: Path, structure: str, compose: str, intra_process: bool = False
+) -> dict[str, str]:
+    spec = _spec(tmp, structure, compose, intra_process)
     status, graph = launch_table(spec, timeout=120)
     assert status == 0, {n: graph.log(n)[-1500:] for n in graph.procs}
+    logs = {n: graph.log(n) for n in graph.procs}
     values = table_values(spec)
     offline = simulate_table(values, structure, DURATION, settle=0.0)
     p0 = build_table_parameters(values['plant_sim']).static_pressures
@@ -96,6 +101,7 @@ def _run_and_compare(tmp: Path, structure: str, compose: str) -> None:
     assert table_structure(tmp / 'bag') == structure
     for r in rec.mounts:
         assert r.levels is not None and r.levels.on_fraction(r.mask) == 1.0
+    return logs
 
 
 def test_lockstep_modal_table_graph_reproduces_the_offline_table_bit_for_bit(tmp_path):
@@ -107,6 +113,19 @@ def test_lockstep_per_mount_table_graph_in_one_process_reproduces_the_offline_ta
     # four unchanged chains under mount_fl ... mount_rr, every node in one process on one
     # executor (--compose all)
     _run_and_compare(tmp_path, 'per_mount', 'all')
+
+
+def test_lockstep_modal_table_with_in_process_delivery_reproduces_the_offline_table(tmp_path):
+    # every node and the recorder in one process, their messages delivered in-process
+    # (--compose all --intra-process, pneutdc_common.ros.local): the same bag, bit for bit
+    logs = _run_and_compare(tmp_path, 'modal', 'all', intra_process=True)
+    assert list(logs) == ['table']  # the recorder shares the plant's process
+    line = next(x for x in logs['table'].splitlines() if 'in-process:' in x)
+    delivered, sent = (int(w) for w in re.findall(r'(\d+) (?:messages delivered|also sent)', line))
+    # per sample: 12 sensor messages to table_controller and recorder, 4 compensators'
+    # pressures, demands and commands, ...: all of them in-process, none over DDS (no
+    # subscription outside the process but the launcher's, which takes no loop topic)
+    assert delivered > 20 * N and sent == 0, line
 
 
 def test_the_one_isolator_plant_refuses_the_table_parameters(tmp_path):

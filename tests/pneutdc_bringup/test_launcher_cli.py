@@ -36,6 +36,7 @@ TAKEN = Path(__file__).resolve()
         (['--namespace', '9bad'], "--namespace '9bad': a ROS namespace is names"),
         (['--record', str(TAKEN)], 'already exists; a bag is never overwritten'),
         (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
+        (['--intra-process'], '--intra-process: only where nodes share a process'),
     ],
 )
 def test_the_launcher_refuses_bad_arguments_with_one_line(args, line, capsys):

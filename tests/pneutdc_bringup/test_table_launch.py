@@ -39,6 +39,14 @@ def test_each_grouping_holds_every_node_once_and_the_plant_last():
     assert modal['mount_fr'] == [('actuator_compensator', 'mount_fr')]
 
 
+def test_with_in_process_delivery_the_recorder_shares_the_plant_process():
+    for grouping in ('none', 'per-mount', 'all'):
+        layout = processes('modal', grouping, record=True, intra_process=True)
+        assert all(name != 'recorder' for name, _ in layout)
+        assert layout[-1][1][-2:] == [('recorder', ''), ('plant_sim', '')]
+    assert processes('modal', 'all', intra_process=True) == processes('modal', 'all')
+
+
 def _spec(structure, **user):
     return TableSpec(
         structure=structure,

@@ -64,6 +64,9 @@ def _message_class(topic: str, msgtype: str) -> Any:
 class RecorderNode(NodeShell):
     """Recorder node; see the module docstring."""
 
+    #: In-process (``--intra-process``), what it records is served after the loop.
+    local_background = True
+
     #: Seconds it goes on recording after a stop signal before it closes the bag: when the
     #: whole graph gets the signal at once (its launcher died), what the others publish as
     #: they stop (the valve's last command, the bias) is still in the bag.
@@ -185,11 +188,19 @@ class RecorderNode(NodeShell):
 
     def _make_callback(self, topic: str) -> Any:
         write = self.writer.write
-        clock = self.get_clock()
         counts = self.counts
+        if self.get_parameter('use_sim_time').value:
+            clock = self.get_clock()
+
+            def now_ns() -> int:
+                return clock.now().nanoseconds
+        else:
+            # the node's clock is the system clock: read it directly (rclpy's Clock.now builds
+            # two objects, a third of the recorder's CPU per message in-process)
+            now_ns = time.time_ns
 
         def callback(raw: bytes) -> None:
-            write(topic, clock.now().nanoseconds, raw)
+            write(topic, now_ns(), raw)
             counts[topic] += 1
 
         return callback

@@ -1,6 +1,7 @@
 """Several pneutdc nodes in one process on one executor, as ROS 2 composition groups them.
 
-``python -m pneutdc_bringup.compose NODE[@NAMESPACE]... --ros-args ...`` builds each named node
+``python -m pneutdc_bringup.compose [--intra-process] NODE[@NAMESPACE]... --ros-args ...`` builds
+each named node
 (in its namespace) and spins them all on the process's one executor through
 :func:`pneutdc_common.ros.spin.run`: the nodes stay separate rclpy nodes, with their own
 parameters (each parameter file section applies to the node's fully qualified name), topics,
@@ -14,6 +15,10 @@ starts its processes this way (``docs/table.md``)::
 
 A node that drives its executor (the realtime plant) drives the process's one executor; the
 others are served between its ticks.
+
+``--intra-process`` delivers the messages between the process's nodes in-process instead of
+through DDS (:mod:`pneutdc_common.ros.local`; ``docs/design.md``, finding F9): the same
+topics, QoS and graph, a sixth of the CPU per message.
 """
 
 from __future__ import annotations
@@ -95,15 +100,30 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = list(sys.argv[1:] if argv is None else argv)
     cut = args.index('--ros-args') if '--ros-args' in args else len(args)
+    names = args[:cut]
+    intra = '--intra-process' in names
+    names = [n for n in names if n != '--intra-process']
     try:
-        nodes = parse_nodes(args[:cut])
+        nodes = parse_nodes(names)
         if not nodes:
             raise ConfigurationError('compose: name at least one node (NODE[@NAMESPACE])')
         built = factories(nodes)
     except ConfigurationError as exc:
         print(f'error: {exc}', file=sys.stderr, flush=True)
         return 2
-    return run(built, ['pneutdc-compose', *args[cut:]])
+    if not intra:
+        return run(built, ['pneutdc-compose', *args[cut:]])
+    from pneutdc_common.ros import local
+
+    bus = local.enable()
+    code = run(built, ['pneutdc-compose', *args[cut:]])
+    print(
+        f'pneutdc-compose: in-process: {bus.delivered} messages delivered, '
+        f'{bus.sent_to_dds} also sent over DDS (to subscriptions outside the process)',
+        file=sys.stderr,
+        flush=True,
+    )
+    return code
 
 
 if __name__ == '__main__':  # pragma: no cover

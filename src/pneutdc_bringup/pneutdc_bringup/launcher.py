@@ -543,8 +543,11 @@ def launch(
     return status, graph
 
 
-def run_single_process(spec: LaunchSpec) -> int:
-    """Every node in this process, on one executor (``--single-process``)."""
+def run_single_process(spec: LaunchSpec, intra_process: bool = False) -> int:
+    """Every node in this process, on one executor (``--single-process``).
+
+    ``intra_process``: their messages in-process, not through DDS (``--intra-process``).
+    """
     from dataclasses import replace
     import tempfile
 
@@ -556,6 +559,10 @@ def run_single_process(spec: LaunchSpec) -> int:
     env = graph_environment(spec.domain_id, spec.executor)
     os.environ.update(node_environment(spec, spec.nodes[0], env) if spec.nodes else env)
     os.environ.pop(LAUNCHER_PID_ENV)  # the nodes run in this process: nothing to outlive
+    if intra_process:
+        from pneutdc_common.ros import local
+
+        local.enable()
     with tempfile.TemporaryDirectory(prefix='pneutdc-launch-') as tmp:
         overrides = write_overrides(spec, spec.log_dir or Path(tmp))
         return run(factories, ['pneutdc-launch', *ros_args(spec, overrides)], spec.executor)
@@ -870,7 +877,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         choices=('none', 'per-mount', 'all'),
         default='per-mount',
         help='processes: one per node, one per mount (default), or one for everything; the '
-        'recorder always runs in its own',
+        "recorder runs in its own (with --intra-process: in the plant's)",
+    )
+    table.add_argument(
+        '--intra-process',
+        action='store_true',
+        help='nodes sharing a process exchange their messages in-process, not through DDS '
+        '(docs/design.md F9); with --table or --single-process',
     )
     return p.parse_args(argv)
 
@@ -901,6 +914,13 @@ def _report_trips(trips: list[tuple[float, str, str]] | None, mode: str, status:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
+    if args.intra_process and not (args.table or args.single_process):
+        print(
+            'pneutdc-launch: error: --intra-process: only where nodes share a process '
+            '(--table, or --single-process); the single mount runs one process per node',
+            file=sys.stderr,
+        )
+        return 2
     if args.table:
         from pneutdc_bringup.table_launch import table_main
 
@@ -915,7 +935,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         spec = build_spec(args)
         if args.single_process:
-            return run_single_process(spec)
+            return run_single_process(spec, intra_process=args.intra_process)
         if spec.domain_id is not None:
             print(f'ROS_DOMAIN_ID={spec.domain_id}', file=sys.stderr)
         until = 'sensor_bridge' if args.rig else 'plant_sim'

@@ -141,11 +141,13 @@ def end_order(structure: str) -> list[str]:
 
 
 def processes(
-    structure: str, compose: str, record: bool = False
+    structure: str, compose: str, record: bool = False, intra_process: bool = False
 ) -> list[tuple[str, list[tuple[str, str]]]]:
     """The processes to start, in start order: (name, [(node, namespace), ...]).
 
-    The recorder first (it sees the first sample), the controllers, the plant last.
+    The recorder first (it sees the first sample), the controllers, the plant last. With
+    ``intra_process`` the recorder shares the plant's process (what it records is delivered
+    there in-process) instead of a process of its own.
 
     Examples
     --------
@@ -160,10 +162,13 @@ def processes(
         raise ConfigurationError(f'--compose must be one of {", ".join(COMPOSE)}, got {compose!r}')
     nodes = controller_nodes(structure)
     out: list[tuple[str, list[tuple[str, str]]]] = []
-    if record:
+    if record and not intra_process:
         out.append(('recorder', [('recorder', '')]))
+    plant = [('plant_sim', '')]
+    if record and intra_process:
+        plant.insert(0, ('recorder', ''))
     if compose == 'all':
-        out.append((ALL, [*nodes, ('plant_sim', '')]))
+        out.append((ALL, [*nodes, *plant]))
         return out
     if compose == 'none':
         out += [(f'{ns}.{n}' if ns else n, [(n, ns)]) for n, ns in nodes]
@@ -172,7 +177,7 @@ def processes(
         out += [(n, [(n, ns)]) for n, ns in outside]
         for mount in topics.MOUNT_NAMESPACES:
             out.append((mount, [(n, ns) for n, ns in nodes if ns == mount]))
-    out.append(('plant_sim', [('plant_sim', '')]))
+    out.append(('plant_sim', plant))
     return out
 
 
@@ -224,6 +229,9 @@ class TableSpec:
         Parameter files, domain, log directory, priorities, CPUs, executor, lifecycle.
     storage, stats_file
         The bag's storage plugin; where the plant writes its run statistics.
+    intra_process : bool
+        Messages between the nodes of one process in-process, not through DDS
+        (:mod:`pneutdc_common.ros.local`); the recorder then shares the plant's process.
     """
 
     structure: str
@@ -236,6 +244,7 @@ class TableSpec:
     storage: str | None = None
     stats_file: Path | None = None
     user: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    intra_process: bool = False
 
     @property
     def managed(self) -> bool:
@@ -417,7 +426,9 @@ class TableGraph(GraphProcess):
     def __init__(self, spec: TableSpec) -> None:
         super().__init__(spec.launch)
         self.table = spec
-        self.layout = processes(spec.structure, spec.compose, spec.bag is not None)
+        self.layout = processes(
+            spec.structure, spec.compose, spec.bag is not None, spec.intra_process
+        )
         #: The process that holds the plant (the run ends when it does).
         self.plant_process = next(n for n, members in self.layout if ('plant_sim', '') in members)
 
@@ -425,6 +436,8 @@ class TableGraph(GraphProcess):
         """Command line of one process: its nodes, the parameter files, priority and CPUs."""
         launch = self.spec
         cmd = [sys.executable, '-m', 'pneutdc_bringup.compose']
+        if self.table.intra_process and len(members) > 1:
+            cmd.append('--intra-process')
         cmd += [f'{n}@{ns}' if ns else n for n, ns in members]
         cmd += ['--ros-args', '--params-file', str(launch.params_file)]
         for extra in launch.extra_params:
@@ -548,6 +561,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         bag=args.record or None,
         storage=args.storage,
         user=parse_set(args.set, TABLE_NODES),
+        intra_process=args.intra_process,
     )
 
 

@@ -151,8 +151,10 @@ class InputWatch:
                 f'subscription is {reliability}, depth {self.qos.depth}): set '
                 f'qos_overrides.{self.topic}.subscription.* to match the publisher'
             )
-        pubs = self.publishers()
-        if single and len(pubs) > 1:
+        # counting is a cheap graph query; naming the nodes builds an object per endpoint
+        # (a few per cent of a 1 kHz process's CPU at the checks' 10 Hz): only when needed
+        pubs = self.publishers() if single and self.node.count_publishers(self.topic) > 1 else []
+        if len(pubs) > 1:
             out.append(
                 f'{self.topic}: {len(pubs)} publishers ({", ".join(pubs)}); one graph only may '
                 'drive the loop: is a second graph or a foreign node in this domain?'

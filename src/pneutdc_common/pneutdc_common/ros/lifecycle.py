@@ -32,6 +32,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from pneutdc_common.errors import PneutdcError
 from pneutdc_common.paramspec import ParamSpec
+from pneutdc_common.ros.local import LocalTransport
 from pneutdc_common.ros.parameters import declare
 from pneutdc_common.shared import MANAGED_PARAMETERS
 
@@ -42,7 +43,7 @@ _SUCCESS, _FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.
 ERROR_LATENCY = 0.1
 
 
-class LoopNode(LifecycleNode):
+class LoopNode(LocalTransport, LifecycleNode):
     """Base of the managed loop nodes (a :class:`~pneutdc_common.ros.spin.RunnableNode`).
 
     Subclasses declare their parameters through this constructor, build their inputs and

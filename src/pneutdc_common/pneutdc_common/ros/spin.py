@@ -20,7 +20,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from pneutdc_common.errors import ParameterError, PneutdcError
+from pneutdc_common.ros import local
 from pneutdc_common.ros.dds import use_profile
+from pneutdc_common.ros.local import LocalTransport
 from pneutdc_common.ros.parameters import command_line
 
 __all__ = [
@@ -101,8 +103,12 @@ class RunnableNode(Protocol):
         ...
 
 
-class NodeShell(Node):
-    """Base of the pneutdc node shells: an rclpy node with :class:`RunnableNode` defaults."""
+class NodeShell(LocalTransport, Node):
+    """Base of the pneutdc node shells: an rclpy node with :class:`RunnableNode` defaults.
+
+    Its publishers and subscriptions deliver in-process when the process has switched that
+    on (:mod:`pneutdc_common.ros.local`).
+    """
 
     #: Whether this node spins the executor itself (see :meth:`spin_with`).
     drives_executor: ClassVar[bool] = False
@@ -405,6 +411,9 @@ def run(
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             signal.signal(sig, signal.SIG_IGN)  # closing: a second signal must not cut it
+        bus = local.bus()
+        if bus is not None and nodes and nodes[0].context.ok():
+            bus.finish()  # what was published in-process reaches the recorder before it closes
         for node in nodes:
             try:
                 node.close()
