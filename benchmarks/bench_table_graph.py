@@ -31,6 +31,7 @@ from _graphbench import CpuSampler, machine_busy_percent, wait_until_idle
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_analysis.trust import trip_records
 from pneutdc_bringup.launcher import LaunchSpec
 from pneutdc_bringup.table_launch import COMPOSE, STRUCTURES, TableGraph, TableSpec
 from pneutdc_common import topics
@@ -122,6 +123,8 @@ def run_grouping(
     result['cpu_percent_run'] = {n: sampler.percent(n, t0, t1) for n in graph.procs}
     result['others_cpu_percent'] = sampler.others_percent(t0, t1)
     result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
+    # a tripped controller leaves the valves at bias: a cheaper loop, not the active one
+    result['trips'] = trip_records(tmp / f'{name}_bag') or []
     return result
 
 
@@ -177,9 +180,21 @@ def report(structure: str, compose: str, r: dict, seconds: float) -> None:
             f'lost {lost}; recorded {recorded} of {n}'
         )
     tl = r.get('tick_lateness_ms', {})
+    late = r.get('late_ticks', 0)
     print(
         f'  plant tick lateness p99 {tl.get("p99_ms", 0):.3f} ms, max {tl.get("max_ms", 0):.1f} '
-        f'ms; ticks > 1 ms late: {r.get("late_ticks", 0)}'
+        f'ms; ticks > 1 ms late: {late} of {n} ({100.0 * late / max(n, 1):.3f} %: samples taken '
+        'more than a period after their time, a deadline missed even when every command came '
+        'before the next tick)'
+    )
+    trips = r.get('trips') or []
+    print(
+        '  trips: '
+        + (
+            '; '.join(f'{t["node"]} at {t["time"]:.1f} s: {t["cause"]}' for t in trips[:3])
+            if trips
+            else 'none (the controllers active throughout)'
+        )
     )
     cpu = r['cpu_percent_run']
     print(

@@ -53,6 +53,7 @@ from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import publisher_names
 from pneutdc_common.ros.lifecycle import ActiveWatch
+from pneutdc_common.ros.local import run_pending
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare, given_parameters
 from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
@@ -504,6 +505,7 @@ class PlantSimNode(NodeShell):
             # keep them, and the commands they deliver, off the CPU.
             os.sched_yield()
             executor.spin_once(timeout_sec=0.0)  # a command that is already here, even when late
+            run_pending()  # in-process: the answers to the last sample, before the next
             while True:
                 remaining = ticks.remaining_ns(k)
                 if remaining <= 0:

@@ -56,6 +56,7 @@ __all__ = [
     'bus',
     'disable',
     'enable',
+    'run_pending',
 ]
 
 #: Topics with many publishers by design: always over DDS.
@@ -90,6 +91,18 @@ def disable() -> None:
 def bus() -> LocalBus | None:
     """The process's bus, None when intra-process delivery is off (the default)."""
     return _BUS
+
+
+def run_pending() -> None:
+    """Run what is queued for the loop now (a realtime loop, before its next tick).
+
+    Nothing without a bus. The realtime plant calls it before each tick: behind time it
+    serves one executor event per tick, and that event need not be the bus's turn; without
+    this the next sample's messages would queue in front of the controllers' answers to the
+    last one (the compensators would see their demands fall behind the pressures).
+    """
+    if _BUS is not None:
+        _BUS.drain()
 
 
 def carried(topic: str, qos: QoSProfile) -> bool:
