@@ -217,6 +217,7 @@ class RealtimeTicks:
         self.missing = 0
         self.late = 0
         self.lateness = LatencyHistogram()
+        self._reported = (0, 0)
 
     def start(self) -> None:
         """Sample 0 is due now."""
@@ -229,6 +230,27 @@ class RealtimeTicks:
     def arrived(self) -> None:
         """A command arrived."""
         self._arrived += 1
+
+    def late_since_last(self) -> tuple[int, int]:
+        """Ticks more than a period late, and ticks, since the last call: is the loop on time.
+
+        A tick more than a period after its wall-clock time is a deadline missed even when
+        its command came in time (the loop is behind the clock: a machine too slow for it, or
+        a pause of the machine). For the plant's report, once a second.
+
+        Examples
+        --------
+        >>> t = [0]
+        >>> ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+        >>> ticks.start(); ticks.tick(0); t[0] = 3_000_000; ticks.tick(1); ticks.tick(2)
+        >>> ticks.late_since_last(), ticks.late_since_last()
+        ((1, 3), (0, 0))
+        """
+        late = self.lateness.count_above(self.period_ns)
+        count = self.lateness.count
+        out = (late - self._reported[0], count - self._reported[1])
+        self._reported = (late, count)
+        return out
 
     def tick(self, k: int) -> None:
         """Sample ``k`` is being produced now: account for the commands of the last period.

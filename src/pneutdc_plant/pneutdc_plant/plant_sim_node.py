@@ -190,6 +190,8 @@ class _Mount:
         }
 
 
+#: Realtime: a report WARNs when more than this share of its samples were a period late.
+BEHIND_FRACTION = 0.01
 #: Seconds the plant waits, after its last sample, for the chain to answer the deactivation.
 END_DEACTIVATE_TIMEOUT = 5.0
 
@@ -559,6 +561,16 @@ class PlantSimNode(NodeShell):
         if self.missing_commands or self.non_finite_commands:
             level = Diagnostics.WARN
             message = 'commands missing or non-finite'
+        late_ticks = None
+        if not self.lockstep and self.gate.started:
+            late, ticks = self.ticks.late_since_last()
+            late_ticks = self.ticks.lateness.count_above(self.period_ns)
+            if level == Diagnostics.OK and late > BEHIND_FRACTION * ticks:
+                level = Diagnostics.WARN
+                message = (
+                    f'behind the wall clock: {late} of the last {ticks} samples more than a '
+                    'period late (this machine does not keep the loop at its rate)'
+                )
         timed_out = [m.command_topic for m in self.mounts if m.guard.timed_out]
         if not self.lockstep and timed_out:
             level = Diagnostics.ERROR
@@ -580,6 +592,8 @@ class PlantSimNode(NodeShell):
             'command_publishers': ','.join(self._command_publishers()),
             **self.latency_stats(),
         }
+        if late_ticks is not None:
+            values['late_ticks'] = late_ticks
         if self.table:
             for name, m, sat in zip(MOUNT_NAMES, self.mounts, saturations, strict=True):
                 values[f'{name} commands_received'] = m.commands_received
