@@ -160,8 +160,10 @@ def test_transmissibility_cli_errors_are_one_clear_line(graph_run, tmp_path):
     assert 'active' in proc.stdout
 
 
-def test_single_process_graph_gives_the_same_record(tmp_path, offline):
-    # --single-process: every node in one process on one executor; lockstep stays exact.
+@pytest.mark.parametrize('intra', [False, True], ids=['dds', 'in_process'])
+def test_single_process_graph_gives_the_same_record(tmp_path, offline, intra):
+    # --single-process: every node in one process on one executor; lockstep stays exact,
+    # also with the messages delivered in-process (--intra-process, design.md F9)
     spec = _spec(tmp_path, 'single')
     env = dict(
         os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(spec.domain_id)
@@ -178,6 +180,7 @@ def test_single_process_graph_gives_the_same_record(tmp_path, offline):
             str(tmp_path / 'bag1'),
             '--domain-id',
             str(spec.domain_id),
+            *(['--intra-process'] if intra else []),
         ],
         env=env,
         capture_output=True,
