@@ -254,3 +254,27 @@ def test_the_recorder_never_falls_behind_by_more_than_the_backlog_and_gets_every
     assert BACKLOG / 2 < behind[0] <= BACKLOG + TURN + 1
     bus.finish()
     assert got == [float(i) for i in range(len(got))] and len(got) >= sent[0]
+
+
+def test_a_publish_from_another_thread_is_delivered_on_the_executor_thread(ctx, bus):
+    import threading
+
+    from std_msgs.msg import Float64
+
+    from pneutdc_common.ros.qos import CONTROL_QOS
+
+    (a, b), ex = _nodes(ctx, 'a', 'b')
+    pub = a.create_publisher(Float64, '/x', CONTROL_QOS)
+    got = []
+    b.create_subscription(
+        Float64, '/x', lambda m: got.append((m.data, threading.get_ident())), CONTROL_QOS
+    )
+    worker = threading.Thread(
+        target=lambda: [pub.publish(Float64(data=float(i))) for i in range(50)]
+    )
+    worker.start()
+    worker.join()
+    assert got == []  # nothing ran on the publishing thread
+    _spin(ex, 0.3)
+    assert [v for v, _ in got] == [float(i) for i in range(50)]
+    assert {t for _, t in got} == {threading.get_ident()}

@@ -291,6 +291,16 @@ class LocalBus:
         self.delivered += len(out)
         return out
 
+    def _take_handover(self) -> None:
+        """Queue what other threads published (under the lock they handed it over with)."""
+        if not self._handover:
+            return
+        with self._lock:
+            for sub, payload in self._handover:
+                queue = self._background if sub.background else self._queue
+                queue.append((sub.callback, payload))
+            self._handover.clear()
+
     def drain(self) -> None:
         """Run the queue: the loop's deliveries first, then some of the background's.
 
@@ -304,11 +314,7 @@ class LocalBus:
         self._draining = True
         self._woken = False
         queue, background = self._queue, self._background
-        if self._handover:
-            with self._lock:
-                for sub, payload in self._handover:
-                    (background if sub.background else queue).append((sub.callback, payload))
-                self._handover.clear()
+        self._take_handover()
         try:
             for _ in range(TURN):
                 if not queue:
@@ -336,12 +342,7 @@ class LocalBus:
         For the end of the process: before the recorder closes its bag, what was published
         reaches it.
         """
-        if self._handover:
-            with self._lock:
-                for sub, payload in self._handover:
-                    queue = self._background if sub.background else self._queue
-                    queue.append((sub.callback, payload))
-                self._handover.clear()
+        self._take_handover()
         ran = 0
         queue, background = self._queue, self._background
         self._draining = True  # no wake-up tasks: this runs the queues
