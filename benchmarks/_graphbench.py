@@ -56,6 +56,24 @@ def wait_until_idle(timeout: float, below: float = 10.0, window: float = 2.0) ->
     return busy
 
 
+def episodes_line(stats: dict[str, Any]) -> str:
+    """The plant's episodes of lateness (``tick_episodes`` of its stats), as one line.
+
+    How often the loop fell more than a period behind the clock, the longest episode (its
+    length in ticks and its peak), and the spare time per sample that its catch-up shows
+    (:meth:`pneutdc_plant.pacing.RealtimeTicks.episode_summary`).
+    """
+    ep = stats.get('tick_episodes') or {}
+    if not ep.get('late_episodes'):
+        return '  episodes of lateness: none'
+    return (
+        f'  episodes of lateness: {ep["late_episodes"]}; the longest '
+        f'{ep["longest_late_episode_ticks"]} ticks after falling '
+        f'{ep["longest_late_episode_peak_ms"]:.1f} ms behind: it caught up with about '
+        f'{100.0 * ep["spare_fraction_estimate"]:.0f} % of a period to spare per sample'
+    )
+
+
 class CpuSampler:
     """Samples of the CPU time of named processes, for CPU percent over any window."""
 

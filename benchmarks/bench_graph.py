@@ -25,7 +25,7 @@ import subprocess
 import sys
 import tempfile
 
-from _graphbench import GRAPH, GraphRun, run_graphs
+from _graphbench import GRAPH, GraphRun, episodes_line, run_graphs
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
@@ -135,6 +135,7 @@ def main() -> None:
             f'{late} ticks ({100.0 * late / n:.2f} %) began > 1 ms late (the loop was held '
             f'off, then caught up in a burst)'
         )
+        print(episodes_line(rt))
         print(
             '  CPU per node: ' + ', '.join(f'{k} {v:.0f} %' for k, v in rt['cpu_percent'].items())
         )

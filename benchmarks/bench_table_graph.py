@@ -27,7 +27,7 @@ from pathlib import Path
 import tempfile
 import time
 
-from _graphbench import CpuSampler, machine_busy_percent, wait_until_idle
+from _graphbench import CpuSampler, episodes_line, machine_busy_percent, wait_until_idle
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
@@ -187,6 +187,7 @@ def report(structure: str, compose: str, r: dict, seconds: float) -> None:
         'more than a period after their time, a deadline missed even when every command came '
         'before the next tick)'
     )
+    print(episodes_line(r))
     trips = r.get('trips') or []
     print(
         '  trips: '

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from pneutdc_plant.pacing import LockstepPacer, RealtimeTicks, StartGate
 
 
@@ -111,6 +113,92 @@ def test_realtime_ticks_count_missed_and_late_commands_and_lateness():
     assert (ticks.missing, ticks.late) == (1, 1)
     assert ticks.lateness.max_ns == 200_000
     assert ticks.remaining_ns(4) == 800_000
+
+
+def test_late_ticks_are_counted_in_episodes_and_the_longest_keeps_its_own_peak():
+    # A run of ticks more than a period late is one episode; a tick exactly a period late is
+    # on time; the longest episode's length and peak go together (a later, shorter episode
+    # with a higher peak does not replace the peak); the spare time is that peak over that
+    # length. Catches an episode counted per late tick, a run that is not reset by a tick on
+    # time, a peak taken from another episode, and an estimate from the wrong figures.
+    t = [0]
+    ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+    ticks.start()
+    assert ticks.episode_summary() == {'late_episodes': 0, 'behind_now_ticks': 0}
+
+    def at(k, late_ns):
+        t[0] = k * 1_000_000 + late_ns
+        ticks.tick(k)
+
+    at(0, 1_000_000)  # exactly one period late: not late
+    stall = (6_000_000, 4_800_000, 3_600_000, 2_400_000, 1_200_000)
+    for k, late in zip(range(1, 6), stall, strict=True):
+        at(k, late)  # a 6 ms stall caught up at 1.2 ms a tick: 5 late ticks
+    at(6, 0)
+    for k, late in zip(range(7, 10), (9_000_000, 5_000_000, 1_100_000), strict=True):
+        at(k, late)  # 3 late ticks, a higher peak
+    at(10, 500_000)
+    assert ticks.lateness.count_above(ticks.period_ns) == 8
+    assert ticks.episode_summary() == {
+        'late_episodes': 2,
+        'behind_now_ticks': 0,
+        'longest_late_episode_ticks': 5,
+        'longest_late_episode_peak_ms': 6.0,
+        'spare_fraction_estimate': 1.2,
+    }
+    for k in range(11, 17):
+        at(k, 20_000_000 - (k - 11) * 3_000_000)  # 6 late ticks, under way: no estimate yet
+    summary = ticks.episode_summary()
+    assert (summary['late_episodes'], summary['behind_now_ticks']) == (3, 6)
+    assert summary['longest_late_episode_ticks'] == 5  # the longest that has ended
+    at(17, 0)  # caught up: now the longest
+    summary = ticks.episode_summary()
+    assert summary['behind_now_ticks'] == 0
+    assert summary['longest_late_episode_ticks'] == 6
+    assert summary['longest_late_episode_peak_ms'] == 20.0
+    assert summary['spare_fraction_estimate'] == pytest.approx(20.0 / 6, abs=1e-4)
+
+
+def test_a_single_late_tick_is_an_episode_and_of_two_as_long_the_later_is_the_longest():
+    # Catches an episode counted from its second late tick on, and a tie kept on the older
+    # episode (the later one, as long, is the loop's present state).
+    t = [0]
+    ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+    ticks.start()
+    for k, late in enumerate((0, 3_000_000, 0, 2_000_000, 0)):  # two single late ticks
+        t[0] = k * 1_000_000 + late
+        ticks.tick(k)
+    summary = ticks.episode_summary()
+    assert summary['late_episodes'] == 2
+    assert (summary['longest_late_episode_ticks'], summary['longest_late_episode_peak_ms']) == (
+        1,
+        2.0,
+    )
+
+
+def test_a_loop_behind_its_clock_is_reported_each_time_and_a_loop_on_time_is_not():
+    # The plant's WARN: more than 1 % of the ticks since the last report a period late (not
+    # 1 % exactly), counted afresh for each report; without an ended episode the line says
+    # how far behind, not a spare time (a loop that never caught up has none).
+    t = [0]
+    ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+    ticks.start()
+    for k in range(100):
+        t[0] = k * 1_000_000 + (2_000_000 if k == 50 else 0)  # 1 late tick in 100: 1 %
+        ticks.tick(k)
+    assert ticks.behind() is None
+    for k in range(100, 200):
+        t[0] = k * 1_000_000 + (2_000_000 if k in (150, 160) else 0)  # 2 in 100
+        ticks.tick(k)
+    line = ticks.behind()
+    assert line is not None and line.startswith('behind the wall clock: 2 of the last 100 ')
+    assert 'about 200 % of a period to spare' in line  # 2 ms late, caught up at once
+    assert ticks.behind() is None  # nothing new
+    for k in range(200, 300):
+        t[0] = k * 1_000_000 + 1_000_000 + (k - 199) * 50_000  # falling behind for good
+        ticks.tick(k)
+    line = ticks.behind()
+    assert line is not None and 'not caught up yet: 100 samples behind, 6.0 ms at worst' in line
 
 
 def test_a_command_that_comes_early_acts_only_when_its_sample_is_due():

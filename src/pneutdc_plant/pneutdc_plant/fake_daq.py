@@ -378,6 +378,13 @@ class FakeDaqNode(NodeShell):
         }
         level = Diagnostics.WARN if self.missing_replies else Diagnostics.OK
         message = 'running' if self.gate.started else 'waiting for the bridge and a controller'
+        if not self.lockstep and self.gate.started:
+            with self._lock:  # the scan loop's thread counts the ticks
+                behind = self.ticks.behind()
+                values.update(self.ticks.episode_summary())
+            if behind is not None:
+                message = behind if level == Diagnostics.OK else f'{message}; {behind}'
+                level = Diagnostics.WARN
         self.diagnostics.publish([(level, 'fake_daq', message, values)])
 
 

@@ -27,7 +27,7 @@ from pneutdc_common.safety import Clock
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
 
-__all__ = ['CommandTimeout', 'LockstepPacer', 'RealtimeTicks', 'StartGate']
+__all__ = ['BEHIND_FRACTION', 'CommandTimeout', 'LockstepPacer', 'RealtimeTicks', 'StartGate']
 
 
 class StartGate:
@@ -188,6 +188,10 @@ class LockstepPacer:
         return True
 
 
+#: Share of a report's ticks more than a period late beyond which the loop is behind its clock.
+BEHIND_FRACTION = 0.01
+
+
 class RealtimeTicks:
     """Realtime pacing: sample k is due at ``start + k * period``; commands counted per tick.
 
@@ -207,6 +211,18 @@ class RealtimeTicks:
     >>> t[0] = 2_500_000; ticks.tick(2)          # no command in the last period, 0.5 ms late
     >>> ticks.missing, ticks.late, ticks.lateness.max_ns
     (1, 0, 500000)
+
+    Ticks more than a period late come in *episodes*: the process is held off (a pause of the
+    machine, a long callback), the samples of the pause are then produced in a burst, and
+    the loop is back on time only once it has caught up. A loop that needs a fraction
+    ``1 - h`` of each period catches up ``h / (1 - h)`` of a period per tick worked, so a
+    stall of ``L`` periods is followed by about ``L / h`` late ticks: the longest episode's
+    peak over its length estimates the spare time ``h`` (:meth:`episode_summary`).
+
+    >>> t[0] = 12_000_000; ticks.tick(3)         # a 9 ms stall ...
+    >>> for k in range(4, 14): t[0] += 100_000; ticks.tick(k)   # ... then the burst
+    >>> ticks.late_episodes, ticks.longest_episode, ticks.longest_peak_ns
+    (1, 9, 9000000)
     """
 
     def __init__(self, period_ns: int, clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
@@ -218,6 +234,11 @@ class RealtimeTicks:
         self.late = 0
         self.lateness = LatencyHistogram()
         self._reported = (0, 0)
+        self.late_episodes = 0  # runs of consecutive ticks more than a period late
+        self.longest_episode = 0  # ticks of the longest run that has ended (caught up)
+        self.longest_peak_ns = 0  # the worst lateness in that run [ns]
+        self._run = 0
+        self._peak = 0
 
     def start(self) -> None:
         """Sample 0 is due now."""
@@ -252,6 +273,84 @@ class RealtimeTicks:
         self._reported = (late, count)
         return out
 
+    def behind(self) -> str | None:
+        """Whether the loop kept its clock since the last call: None, or why not (one line).
+
+        Behind: more than :data:`BEHIND_FRACTION` of the ticks since the last call were
+        more than a period late (:meth:`late_since_last`). The line names how many, and
+        how far behind the loop is when it has not caught up yet, or else the spare time per
+        sample that the longest episode showed when it caught up. For the plant's report,
+        once a second: a loop that answers every sample but not on the clock is not "OK".
+
+        Examples
+        --------
+        >>> t = [0]
+        >>> ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+        >>> ticks.start(); ticks.tick(0); ticks.behind() is None
+        True
+        >>> t[0] = 21_000_000; ticks.tick(1)       # held off 20 ms
+        >>> for k in range(2, 50): t[0] += 800_000; ticks.tick(k)
+        >>> print(ticks.behind())
+        behind the wall clock: 49 of the last 49 samples more than a period late (not caught \
+up yet: 49 samples behind, 20.0 ms at worst)
+        >>> for k in range(50, 100): t[0] += 800_000; ticks.tick(k)
+        >>> print(ticks.behind())
+        behind the wall clock: 46 of the last 50 samples more than a period late (the longest \
+episode: 95 samples, up to 20.0 ms behind, about 21 % of a period to spare per sample)
+        >>> ticks.behind() is None                # nothing since
+        True
+        """
+        late, count = self.late_since_last()
+        if not count or late <= BEHIND_FRACTION * count:
+            return None
+        why = f'behind the wall clock: {late} of the last {count} samples more than a period late'
+        ep = self.episode_summary()
+        if not self._run and 'spare_fraction_estimate' in ep:
+            return (
+                f'{why} (the longest episode: {ep["longest_late_episode_ticks"]} samples, up to '
+                f'{ep["longest_late_episode_peak_ms"]:.1f} ms behind, about '
+                f'{100.0 * ep["spare_fraction_estimate"]:.0f} % of a period to spare per sample)'
+            )
+        return (
+            f'{why} (not caught up yet: {self._run} samples behind, {self._peak / 1e6:.1f} ms '
+            'at worst)'
+        )
+
+    def episode_summary(self) -> dict[str, float]:
+        """The episodes of lateness: how often the loop fell behind, how long it took back.
+
+        Returns
+        -------
+        dict
+            ``late_episodes`` (count, the one under way included) and ``behind_now_ticks``
+            (the late ticks of the episode under way, 0 when on time); once an episode has
+            ended, ``longest_late_episode_ticks`` and ``longest_late_episode_peak_ms`` of the
+            longest that ended and ``spare_fraction_estimate``: that peak over its length in
+            periods, the share of a period the loop had to spare while it caught up (about 1
+            minus its CPU load). A loop that never catches up has no estimate: it has no
+            time to spare.
+
+        Examples
+        --------
+        >>> t = [0]
+        >>> ticks = RealtimeTicks(1_000_000, clock_ns=lambda: t[0])
+        >>> ticks.start(); t[0] = 20_000_000; ticks.tick(0)   # held off 20 ms
+        >>> for k in range(1, 101): t[0] += 800_000; ticks.tick(k)   # 0.8 ms per sample
+        >>> ticks.episode_summary()
+        {'late_episodes': 1, 'behind_now_ticks': 0, 'longest_late_episode_ticks': 95, \
+'longest_late_episode_peak_ms': 20.0, 'spare_fraction_estimate': 0.2105}
+        """
+        out: dict[str, float] = {
+            'late_episodes': self.late_episodes,
+            'behind_now_ticks': self._run,
+        }
+        if self.longest_episode:
+            peak_periods = self.longest_peak_ns / self.period_ns
+            out['longest_late_episode_ticks'] = self.longest_episode
+            out['longest_late_episode_peak_ms'] = self.longest_peak_ns / 1e6
+            out['spare_fraction_estimate'] = round(peak_periods / self.longest_episode, 4)
+        return out
+
     def tick(self, k: int) -> None:
         """Sample ``k`` is being produced now: account for the commands of the last period.
 
@@ -259,7 +358,18 @@ class RealtimeTicks:
         missed its deadline (the valve holds the old one), more than one means the extra
         ones came after theirs.
         """
-        self.lateness.add(self._clock_ns() - (self._start + k * self.period_ns))
+        lateness = self._clock_ns() - (self._start + k * self.period_ns)
+        self.lateness.add(lateness)
+        if lateness > self.period_ns:
+            if self._run == 0:
+                self.late_episodes += 1
+            self._run += 1
+            self._peak = max(self._peak, lateness)
+        elif self._run:  # caught up: the episode is over
+            if self._run >= self.longest_episode:
+                self.longest_episode = self._run
+                self.longest_peak_ns = self._peak
+            self._run = self._peak = 0
         if k > 0:
             if self._arrived == 0:
                 self.missing += 1

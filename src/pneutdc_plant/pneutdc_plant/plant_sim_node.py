@@ -190,8 +190,6 @@ class _Mount:
         }
 
 
-#: Realtime: a report WARNs when more than this share of its samples were a period late.
-BEHIND_FRACTION = 0.01
 #: Seconds the plant waits, after its last sample, for the chain to answer the deactivation.
 END_DEACTIVATE_TIMEOUT = 5.0
 
@@ -392,6 +390,8 @@ class PlantSimNode(NodeShell):
             # ticks that began more than a period after their wall-clock time: the machine
             # (or the host of a VM) held the loop off; the samples then come in a burst
             out['late_ticks'] = lateness.count_above(self.period_ns)
+            # how often it fell behind and how fast it caught up (the spare time per sample)
+            out['tick_episodes'] = self.ticks.episode_summary()
         return out
 
     def _finish(self) -> None:
@@ -563,14 +563,11 @@ class PlantSimNode(NodeShell):
             message = 'commands missing or non-finite'
         late_ticks = None
         if not self.lockstep and self.gate.started:
-            late, ticks = self.ticks.late_since_last()
+            behind = self.ticks.behind()
             late_ticks = self.ticks.lateness.count_above(self.period_ns)
-            if level == Diagnostics.OK and late > BEHIND_FRACTION * ticks:
+            if behind is not None:  # beside a WARN of its own, not instead of it
+                message = behind if level == Diagnostics.OK else f'{message}; {behind}'
                 level = Diagnostics.WARN
-                message = (
-                    f'behind the wall clock: {late} of the last {ticks} samples more than a '
-                    'period late (this machine does not keep the loop at its rate)'
-                )
         timed_out = [m.command_topic for m in self.mounts if m.guard.timed_out]
         if not self.lockstep and timed_out:
             level = Diagnostics.ERROR
@@ -594,6 +591,7 @@ class PlantSimNode(NodeShell):
         }
         if late_ticks is not None:
             values['late_ticks'] = late_ticks
+            values.update(self.ticks.episode_summary())
         if self.table:
             for name, m, sat in zip(MOUNT_NAMES, self.mounts, saturations, strict=True):
                 values[f'{name} commands_received'] = m.commands_received
