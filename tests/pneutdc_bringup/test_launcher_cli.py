@@ -37,6 +37,11 @@ TAKEN = Path(__file__).resolve()
         (['--record', str(TAKEN)], 'already exists; a bag is never overwritten'),
         (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
         (['--intra-process'], '--intra-process: only where nodes share a process'),
+        (['--compose', 'all'], '--compose all: an option of the four-mount table (with --table)'),
+        (
+            ['--structure', 'per-mount', '--compose', 'none'],
+            '--structure per-mount, --compose none',
+        ),
     ],
 )
 def test_the_launcher_refuses_bad_arguments_with_one_line(args, line, capsys):

@@ -868,14 +868,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     table.add_argument(
         '--structure',
         choices=('per-mount', 'modal'),
-        default='modal',
+        default=None,
         help='per-mount: four copies of the chain; modal: table_controller and four '
         'compensators (default modal)',
     )
     table.add_argument(
         '--compose',
         choices=('none', 'per-mount', 'all'),
-        default='per-mount',
+        default=None,
         help='processes: one per node, one per mount (default), or one for everything; the '
         "recorder runs in its own (with --intra-process: in the plant's)",
     )
@@ -914,6 +914,18 @@ def _report_trips(trips: list[tuple[float, str, str]] | None, mode: str, status:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
+    table_only = [
+        f'--{name} {value}'
+        for name, value in (('structure', args.structure), ('compose', args.compose))
+        if value is not None
+    ]
+    if table_only and not args.table:
+        print(
+            f'pneutdc-launch: error: {", ".join(table_only)}: an option of the four-mount table '
+            '(with --table); the single mount in one process is --single-process',
+            file=sys.stderr,
+        )
+        return 2
     if args.intra_process and not (args.table or args.single_process):
         print(
             'pneutdc-launch: error: --intra-process: only where nodes share a process '

@@ -539,7 +539,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
             hint = ' (--compose all: one process)' if option == '--single-process' else ''
             raise ConfigurationError(f'{option} with --table: not for the table{hint}')
     check_paths(args)
-    structure = STRUCTURES[args.structure]
+    structure = STRUCTURES[args.structure or 'modal']
     launch = LaunchSpec(
         nodes=(),
         params_file=default_config_path(),
@@ -553,7 +553,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
     )
     return TableSpec(
         structure=structure,
-        compose=args.compose,
+        compose=args.compose or 'per-mount',
         clock_mode=args.clock or 'lockstep',
         duration=args.duration,
         launch=launch,
