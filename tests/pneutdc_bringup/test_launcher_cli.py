@@ -38,6 +38,12 @@ TAKEN = Path(__file__).resolve()
         (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
         (['--intra-process'], '--intra-process: only where nodes share a process'),
         (['--compose', 'all'], '--compose all: an option of the four-mount table (with --table)'),
+        (['--cpus', 'one'], "--cpus 'one': a CPU list as taskset -c takes it"),
+        (['--storage', 'sqlite3'], '--storage sqlite3: only with --record'),
+        (['--table', '--storage', 'mcap'], '--storage mcap: only with --record'),
+        (['--cpus', '0,4096'], "--cpus '0,4096': CPU 4096 is not one this machine lets us use"),
+        (['--table', '--cpus', '1-'], "--cpus '1-': a CPU list"),
+        (['--single-process', '--cpus', '4096'], "--cpus '4096': CPU 4096 is not one"),
         (
             ['--structure', 'per-mount', '--compose', 'none'],
             '--structure per-mount, --compose none',
@@ -96,3 +102,17 @@ def test_the_readme_example_with_an_integer_gain_runs(tmp_path):
         release_domain_id(domain)
     assert done.returncode == 0, done.stderr[-2000:]
     assert 'INTEGER' not in done.stderr
+
+
+def test_the_bag_format_of_a_labs_file_is_not_overridden_by_a_launcher_default(tmp_path):
+    # `--storage` used to default to mcap and was always passed on: a lab's --params file
+    # with `recorder: storage: sqlite3` lost to it without a word. Only a given --storage
+    # overrides now; the lab's file (given after the shipped one) then decides.
+    lab = tmp_path / 'lab.yaml'
+    lab.write_text('recorder:\n  ros__parameters:\n    storage: sqlite3\n')
+    base = ['--record', str(tmp_path / 'bag'), '--params', str(lab)]
+    spec = launcher.build_spec(launcher.parse_args(base))
+    assert 'storage' not in spec.overrides.get('recorder', {}), spec.overrides
+    assert spec.extra_params == [lab]
+    given = launcher.build_spec(launcher.parse_args([*base, '--storage', 'mcap']))
+    assert given.overrides['recorder']['storage'] == 'mcap'

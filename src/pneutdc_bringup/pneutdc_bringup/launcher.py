@@ -547,6 +547,7 @@ def run_single_process(spec: LaunchSpec, intra_process: bool = False) -> int:
     """Every node in this process, on one executor (``--single-process``).
 
     ``intra_process``: their messages in-process, not through DDS (``--intra-process``).
+    ``spec.rt_priority`` and ``spec.cpus`` apply to this process (:func:`own_scheduling`).
     """
     from dataclasses import replace
     import tempfile
@@ -559,6 +560,7 @@ def run_single_process(spec: LaunchSpec, intra_process: bool = False) -> int:
     env = graph_environment(spec.domain_id, spec.executor)
     os.environ.update(node_environment(spec, spec.nodes[0], env) if spec.nodes else env)
     os.environ.pop(LAUNCHER_PID_ENV)  # the nodes run in this process: nothing to outlive
+    own_scheduling(spec.rt_priority, spec.cpus)  # as chrt/taskset would for a node process
     if intra_process:
         from pneutdc_common.ros import local
 
@@ -652,6 +654,10 @@ def check_paths(args: argparse.Namespace) -> None:
 
     if args.params is not None and not Path(args.params).is_file():
         raise ConfigurationError(f'--params {args.params}: no such file')
+    if args.storage is not None and args.record is None:
+        raise ConfigurationError(
+            f'--storage {args.storage}: only with --record (the bag it would be the format of)'
+        )
     if args.record is not None and Path(args.record).exists():
         raise ConfigurationError(
             f'--record {args.record}: already exists; a bag is never overwritten, choose a new '
@@ -665,8 +671,80 @@ def check_paths(args: argparse.Namespace) -> None:
         )
 
 
+def cpu_list(text: str) -> set[int]:
+    """The CPUs of a ``--cpus`` list as ``taskset -c`` reads it (``1``, ``0-1``, ``0,2-3``).
+
+    Raises
+    ------
+    ConfigurationError
+        For a list that is not one, or that names a CPU this process may not run on.
+
+    Examples
+    --------
+    >>> sorted(cpu_list('0')), sorted(cpu_list('0-0,0'))
+    ([0], [0])
+    >>> cpu_list('one')
+    Traceback (most recent call last):
+    ...
+    pneutdc_common.errors.ConfigurationError: --cpus 'one': a CPU list as taskset -c takes \
+it (e.g. 1, 0-1, 0,2-3)
+    """
+    import re
+
+    out: set[int] = set()
+    if not re.fullmatch(r'\d+(-\d+)?(,\d+(-\d+)?)*', text.strip()):
+        raise ConfigurationError(
+            f'--cpus {text!r}: a CPU list as taskset -c takes it (e.g. 1, 0-1, 0,2-3)'
+        )
+    for part in text.strip().split(','):
+        first, _, last = part.partition('-')
+        out.update(range(int(first), int(last or first) + 1))
+    allowed = os.sched_getaffinity(0)
+    if not out or not out <= allowed:
+        raise ConfigurationError(
+            f'--cpus {text!r}: CPU {min(out - allowed)} is not one this machine lets us use '
+            f'(CPUs {",".join(map(str, sorted(allowed)))})'
+        )
+    return out
+
+
+def own_scheduling(rt_priority: int, cpus: str | None) -> None:
+    """``--rt-priority`` and ``--cpus`` for this process (``--single-process``).
+
+    What ``chrt -f`` and ``taskset -c`` do for a node process, done to the launcher's own
+    before the nodes exist: the CPUs to every thread (the threads the imports started
+    included), SCHED_FIFO to this one, which every thread it starts inherits; :class:`~\
+pneutdc_common.ros.spin.RealtimeHold` then keeps Fast DDS's threads from starting at the
+    loop's priority, as in a node process.
+
+    Raises
+    ------
+    ConfigurationError
+        A bad CPU list, or SCHED_FIFO not permitted (no root, no ``CAP_SYS_NICE``).
+    """
+    if cpus:
+        allowed = cpu_list(cpus)
+        # every thread, not only this one: the imports have started some already (the BLAS
+        # library's pool), and a thread keeps the affinity it was created with
+        for tid in os.listdir('/proc/self/task'):
+            try:
+                os.sched_setaffinity(int(tid), allowed)
+            except ProcessLookupError:  # the thread has ended
+                continue
+    if rt_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except (PermissionError, OSError) as exc:
+            raise ConfigurationError(
+                f'--rt-priority {rt_priority}: SCHED_FIFO refused here ({exc.strerror}); it '
+                'needs root or CAP_SYS_NICE, and a priority in 1..99'
+            ) from None
+
+
 def build_spec(args: argparse.Namespace) -> LaunchSpec:
     """LaunchSpec from the command line."""
+    if args.cpus:
+        cpu_list(args.cpus)  # a bad list is refused before any node starts
     if args.rig and args.clock == 'lockstep':
         raise ConfigurationError(
             "--clock lockstep with --rig: a rig runs on its DAQ's clock (realtime)"
@@ -790,7 +868,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument('--duration', type=float, help='simulated seconds, then stop (0: forever)')
     p.add_argument('--record', type=Path, help='record the control-loop topics to this bag')
-    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument(
+        '--storage',
+        choices=('mcap', 'sqlite3'),
+        help="with --record: the bag's storage plugin (default: the recorder's storage "
+        'parameter, mcap unless a --params file or --set says otherwise)',
+    )
     p.add_argument(
         '--params',
         type=Path,

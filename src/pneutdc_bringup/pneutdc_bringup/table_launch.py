@@ -55,6 +55,7 @@ from pneutdc_bringup.launcher import (
     GraphProcess,
     LaunchSpec,
     check_paths,
+    cpu_list,
     graph_environment,
 )
 from pneutdc_common import topics
@@ -539,6 +540,8 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
             hint = ' (--compose all: one process)' if option == '--single-process' else ''
             raise ConfigurationError(f'{option} with --table: not for the table{hint}')
     check_paths(args)
+    if args.cpus:
+        cpu_list(args.cpus)  # a bad list is refused before any process starts
     structure = STRUCTURES[args.structure or 'modal']
     launch = LaunchSpec(
         nodes=(),
