@@ -96,6 +96,10 @@ STOP_ORDER = (
 )
 
 
+#: Seconds the loop nodes have to become active when the launcher drives their lifecycle.
+LIFECYCLE_TIMEOUT = 30.0
+
+
 @dataclass
 class LaunchSpec:
     """What to start.
@@ -155,7 +159,7 @@ class LaunchSpec:
     executor: str = 'events'
     cpus: str | None = None
     manage_lifecycle: bool = True
-    lifecycle_timeout: float = 30.0
+    lifecycle_timeout: float = LIFECYCLE_TIMEOUT
     hosts: Mapping[str, str] = field(default_factory=dict)
     transport: str | None = None
 
@@ -741,8 +745,45 @@ pneutdc_common.ros.spin.RealtimeHold` then keeps Fast DDS's threads from startin
             ) from None
 
 
+def lifecycle_timeout(args: argparse.Namespace) -> float:
+    """``--lifecycle-timeout`` [s], :data:`LIFECYCLE_TIMEOUT` when not given.
+
+    Raises
+    ------
+    ConfigurationError
+        For a value that is not a positive number of seconds.
+    """
+    import math
+
+    value = args.lifecycle_timeout
+    if value is None:
+        return LIFECYCLE_TIMEOUT
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigurationError(
+            f'--lifecycle-timeout {value:g}: a positive, finite number of seconds'
+        )
+    return float(value)
+
+
 def build_spec(args: argparse.Namespace) -> LaunchSpec:
     """LaunchSpec from the command line."""
+    if args.single_process:
+        for option, given, why in (
+            (
+                '--log-dir',
+                args.log_dir is not None,
+                "every node logs to this one process's terminal, there is no <node>.log to "
+                'write; redirect the output, or run one process per node',
+            ),
+            (
+                '--lifecycle-timeout',
+                args.lifecycle_timeout is not None,
+                'the nodes of one process activate themselves, no lifecycle is driven that '
+                'could time out',
+            ),
+        ):
+            if given:
+                raise ConfigurationError(f'{option} with --single-process: {why}')
     if args.cpus:
         cpu_list(args.cpus)  # a bad list is refused before any node starts
     if args.rig and args.clock == 'lockstep':
@@ -792,7 +833,7 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         rt_priority=args.rt_priority,
         executor=args.executor,
         cpus=args.cpus,
-        lifecycle_timeout=args.lifecycle_timeout,
+        lifecycle_timeout=lifecycle_timeout(args),
         hosts=hosts,
         transport=args.transport,
     )
@@ -906,7 +947,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         '--lifecycle-timeout',
         type=float,
-        default=30.0,
         help='seconds the loop nodes have to become active (the launcher drives their '
         'lifecycle) before the launch fails with the reason (default 30)',
     )

@@ -57,6 +57,7 @@ from pneutdc_bringup.launcher import (
     check_paths,
     cpu_list,
     graph_environment,
+    lifecycle_timeout,
 )
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
@@ -542,6 +543,11 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
     check_paths(args)
     if args.cpus:
         cpu_list(args.cpus)  # a bad list is refused before any process starts
+    if args.compose == 'all' and args.lifecycle_timeout is not None:
+        raise ConfigurationError(
+            '--lifecycle-timeout with --compose all: the nodes of one process activate '
+            'themselves, no lifecycle is driven that could time out'
+        )
     structure = STRUCTURES[args.structure or 'modal']
     launch = LaunchSpec(
         nodes=(),
@@ -552,7 +558,7 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         rt_priority=args.rt_priority,
         executor=args.executor,
         cpus=args.cpus,
-        lifecycle_timeout=args.lifecycle_timeout,
+        lifecycle_timeout=lifecycle_timeout(args),
     )
     return TableSpec(
         structure=structure,
