@@ -121,3 +121,76 @@ def test_a_binary_or_broken_config_is_one_line(tmp_path):
     broken = tmp_path / 'c.yaml'
     broken.write_text('a: [1,\n')
     assert 'is not valid YAML' in _one_line_error(_sim('ideal', '--config', broken))
+
+
+#: A valid value of each option, to give it where a scenario does not read it.
+GIVE = {
+    'structure': ['modal'],
+    'long_duration': ['100'],
+    'enable_at': ['3'],
+    'b': ['20000'],
+    'fm': ['1'],
+    'zeta': ['0.7'],
+    'delayed_input': ['measured'],
+    'seed': ['3'],
+    'ground_kind': ['sine'],
+    'ground_rms': ['1e-6'],
+    'ground_criterion': ['VC-A'],
+    'ground_band': ['2', '20'],
+    'residual_delay': ['0.013'],
+    'set': ['tdc_controller.gain=20000'],
+    'no_timeseries': [],
+    'format': ['npz'],
+    'overlay': ['paper'],
+    'settle': ['1'],
+    'resolution': ['1'],
+    'duration': ['5'],
+}
+
+
+def _unread_cases():
+    from pneutdc_analysis.scenarios import SCENARIOS
+    from pneutdc_analysis.sim_cli import EXTRA, unread_options
+
+    return [(s, dest) for s in (*SCENARIOS, *EXTRA) for dest in unread_options(s)]
+
+
+@pytest.mark.parametrize(('scenario', 'dest'), _unread_cases())
+def test_an_option_the_scenario_does_not_read_is_refused_not_ignored(
+    scenario, dest, tmp_path, capsys
+):
+    # `pneutdc-sim passive --b 30000`, `passive --structure modal`, `actuator_id --seed 3`,
+    # `table --format npz` ran and exited 0 with the option silently without effect.
+    from pneutdc_analysis import sim_cli
+
+    flag = '--' + dest.replace('_', '-')
+    code = sim_cli.main([scenario, flag, *GIVE[dest], '--out', str(tmp_path / 'o')])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f'pneutdc-sim: error: {flag}'), err[0]
+    assert f'not read by {scenario} (' in err[0], err[0]
+    assert not (tmp_path / 'o').exists()  # nothing ran
+
+
+@pytest.mark.parametrize(
+    ('argv', 'given'),
+    [
+        (['ideal'], []),
+        (['ideal', '--no-progress', '--set', 'a.b=1'], ['no_progress', 'set']),
+        (
+            ['table', '--structure', 'both', '--long-duration', '600'],
+            ['long_duration', 'structure'],
+        ),
+        (['transient', '--enable-at', '50', '--b', '20000'], ['b', 'enable_at']),
+        (['all', '--overlay', 'paper', '--overlay', 'reference'], ['overlay']),
+    ],
+)
+def test_an_option_given_at_its_default_is_still_given_and_a_read_one_passes(argv, given):
+    # What the refusal rests on: an option counts as given when it is on the line, even at
+    # its default value (`--structure both`), and never when it is not; the options these
+    # scenarios read pass.
+    from pneutdc_analysis.sim_cli import parse_args, refuse_unread
+
+    args = parse_args(argv)
+    assert args.given == given
+    refuse_unread(args)

@@ -44,7 +44,27 @@ EXTRA = ('fig17', 'actuator_id', 'b_sweep', 'reproduce', 'table')
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """Parse the command line."""
+    """Parse the command line; ``given`` holds the options given on it (not defaulted)."""
+    args = _parser().parse_args(argv)
+    # The same line again, each default an empty _Unset list (a str default would be
+    # converted by the option's type; a list is what an append option needs): a value still
+    # _Unset and empty was not given.
+    probe = _parser()
+    probe.set_defaults(**{dest: _Unset() for dest in vars(args)})
+    seen = vars(probe.parse_args(argv))
+    args.given = sorted(
+        dest
+        for dest, value in seen.items()
+        if dest != 'scenario' and not (isinstance(value, _Unset) and not value)
+    )
+    return args
+
+
+class _Unset(list):
+    """The default of every option while :func:`parse_args` looks for the given ones."""
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='pneutdc-sim',
         description='Offline closed-loop simulation of the TDC pneumatic isolator '
@@ -115,7 +135,75 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help='overlays of the transmissibility plot (default: analytic)',
     )
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
-    return p.parse_args(argv)
+    return p
+
+
+#: Options of the TDC, of the plant and its ground, and of the outputs, by destination.
+TDC_OPTIONS = ('b', 'fm', 'zeta', 'delayed_input')
+PLANT_OPTIONS = (
+    'seed',
+    'ground_kind',
+    'ground_rms',
+    'ground_criterion',
+    'ground_band',
+    'residual_delay',
+    'set',
+)
+OUTPUT_OPTIONS = ('no_timeseries', 'format', 'overlay')
+
+
+def unread_options(scenario: str) -> dict[str, str]:
+    """The options ``scenario`` does not read, each with why: given, they are refused.
+
+    Examples
+    --------
+    >>> unread_options('passive')['b']
+    'the passive table runs with the TDC off'
+    >>> 'b' in unread_options('all'), 'structure' in unread_options('table')
+    (False, False)
+    """
+    out: dict[str, str] = {}
+    if scenario != 'table':
+        out.update(dict.fromkeys(('structure', 'long_duration'), 'an option of the table'))
+    if scenario not in ('transient', 'reproduce'):
+        out['enable_at'] = 'only transient and reproduce switch the TDC on during the run'
+    if scenario == 'passive':
+        out.update(dict.fromkeys(TDC_OPTIONS, 'the passive table runs with the TDC off'))
+    if scenario == 'transient':
+        out.update(
+            dict.fromkeys(('resolution', 'format', 'overlay'), 'transient writes no spectrum')
+        )
+    if scenario == 'table':
+        out.update(dict.fromkeys(OUTPUT_OPTIONS, 'the table writes its own report, curves as CSV'))
+    if scenario == 'actuator_id':
+        why = 'it identifies the valve from the parameter file alone, with seed 0'
+        unread = (*TDC_OPTIONS, *PLANT_OPTIONS, *OUTPUT_OPTIONS, 'settle', 'resolution')
+        out.update(dict.fromkeys(unread, why))
+    if scenario == 'b_sweep':
+        why = "it computes the stable range of b from the parameter file's values alone"
+        unread = (*TDC_OPTIONS, *PLANT_OPTIONS, *OUTPUT_OPTIONS, 'duration', 'settle')
+        out.update(dict.fromkeys((*unread, 'resolution'), why))
+    return out
+
+
+def refuse_unread(args: argparse.Namespace) -> None:
+    """Refuse the first option given that the scenario would not read (one line).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming the option, its value, the scenario and why.
+    """
+    unread = unread_options(args.scenario)
+    for dest in args.given:
+        if dest in unread:
+            value = getattr(args, dest)
+            if isinstance(value, list):
+                value = ' '.join(map(str, value))
+            shown = '' if isinstance(value, bool) else f' {value}'
+            raise ConfigurationError(
+                f'--{dest.replace("_", "-")}{shown}: not read by {args.scenario} ({unread[dest]})'
+            )
 
 
 def user_overrides(args: argparse.Namespace, values: dict[str, dict[str, Any]]) -> dict:
@@ -225,6 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-sim``; returns the process exit status."""
     args = parse_args(argv)
     try:
+        refuse_unread(args)
         base = _read_config(args.config)
         check_args(args, float(base['plant_sim']['sample_rate']))
         if args.residual_delay is not None:
