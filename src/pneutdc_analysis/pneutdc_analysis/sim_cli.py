@@ -174,7 +174,8 @@ def unread_options(scenario: str) -> dict[str, str]:
             dict.fromkeys(('resolution', 'format', 'overlay'), 'transient writes no spectrum')
         )
     if scenario == 'table':
-        out.update(dict.fromkeys(OUTPUT_OPTIONS, 'the table writes its own report, curves as CSV'))
+        why = 'the table writes its curves as CSV, with plots of its own'
+        out.update(dict.fromkeys(('format', 'overlay'), why))
     if scenario == 'actuator_id':
         why = 'it identifies the valve from the parameter file alone, with seed 0'
         unread = (*TDC_OPTIONS, *PLANT_OPTIONS, *OUTPUT_OPTIONS, 'settle', 'resolution')
