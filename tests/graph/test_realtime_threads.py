@@ -14,6 +14,18 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
+def thread_policies(pid: int) -> dict[str, int]:
+    """``{'<thread name>:<tid>': scheduling policy}`` of every thread of process ``pid``."""
+    got = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            name = open(f'/proc/{pid}/task/{tid}/comm').read().strip()
+            got[f'{name}:{tid}'] = os.sched_getscheduler(int(tid))
+        except OSError:  # the thread has ended
+            continue
+    return got
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root here')
 def test_a_node_started_realtime_by_the_launcher_runs_every_thread_realtime(tmp_path):
     # The whole path: pneutdc-launch's chrt, spin.run's hold and release, a real node.
@@ -37,13 +49,7 @@ def test_a_node_started_realtime_by_the_launcher_runs_every_thread_realtime(tmp_
         pid = graph.procs['state_estimator'].pid
         t_end = time.monotonic() + 30
         while True:  # until the node spins: its main thread back at the loop's priority
-            got = {}
-            for tid in os.listdir(f'/proc/{pid}/task'):
-                try:
-                    name = open(f'/proc/{pid}/task/{tid}/comm').read().strip()
-                    got[f'{name}:{tid}'] = os.sched_getscheduler(int(tid))
-                except OSError:
-                    continue
+            got = thread_policies(pid)
             if got.get(f'python:{pid}') == os.SCHED_FIFO and any('dds.asyn' in k for k in got):
                 break
             assert graph.failed() == {} and time.monotonic() < t_end, got
@@ -83,13 +89,7 @@ def test_single_process_takes_rt_priority_and_cpus_for_its_own_threads(tmp_path)
         pid = proc.pid
         t_end = time.monotonic() + 40
         while True:  # until the nodes spin: the main thread back at the loop's priority
-            got = {}
-            for tid in os.listdir(f'/proc/{pid}/task'):
-                try:
-                    name = open(f'/proc/{pid}/task/{tid}/comm').read().strip()
-                    got[f'{name}:{tid}'] = os.sched_getscheduler(int(tid))
-                except OSError:
-                    continue
+            got = thread_policies(pid)
             if os.sched_getscheduler(pid) == os.SCHED_FIFO and any('dds.' in k for k in got):
                 break
             assert proc.poll() is None and time.monotonic() < t_end, (got, proc.poll())
