@@ -116,14 +116,28 @@ class _Mount:
         """Commands that never came in time: held (lockstep) or missed deadlines (realtime)."""
         return self.pacer.missing if self.node.lockstep else self.ticks.missing
 
-    def ready(self) -> bool:
-        """The estimator (or modal controller) and the compensator are there."""
+    def ready(self, recorders: frozenset[tuple[str, str]]) -> bool:
+        """The estimator (or modal controller) and the compensator are there and matched.
+
+        A recorder subscribes to the sensor topics too, so the subscribers of the nodes in
+        ``recorders`` (namespace, name) do not count: counted with them, a recorder that came
+        up first let the run start before the estimator was there, whose first samples were
+        then lost. Every subscriber the graph shows must also be matched by the publisher
+        (discovered is not yet matched: a sample published then reaches no one).
+        """
         node = self.node
         return (
-            node.count_subscribers(self.sensors.payload.topic_name) > 0
-            and node.count_subscribers(self.sensors.pressure.topic_name) > 1
+            self._consumers(self.sensors.payload, recorders) > 0
+            and self._consumers(self.sensors.pressure, recorders) > 1
             and node.count_publishers(self.command_topic) > 0
         )
+
+    def _consumers(self, pub: Any, recorders: frozenset[tuple[str, str]]) -> int:
+        """Subscribers of ``pub``'s topic that are no recorder, once all are matched (else 0)."""
+        subs = self.node.get_subscriptions_info_by_topic(pub.topic_name)
+        if pub.get_subscription_count() < len(subs):
+            return 0
+        return sum((s.node_namespace, s.node_name) not in recorders for s in subs)
 
     def publish(self, t_ns: int, meas: PlantSample) -> None:
         """Publish one sample of this mount."""
@@ -242,6 +256,7 @@ class PlantSimNode(NodeShell):
         self.p0 = mount.p0
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.lockstep else None
         self._recorder_ready = False
+        self._recorder_ready_topic = self.resolve_topic_name(topics.RECORDER_READY)
         if v['wait_for_recorder']:
             self.create_subscription(
                 Bool, topics.RECORDER_READY, self._on_recorder_ready, LATCHED_QOS
@@ -301,7 +316,11 @@ class PlantSimNode(NodeShell):
             return False
         if self.chain is not None and not self.chain.poll():
             return False
-        return all(m.ready() for m in self.mounts)
+        recorders = frozenset(
+            (p.node_namespace, p.node_name)
+            for p in self.get_publishers_info_by_topic(self._recorder_ready_topic)
+        )
+        return all(m.ready(recorders) for m in self.mounts)
 
     def _try_start(self) -> None:
         outcome = self.gate.poll(self._graph_ready())
