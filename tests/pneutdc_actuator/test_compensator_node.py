@@ -48,3 +48,49 @@ def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx, activa
     node._on_demand(demand.encode((WARM_UP + 60) * MS, (1e12, 1.0)))
     assert node.pairer.counters.out_of_range == {'demand': 1}
     node.destroy_node()
+
+
+def test_a_sample_answered_at_bias_is_not_commanded_again_when_its_demand_comes_late(
+    ctx, activate
+):
+    """The realtime graph test's TDC trip, at its first cause: a TDC held off for a while
+    (a live parameter set) made the compensator answer the pressure samples at bias; when
+    the TDC's demands for those samples came, the pairing delivered each of them again (with
+    the pressure held) and the compensator sent a second command for 458 samples in a burst.
+    The valve's queue then held them ahead of the real commands."""
+
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from pneutdc_actuator.compensator_node import CompensatorNode
+    from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
+    from pneutdc_common.topics import DEMAND_NAMES
+
+    node = CompensatorNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter('stale_time', value=0.001),
+            Parameter('stale_samples', value=5),
+            Parameter('activation_requires_input', value=False),
+        ],
+    )
+    activate(node, {'tdc/pressure_demand': JointState, 'chamber/pressure': FluidPressure})
+    p0 = node.conventions.static_pressure
+    sent: list[bytes] = []
+    node.pub.publish = sent.append
+    pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+    for k in range(60):  # TDC off (blend 0): the valve at bias, one command per sample
+        node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
+        node._on_demand(demand.encode(k * MS, (0.0, 0.0)))
+    assert len(sent) == 60
+    time.sleep(0.003)  # the TDC held off: its demand is older than stale_time
+    # 60-64 wait for their demand; from 65 on (6 samples old) it is stale: bias
+    for k in range(60, 80):
+        node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
+    assert node.supervisor.safe_commands == 15 and len(sent) == 60 + 15
+    for k in range(60, 81):  # the TDC catches up: 60-64 are paired and answered once each
+        node._on_demand(demand.encode(k * MS, (0.0, 0.0)))
+    node._on_pressure(pressure.encode(80 * MS, p0 + 1.0))
+    assert len(sent) == 60 + 15 + 5 + 1, len(sent)  # not 65-79 a second time
+    assert node.superseded == 15
+    node.destroy_node()

@@ -117,6 +117,11 @@ class CompensatorNode(LoopNode):
         self.backlog = Backlog(max(1, int(round(0.1e9 / period_ns))))
         self.trip_backlog: float | None = None  # the backlog when the last trip was reported
         self.bad_messages = 0
+        #: Newest stamp answered at bias because the demand was stale when its pressure came
+        #: (-1: none since the pairing started).
+        self._bias_answered = -1
+        #: Paired samples not commanded a second time: answered at bias already (above).
+        self.superseded = 0
         self._state_sent: tuple[str, str | None] | None = None
         self.out = OutputWatch()
         self.pub = self.create_publisher(
@@ -167,7 +172,7 @@ class CompensatorNode(LoopNode):
 
     def configure(self) -> None:
         """Start passive: no fault, no demand, the valve at bias."""
-        self.pairer.reset()
+        self._restart_pairing()
         self.pressure_step.reset()
         self._publish_state()
 
@@ -202,7 +207,7 @@ class CompensatorNode(LoopNode):
 
     def activate(self) -> None:
         """Follow the TDC from now on (passive until its blend is above 0)."""
-        self.pairer.reset()
+        self._restart_pairing()
         self._publish_state()
 
     def deactivate(self) -> None:
@@ -235,7 +240,7 @@ class CompensatorNode(LoopNode):
             return
         verdict = self.supervisor.demand(stamp, blend)
         if verdict == 'rearmed':
-            self.pairer.reset()
+            self._restart_pairing()
             self.get_logger().info('re-armed: TDC seen off after the fault')
             self._publish_state()
         if verdict != PAIR:
@@ -285,6 +290,8 @@ class CompensatorNode(LoopNode):
         if self._plausible(stamp, pressure):
             verdict = self.supervisor.pressure(stamp)
             self._report_trips()
+            if verdict == BIAS and stamp > self._bias_answered:
+                self._bias_answered = stamp
         else:  # rejected and counted by the pairer; it clocks nothing
             verdict = BIAS if self.supervisor.latch.tripped else PAIR
         if verdict == BIAS:
@@ -330,8 +337,18 @@ class CompensatorNode(LoopNode):
             self._report_trips()
         self._publish_state()
 
+    def _restart_pairing(self) -> None:
+        self.pairer.reset()
+        self._bias_answered = -1
+
     def _emit(self, samples: list[PairedSample]) -> None:
         for s in samples:
+            if s.stamp <= self._bias_answered and 'pressure' in s.held:
+                # its pressure was answered at bias while the demand was stale; the demand
+                # came after: a second command for that sample would reach the valve late,
+                # in a burst, ahead of the commands of the samples that follow
+                self.superseded += 1
+                continue
             desired, blend = s.values['demand']
             volts = self.supervisor.command(desired, s.values['pressure'][0], blend > 0.0)
             self._send(s.stamp, volts)
@@ -380,7 +397,7 @@ class CompensatorNode(LoopNode):
         self._reported_trips = len(trips)
         self.trip_wall_ns = time.time_ns()
         self.trip_backlog = self.backlog.now
-        self.pairer.reset()
+        self._restart_pairing()
         self._publish_state()
         self.report()
 
@@ -432,6 +449,7 @@ class CompensatorNode(LoopNode):
             hold_drift=self.hold.problem,
             trips=len(sup.latch.trips),
             safe_commands=sup.safe_commands,
+            superseded_samples=self.superseded,
             fault=sup.fault,
             trip_stamp_ns=last.stamp_ns if last is not None else None,
             trip_wall_ns=self.trip_wall_ns,

@@ -206,6 +206,9 @@ class _Mount:
 
 #: Seconds the plant waits, after its last sample, for the chain to answer the deactivation.
 END_DEACTIVATE_TIMEOUT = 5.0
+#: Realtime: the most executor events run before a tick to take the commands waiting (a
+#: flood of commands cannot hold the loop off its clock).
+DRAIN_EVENTS = 64
 
 
 class PlantSimNode(NodeShell):
@@ -525,7 +528,7 @@ class PlantSimNode(NodeShell):
             # priority, and a loop catching up after a pause (never blocking) would otherwise
             # keep them, and the commands they deliver, off the CPU.
             os.sched_yield()
-            executor.spin_once(timeout_sec=0.0)  # a command that is already here, even when late
+            self._take_commands(executor)  # every command already here, even when late
             run_pending()  # in-process: the answers to the last sample, before the next
             while True:
                 remaining = ticks.remaining_ns(k)
@@ -545,6 +548,23 @@ class PlantSimNode(NodeShell):
             executor.spin_once(timeout_sec=0.01)
         if running():
             self._finish()
+
+    def _take_commands(self, executor: Any) -> None:
+        """Realtime: run the executor until no more commands are waiting (bounded).
+
+        ``spin_once`` runs one executor event. A loop behind its clock never waits for its
+        deadline, so with one event per tick any extra event (a second answer to a sample, an
+        event of another kind ahead of a command) left the commands behind it queued for good:
+        the valve acted on commands a standing number of samples old (10, and 470 after a
+        burst, in the realtime graph test, found by replaying the plant from the bag), while
+        the loop latency still read 0.08 ms.
+        """
+        mounts = self.mounts
+        for _ in range(DRAIN_EVENTS):
+            before = sum(m.received_rt for m in mounts)
+            executor.spin_once(timeout_sec=0.0)
+            if sum(m.received_rt for m in mounts) == before:
+                return
 
     def close(self) -> None:
         """Before the process exits: let every subscriber acknowledge the last samples.
