@@ -191,8 +191,16 @@ class Client:
             pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
         else:
             pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-        cli = self.node.create_client(SetParameters, f'/{node}/set_parameters')
-        return self.call(cli, SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+        # Setting a parameter to a value is idempotent (the same value again: the same
+        # state, the same refusal), so it is asked again when the reply was dropped: a
+        # server that had not yet matched this client's reply reader dropped it, and the
+        # test waited its whole timeout ("/actuator_compensator/set_parameters did not
+        # answer", seen in CI under load).
+        return self.call(
+            self.client(SetParameters, f'/{node}/set_parameters'),
+            SetParameters.Request(parameters=[Parameter(name=name, value=pv)]),
+            ask_again=2.0,
+        )
 
     def close(self) -> None:
         self.node.destroy_node()

@@ -263,9 +263,11 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
     plant_log = graph.log('plant_sim')
     assert 'finished: 12000 samples' in plant_log
     # The plant acted on the command of sample k - 1 at sample k, as the offline loop does:
-    # replayed with that latency from the recorded commands, its pressure is the recorded
-    # one. A command queue left standing in the plant (the valve acting on commands 10
-    # samples old, 470 after a burst of second answers, while the loop latency read
-    # 0.08 ms) matched a longer latency better, and made this loop diverge.
-    err = graphutil.replay_errors(tmp_path / 'rt_bag', spec, lags=(0, 1))
-    assert err[0] < 0.5 * err[1], err
+    # replayed with that latency from the recorded commands, its pressure fits the recorded
+    # one better than with any longer latency (not exactly: a command that missed its tick
+    # was held, and a pause of the host holds several). A command queue left standing in
+    # the plant (the valve acting on commands 10 samples old, 470 after a burst of second
+    # answers, while the loop latency read 0.08 ms) fitted a longer latency, and made this
+    # loop diverge (design.md F10).
+    err = graphutil.replay_errors(tmp_path / 'rt_bag', spec, lags=(0, 1, 2, 5, 10))
+    assert min(err, key=err.get) == 0, err
