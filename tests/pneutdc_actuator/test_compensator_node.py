@@ -10,32 +10,38 @@ import time
 MS = 1_000_000
 
 
+def _compensator(ctx, activate, **overrides):
+    """An active compensator in process whose valve commands are collected, and its codecs.
+
+    Returns (node, sent commands, pressure codec, demand codec, static pressure [Pa]).
+    """
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from pneutdc_actuator.compensator_node import CompensatorNode
+    from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
+    from pneutdc_common.topics import DEMAND_NAMES
+
+    values = {'stale_time': 0.001, 'activation_requires_input': False, **overrides}
+    node = CompensatorNode(
+        context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in values.items()]
+    )
+    activate(node, {'tdc/pressure_demand': JointState, 'chamber/pressure': FluidPressure})
+    sent: list[bytes] = []
+    node.pub.publish = sent.append
+    pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+    return node, sent, pressure, demand, node.conventions.static_pressure
+
+
 def test_compensator_counts_forged_inputs_and_is_not_tripped_by_them(ctx, activate):
     """Fault 2 at the compensator, in process: a chamber-pressure message stamped 10 s ahead
     is rejected and counted, not taken as "the demand is 10 000 samples old" (which tripped
     the valve to bias in a fault-injection run); an out-of-range demand is counted also while
     the compensator is in its safe state."""
 
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import FluidPressure, JointState
-
-    from pneutdc_actuator.compensator_node import CompensatorNode
     from pneutdc_actuator.supervisor import WARM_UP
-    from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
-    from pneutdc_common.topics import DEMAND_NAMES
 
-    node = CompensatorNode(
-        context=ctx,
-        parameter_overrides=[
-            Parameter('stale_time', value=0.001),
-            Parameter('activation_requires_input', value=False),
-        ],
-    )
-    activate(node, {'tdc/pressure_demand': JointState, 'chamber/pressure': FluidPressure})
-    p0 = node.conventions.static_pressure
-    sent: list[bytes] = []
-    node.pub.publish = sent.append
-    pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+    node, _, pressure, demand, p0 = _compensator(ctx, activate)
     for k in range(WARM_UP + 50):
         node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
         node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
@@ -59,26 +65,7 @@ def test_a_sample_answered_at_bias_is_not_commanded_again_when_its_demand_comes_
     the pressure held) and the compensator sent a second command for 458 samples in a burst.
     The valve's queue then held them ahead of the real commands."""
 
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import FluidPressure, JointState
-
-    from pneutdc_actuator.compensator_node import CompensatorNode
-    from pneutdc_common.cdr import NamedVectorCodec, PressureCodec
-    from pneutdc_common.topics import DEMAND_NAMES
-
-    node = CompensatorNode(
-        context=ctx,
-        parameter_overrides=[
-            Parameter('stale_time', value=0.001),
-            Parameter('stale_samples', value=5),
-            Parameter('activation_requires_input', value=False),
-        ],
-    )
-    activate(node, {'tdc/pressure_demand': JointState, 'chamber/pressure': FluidPressure})
-    p0 = node.conventions.static_pressure
-    sent: list[bytes] = []
-    node.pub.publish = sent.append
-    pressure, demand = PressureCodec('chamber', 0.0), NamedVectorCodec('chamber', DEMAND_NAMES)
+    node, sent, pressure, demand, p0 = _compensator(ctx, activate, stale_samples=5)
     for k in range(60):  # TDC off (blend 0): the valve at bias, one command per sample
         node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
         node._on_demand(demand.encode(k * MS, (0.0, 0.0)))

@@ -738,7 +738,7 @@ pneutdc_common.ros.spin.RealtimeHold` then keeps Fast DDS's threads from startin
     if rt_priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-        except (PermissionError, OSError) as exc:
+        except OSError as exc:  # (PermissionError among them)
             raise ConfigurationError(
                 f'--rt-priority {rt_priority}: SCHED_FIFO refused here ({exc.strerror}); it '
                 'needs root or CAP_SYS_NICE, and a priority in 1..99'
