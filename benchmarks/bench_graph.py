@@ -4,7 +4,8 @@
    recorder: loop latency from the plant publishing sample k to it receiving the valve
    command for sample k (p50/p99/max), cycles whose command missed the next tick (the 1 ms
    deadline), messages lost (samples published minus commands received; recorded messages
-   per topic), the plant's tick lateness, and the CPU of every node.
+   per topic), the command latency the loop really had (the plant replayed from the bag:
+   :mod:`pneutdc_analysis.replay`), the plant's tick lateness, and the CPU of every node.
 2. **Lockstep**, 20 simulated seconds, separate processes, with and without the recorder:
    real-time factor (simulated seconds per wall second).
 3. **Lockstep, single process** (every node on one executor): real-time factor.
@@ -28,7 +29,8 @@ import tempfile
 from _graphbench import GRAPH, GraphRun, episodes_line, run_graphs
 
 from pneutdc_analysis import bags
-from pneutdc_analysis.graphvalues import default_config_path
+from pneutdc_analysis.graphvalues import default_config_path, graph_values
+from pneutdc_analysis.replay import bag_replay_errors, best_lag
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides
 from pneutdc_common.ros.domain import pick_domain_id
 
@@ -56,6 +58,8 @@ def run_graph(
     (result,) = run_graphs([GraphRun(name, spec, stats)])
     if record:
         result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
+        values = graph_values(default_config_path(), {'plant_sim': overrides['plant_sim']})
+        result['replay'] = bag_replay_errors(tmp / f'{name}_bag', values['plant_sim'])
     return result
 
 
@@ -127,6 +131,13 @@ def main() -> None:
         )
         recorded = min(rec.get(t, 0) for t in ('/payload/accel', '/valve/command'))
         print(f'  messages lost: {lost} commands; recorded {recorded} of {n} per loop topic')
+        err = rt['replay']
+        lag = best_lag(err)
+        print(
+            f'  command latency the loop had (the plant replayed from the bag, design.md F10): '
+            f'{lag + 1} sample(s), rms {err[lag]:.3f} Pa; '
+            + ', '.join(f'{k + 1}: {v:.3f} Pa' for k, v in err.items() if k != lag)
+        )
         tl = rt.get('tick_lateness_ms', {})
         late = rt.get('late_ticks', 0)
         print(

@@ -78,41 +78,9 @@ def diagnostics(bag: Path) -> list[tuple[int, str, int, str, dict]]:
 
 
 def replay_errors(bag: Path, spec: LaunchSpec, lags=(0, 1)) -> dict[int, float]:
-    """How well the plant's recorded chamber pressure is replayed with each command latency.
-
-    The plant is deterministic (its noise is seeded): built again from the run's values and
-    driven with the recorded commands (``valve/command_stamped``, by the stamp of the sample
-    they answer), the command of sample ``k - 1 - lag`` applied at sample ``k``, it gives the
-    recorded pressure exactly at the latency it really had. Returns the rms error [Pa] per lag
-    over the samples from the first command off the bias to the end.
-    """
-    import numpy as np
-
-    from pneutdc_analysis import bags
+    """:func:`pneutdc_analysis.replay.bag_replay_errors` of a run of ``spec``."""
     from pneutdc_analysis.graphvalues import graph_values
-    from pneutdc_plant.config import build_plant
+    from pneutdc_analysis.replay import bag_replay_errors
 
     values = graph_values(spec.params_file, {'plant_sim': dict(spec.overrides['plant_sim'])})
-    series = bags.read_series(
-        bag,
-        {'/chamber/pressure': 'fluid_pressure', '/valve/command_stamped': 'joint:valve_voltage'},
-    )
-    p, c = series['/chamber/pressure'], series['/valve/command_stamped']
-    period = int(round(1e9 / values['plant_sim']['sample_rate']))
-    bias = values['plant_sim']['valve_bias_voltage']
-    commands = np.full(p.stamp_ns.size, bias)
-    index = (c.stamp_ns - p.stamp_ns[0]) // period
-    commands[index] = c.values  # (a stamp answered twice: the last answer)
-    moved = np.nonzero(commands != bias)[0]
-    assert moved.size, 'the valve never left its bias'
-    out = {}
-    for lag in lags:
-        plant = build_plant(values['plant_sim'])
-        replayed = np.empty(p.stamp_ns.size)
-        for k in range(p.stamp_ns.size):
-            if k > 0:
-                plant.advance(commands[k - 1 - lag] if k - 1 - lag >= 0 else bias)
-            replayed[k] = plant.measure().chamber_pressure
-        err = (replayed - replayed[0]) - (p.values - p.values[0])
-        out[lag] = float(np.sqrt(np.mean(err[moved[0] :] ** 2)))
-    return out
+    return bag_replay_errors(bag, values['plant_sim'], lags, spec.namespace)
