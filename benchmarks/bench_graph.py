@@ -58,6 +58,7 @@ def run_graph(
     (result,) = run_graphs([GraphRun(name, spec, stats)])
     if record:
         result['recorded'] = {t.name: t.count for t in bags.list_topics(tmp / f'{name}_bag')}
+    if record and overrides['plant_sim']['clock_mode'] == 'realtime':  # (lockstep: 1 by design)
         values = graph_values(default_config_path(), {'plant_sim': overrides['plant_sim']})
         result['replay'] = bag_replay_errors(tmp / f'{name}_bag', values['plant_sim'])
     return result

@@ -77,10 +77,10 @@ def diagnostics(bag: Path) -> list[tuple[int, str, int, str, dict]]:
     return out
 
 
-def replay_errors(bag: Path, spec: LaunchSpec, lags=(0, 1)) -> dict[int, float]:
+def replay_errors(bag: Path, spec: LaunchSpec, lags=None) -> dict[int, float]:
     """:func:`pneutdc_analysis.replay.bag_replay_errors` of a run of ``spec``."""
     from pneutdc_analysis.graphvalues import graph_values
-    from pneutdc_analysis.replay import bag_replay_errors
+    from pneutdc_analysis.replay import DEFAULT_LAGS, bag_replay_errors
 
     values = graph_values(spec.params_file, {'plant_sim': dict(spec.overrides['plant_sim'])})
-    return bag_replay_errors(bag, values['plant_sim'], lags, spec.namespace)
+    return bag_replay_errors(bag, values['plant_sim'], lags or DEFAULT_LAGS, spec.namespace)

@@ -81,3 +81,36 @@ def test_a_sample_answered_at_bias_is_not_commanded_again_when_its_demand_comes_
     assert len(sent) == 60 + 15 + 5 + 1, len(sent)  # not 65-79 a second time
     assert node.superseded == 15
     node.destroy_node()
+
+
+def test_a_second_publisher_of_the_valve_command_is_named_and_sends_the_valve_to_bias(
+    ctx, activate
+):
+    """Tried as a hostile user: a foreign node publishing valve/command drove the valve while
+    the compensator, in its safe state, blamed the drift on its bias ("the bias does not hold
+    the chamber"). The valve cannot tell two drivers apart: the compensator names the other
+    publisher as an input error, goes to its safe state if it drives, and says so."""
+    import rclpy
+    from std_msgs.msg import Float64
+
+    from pneutdc_actuator.supervisor import WARM_UP
+
+    node, _, pressure, demand, p0 = _compensator(ctx, activate)
+    for k in range(WARM_UP + 10):
+        node._on_pressure(pressure.encode(k * MS, p0 + 1.0))
+        node._on_demand(demand.encode(k * MS, (1.0, 1.0)))
+    assert node.supervisor.state == 'driving' and node.input_errors() == []
+    intruder = rclpy.create_node('intruder', context=ctx)
+    intruder.create_publisher(Float64, '/valve/command', 10)
+    t_end = time.monotonic() + 10.0
+    while not node.input_errors():
+        assert time.monotonic() < t_end, 'the second publisher was never seen'
+        time.sleep(0.02)
+    (error,) = node.input_errors()
+    assert error.startswith('/valve/command: also published by /intruder'), error
+    node.on_input_errors(node.input_errors())
+    assert node.supervisor.state == 'tripped' and 'also published by /intruder' in (
+        node.supervisor.fault or ''
+    )
+    intruder.destroy_node()
+    node.destroy_node()

@@ -191,7 +191,7 @@ class CompensatorNode(LoopNode):
             for p in (self.pressure_dc.problem, self.pressure_step.problem, self.skew.problem)
             if p
         ]
-        out += self.out.problems(topics.VALVE_COMMAND)
+        out += self.out.problems(self.pub.topic_name, sole=self)
         return [p for p in out if p]
 
     def waiting_for(self) -> list[str]:
@@ -438,8 +438,9 @@ class CompensatorNode(LoopNode):
         if errors:
             level, message = Diagnostics.ERROR, '; '.join(errors) + ': valve at bias'
 
-        if self.hold.problem is not None:
-            level, message = Diagnostics.ERROR, self.hold.problem
+        if self.hold.problem is not None:  # (beside an input error, which may be its cause)
+            level = Diagnostics.ERROR
+            message = f'{message}; {self.hold.problem}' if errors else self.hold.problem
         if sup.fault is not None:
             level, message = Diagnostics.ERROR, f'SAFE STATE, valve at bias: {sup.fault}'
         if sup.fault is not None and self.hold.problem is not None:

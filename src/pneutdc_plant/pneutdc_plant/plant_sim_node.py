@@ -560,11 +560,13 @@ class PlantSimNode(NodeShell):
         the loop latency still read 0.08 ms.
         """
         mounts = self.mounts
+        taken = sum(m.received_rt for m in mounts)
         for _ in range(DRAIN_EVENTS):
-            before = sum(m.received_rt for m in mounts)
             executor.spin_once(timeout_sec=0.0)
-            if sum(m.received_rt for m in mounts) == before:
+            now = sum(m.received_rt for m in mounts)
+            if now == taken:
                 return
+            taken = now
 
     def close(self) -> None:
         """Before the process exits: let every subscriber acknowledge the last samples.

@@ -33,13 +33,21 @@ __all__ = ['InputWatch', 'OutputWatch', 'policy_name', 'publisher_names']
 def publisher_names(node: Node, topics: list[str] | tuple[str, ...]) -> list[str]:
     """Fully qualified names (``/ns/node``) of the nodes publishing any of ``topics``, sorted.
 
-    A node that publishes several of the topics is named once.
+    A node that publishes several of the topics is named once; a publisher whose node is not
+    known yet (DDS has found the endpoint before the node's name) is named as such.
     """
     out = set()
     for topic in topics:
         for info in node.get_publishers_info_by_topic(topic):
-            out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+            if info.node_name == UNKNOWN_NODE:
+                out.add('(a node not named yet)')
+            else:
+                out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
     return sorted(out)
+
+
+#: The name rmw gives an endpoint whose node it does not know yet.
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 
 
 def policy_name(info: Any) -> str:
@@ -198,9 +206,24 @@ class OutputWatch:
     def _on_incompatible(self, info: Any) -> None:
         self.incompatible[policy_name(info)] = int(getattr(info, 'total_count', 1))
 
-    def problems(self, topic: str) -> list[str]:
-        """Subscribers of ``topic`` that cannot receive from this publisher."""
-        return [
+    def problems(self, topic: str, sole: Node | None = None) -> list[str]:
+        """Subscribers of ``topic`` that cannot receive from this publisher.
+
+        With ``sole`` (the publishing node), also any other node publishing ``topic`` (a
+        resolved name): an output that must have one publisher by design, the valve
+        command above all, whose consumer (a lab's valve driver) cannot tell two apart.
+        Counted first, named only when there is more than one.
+        """
+        out = [
             f'{topic}: {n} subscriber(s) with QoS incompatible with this publisher ({policy})'
             for policy, n in sorted(self.incompatible.items())
         ]
+        if sole is not None and sole.count_publishers(topic) > 1:
+            me = sole.get_fully_qualified_name()
+            others = [n for n in publisher_names(sole, [topic]) if n != me]
+            if others:
+                out.append(
+                    f'{topic}: also published by {", ".join(others)} (one publisher by '
+                    'design: the valve does not follow this node alone)'
+                )
+        return out
