@@ -24,6 +24,28 @@ GRAPH = ['plant_sim', 'state_estimator', 'tdc_controller', 'actuator_compensator
 CLK = os.sysconf('SC_CLK_TCK')
 
 
+def add_grouping_arguments(p: Any) -> None:
+    """``--compose none|per-mount`` and ``--intra-process`` of the single-mount graph."""
+    p.add_argument(
+        '--compose',
+        choices=('none', 'per-mount'),
+        default='none',
+        help='one process per node, or the chain (estimator, TDC, compensator) in one',
+    )
+    p.add_argument(
+        '--intra-process',
+        action='store_true',
+        help="with --compose per-mount: the chain's messages in-process, not through DDS",
+    )
+
+
+def grouping_label(compose: str, intra_process: bool) -> str:
+    """How the single-mount graph's nodes are grouped, in words."""
+    if compose == 'none':
+        return 'one process per node'
+    return 'the chain in one process' + (' (in-process delivery)' if intra_process else '')
+
+
 def cpu_seconds(pid: int) -> float | None:
     """User + system CPU seconds of a process (None once it is gone)."""
     try:
@@ -218,7 +240,7 @@ def run_graphs(
             msg = f'{r.name}: the plant (exit status {code}) wrote no stats file; its log ends:'
             raise RuntimeError('\n    '.join([msg, *tail]))
         result = json.loads(r.stats_file.read_text())
-        nodes = list(r.spec.nodes)
+        nodes = list(r.started)  # the processes (a composed chain is one)
         wall = {n: time.monotonic() - t for n, t in r.started.items()}
         result['cpu_percent'] = {n: 100.0 * sampler.last(f'{r.name}/{n}') / wall[n] for n in nodes}
         t1 = r.plant_exit

@@ -26,7 +26,14 @@ import subprocess
 import sys
 import tempfile
 
-from _graphbench import GRAPH, GraphRun, episodes_line, run_graphs
+from _graphbench import (
+    GRAPH,
+    GraphRun,
+    add_grouping_arguments,
+    episodes_line,
+    grouping_label,
+    run_graphs,
+)
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path, graph_values
@@ -36,7 +43,14 @@ from pneutdc_common.ros.domain import pick_domain_id
 
 
 def run_graph(
-    tmp: Path, name: str, plant: dict, record: bool, rt_priority: int = 0, cpus: str | None = None
+    tmp: Path,
+    name: str,
+    plant: dict,
+    record: bool,
+    rt_priority: int = 0,
+    cpus: str | None = None,
+    compose: str = 'none',
+    intra_process: bool = False,
 ) -> dict:
     nodes = GRAPH + (['recorder'] if record else [])
     stats = tmp / f'{name}_stats.json'
@@ -54,6 +68,8 @@ def run_graph(
         log_dir=tmp / f'{name}_logs',
         rt_priority=rt_priority,
         cpus=cpus,
+        compose=compose,
+        intra_process=intra_process,
     )
     (result,) = run_graphs([GraphRun(name, spec, stats)])
     if record:
@@ -101,6 +117,7 @@ def main() -> None:
         default=None,
         help="CPU list for the control-loop processes (taskset), e.g. '1'; recorder unpinned",
     )
+    add_grouping_arguments(p)  # (of the realtime run)
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
@@ -111,15 +128,19 @@ def main() -> None:
             True,
             args.rt_priority,
             args.cpus,
+            args.compose,
+            args.intra_process,
         )
         n = rt['samples_published']
         lat = rt['latency_ms']
         lost = n - rt['commands_received']
         rec = rt['recorded']
         print(
-            f'realtime {args.realtime_seconds:g} s at 1 kHz, separate processes + recorder'
-            f'{f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""}'
-            f'{f", pinned to CPU {args.cpus}" if args.cpus else ""}:'
+            f'realtime {args.realtime_seconds:g} s at 1 kHz, '
+            + grouping_label(args.compose, args.intra_process)
+            + ', recorder'
+            + f'{f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""}'
+            + f'{f", pinned to CPU {args.cpus}" if args.cpus else ""}:'
         )
         print(
             f'  loop latency (sample published -> command received): p50 {lat["p50_ms"]:.3f} ms, '
@@ -148,6 +169,7 @@ def main() -> None:
             f'off, then caught up in a burst)'
         )
         print(episodes_line(rt))
+        print(f'  the plant kept {rt["real_time_factor"]:.3f}x real time (1: the wall clock)')
         print(
             '  CPU per node: ' + ', '.join(f'{k} {v:.0f} %' for k, v in rt['cpu_percent'].items())
         )

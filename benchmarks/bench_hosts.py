@@ -21,7 +21,7 @@ needs root): ``plant_sim`` on host a, the chain and the recorder on host b.
 
 Prints its figures; asserts nothing. Usage (as root):
 ``.venv/bin/python benchmarks/bench_hosts.py [--seconds 60] [--repeats N]``
-``[--only transports|faults|down]``
+``[--only transports|faults|down] [--compose per-mount [--intra-process]]``
 """
 
 from __future__ import annotations
@@ -35,7 +35,14 @@ import threading
 import time
 from typing import Any
 
-from _graphbench import GRAPH, GraphRun, cpu_seconds, run_graphs
+from _graphbench import (
+    GRAPH,
+    GraphRun,
+    add_grouping_arguments,
+    cpu_seconds,
+    grouping_label,
+    run_graphs,
+)
 
 from pneutdc_analysis import bags
 from pneutdc_analysis.graphvalues import default_config_path
@@ -44,6 +51,8 @@ from pneutdc_bringup.launcher import GraphProcess, LaunchSpec, experiment_overri
 from pneutdc_common.ros.domain import pick_domain_id
 
 RT, CPUS = 50, '1'
+#: The process grouping of every run (``--compose``, ``--intra-process``; set by main).
+GROUPING: dict[str, Any] = {'compose': 'none', 'intra_process': False}
 NODES = [*GRAPH, 'recorder']
 #: As the realtime graph tests: with the chain at SCHED_FIFO, 5 samples / 5 ms of staleness.
 STALE = {'stale_samples': 5, 'stale_time': 0.005}
@@ -85,6 +94,7 @@ def realtime_spec(
         cpus=CPUS,
         hosts=where,
         transport=transport,
+        **GROUPING,
     )
     return spec, stats
 
@@ -120,7 +130,8 @@ def summary(result: dict[str, Any], bag: Path) -> str:
         f'latency p50 {lat["p50_ms"]:.3f} ms, p99 {lat["p99_ms"]:.3f} ms, max '
         f'{lat["max_ms"]:.1f} ms; missed {result["missing_commands"]} of {n} '
         f'({100.0 * result["missing_commands"] / n:.3f} %); lost {lost}; recorded '
-        f'{recorded} of {n}; {result["real_time_factor"]:.2f}x real time; CPU {cpu}'
+        f'{recorded} of {n}; {result["real_time_factor"]:.2f}x real time, '
+        f'{100.0 * result.get("late_ticks", 0) / n:.2f} % of ticks > 1 ms late; CPU {cpu}'
     )
 
 
@@ -149,7 +160,11 @@ def run_one(spec: LaunchSpec, stats: Path, seconds: float) -> dict[str, Any] | s
 
 
 def transports(tmp: Path, seconds: float, repeats: int) -> None:
-    print(f'== realtime loop, {seconds:g} s at 1 kHz, SCHED_FIFO {RT}, CPU {CPUS}, recorder')
+    grouping = grouping_label(GROUPING['compose'], GROUPING['intra_process'])
+    print(
+        f'== realtime loop, {seconds:g} s at 1 kHz, SCHED_FIFO {RT}, CPU {CPUS}, recorder, '
+        f'{grouping}'
+    )
     for i in range(repeats):
         for label, across, transport in (
             ('one host, Fast DDS default (SHM + UDPv4)', False, None),
@@ -315,7 +330,9 @@ def main() -> int:
     p.add_argument('--seconds', type=float, default=20.0, help='length of each transport run')
     p.add_argument('--repeats', type=int, default=1)
     p.add_argument('--only', choices=('transports', 'faults', 'down'))
+    add_grouping_arguments(p)
     args = p.parse_args()
+    GROUPING.update(compose=args.compose, intra_process=args.intra_process)
     reason = unavailable()
     if reason is not None:
         print(f'bench_hosts: two hosts: {reason}', file=sys.stderr)

@@ -9,6 +9,7 @@ cause). It prints every trip and, at the end, the share of starts that tripped w
 interval (Wilson), and the trips by node and cause.
 
     .venv/bin/python benchmarks/bench_startup.py [--starts 20] [--seconds 5] [--ordinary]
+        [--compose]
 """
 
 from __future__ import annotations
@@ -43,6 +44,12 @@ def main() -> int:
     p.add_argument('--starts', type=int, default=20)
     p.add_argument('--seconds', type=float, default=5.0, help='run length after the start')
     p.add_argument('--ordinary', action='store_true', help='normal scheduling, no --cpus')
+    p.add_argument(
+        '--compose',
+        action='store_true',
+        help='the recommended grouping: --compose per-mount --intra-process (the chain in one '
+        'process)',
+    )
     args = p.parse_args()
     if not 1 <= args.starts <= 1000:
         p.error(f'--starts {args.starts}: must be in 1..1000')
@@ -53,6 +60,8 @@ def main() -> int:
            '--duration', f'{args.seconds:g}', '--domain-id', 'auto']  # fmt: skip
     if not args.ordinary:
         cmd += ['--rt-priority', '50', '--cpus', '1']
+    if args.compose:
+        cmd += ['--compose', 'per-mount', '--intra-process']
     print(f'{args.starts} starts of: {" ".join(cmd[1:])}', flush=True)
     tripped = 0
     causes: Counter[str] = Counter()

@@ -194,6 +194,11 @@ def test_single_process_graph_gives_the_same_record(tmp_path, offline, intra):
 
 def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
     # Realtime mode, TDC switched on with ~/enable and a gain refused live with its reason.
+    # set up as a lab's realtime loop is recommended (SCHED_FIFO, one CPU:
+    # tests/graph/graphutil.py; the chain in one process, its messages in-process:
+    # docs/benchmarks.md); the other realtime graph tests run a process per node
+    from dataclasses import replace
+
     import graphutil
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
@@ -201,8 +206,8 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import SetBool
 
-    # set up as a lab's realtime loop (SCHED_FIFO, one CPU: tests/graph/graphutil.py)
     spec = graphutil.spec(tmp_path, 'rt', clock_mode='realtime', duration=12.0)
+    spec = replace(spec, compose='per-mount', intra_process=True)
     spec.overrides['tdc_controller']['enabled'] = False
     from pneutdc_bringup.launcher import GraphProcess
 
@@ -256,7 +261,7 @@ def test_realtime_graph_runs_and_tdc_can_be_switched_live(tmp_path):
     )
     blend = s['/tdc/pressure_demand'].values
     # off, then switched on live (the TDC's and compensator's logs say why if not)
-    why = graph.log('tdc_controller')[-2000:] + graph.log('actuator_compensator')[-2000:]
+    why = graph.log('chain')[-4000:]
     assert blend[0] == 0.0 and blend[-1] == 1.0, why
     stamps = s['/payload/accel'].stamp_ns
     assert np.all(np.diff(stamps) == 1_000_000)  # realtime stamps are the sample times

@@ -231,6 +231,8 @@ def _payload(bag) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_lockstep_across_hosts_equals_lockstep_on_one_host_bit_for_bit(tmp_path, two_hosts):
+    # one host: a process per node; across: the recommended grouping (the chain in one
+    # process on host b, its messages in-process), so the grouping is held to it too
     one = graphutil.spec(tmp_path, 'one', duration=2.0)
     across = graphutil.spec(tmp_path, 'across', duration=2.0)
     across = replace(
@@ -239,6 +241,8 @@ def test_lockstep_across_hosts_equals_lockstep_on_one_host_bit_for_bit(tmp_path,
             'plant_sim': two_hosts.netns('a'),
             **{n: two_hosts.netns('b') for n in graphutil.GRAPH if n != 'plant_sim'},
         },
+        compose='per-mount',
+        intra_process=True,
     )
     results: dict[str, object] = {}
 
@@ -257,6 +261,8 @@ def test_lockstep_across_hosts_equals_lockstep_on_one_host_bit_for_bit(tmp_path,
     assert results == {'one': 0, 'across': 0}, results
     log = (tmp_path / 'across_logs' / 'plant_sim.log').read_text()
     assert 'finished: 2000 samples' in log and ', 0 missing' in log, log[-600:]
+    chain = (tmp_path / 'across_logs' / 'chain.log').read_text()  # one process, in-process
+    assert 'in-process:' in chain and ' 0 messages delivered' not in chain, chain[-600:]
     s1, a1 = _payload(tmp_path / 'one_bag')
     s2, a2 = _payload(tmp_path / 'across_bag')
     assert a1.size == 2000 and np.any(a1 != 0.0)

@@ -37,7 +37,12 @@ TAKEN = Path(__file__).resolve()
         (['--record', str(TAKEN)], 'already exists; a bag is never overwritten'),
         (['--rig', '--clock', 'lockstep'], '--clock lockstep with --rig'),
         (['--intra-process'], '--intra-process: only where nodes share a process'),
-        (['--compose', 'all'], '--compose all: an option of the four-mount table (with --table)'),
+        (['--compose', 'none', '--intra-process'], '--intra-process: only where nodes share'),
+        (['--single-process', '--compose', 'per-mount'], '--compose per-mount with --single-pro'),
+        (
+            ['--compose', 'all', '--host-a', 'a', '--host-b', 'b'],
+            '--host-a/--host-b: not with --single-process or --compose all (one process runs',
+        ),
         (['--cpus', 'one'], "--cpus 'one': a CPU list as taskset -c takes it"),
         (['--storage', 'sqlite3'], '--storage sqlite3: only with --record'),
         (['--single-process', '--log-dir', 'x'], '--log-dir with --single-process: every node'),
@@ -51,7 +56,7 @@ TAKEN = Path(__file__).resolve()
         (['--single-process', '--cpus', '4096'], "--cpus '4096': CPU 4096 is not one"),
         (
             ['--structure', 'per-mount', '--compose', 'none'],
-            '--structure per-mount, --compose none',
+            '--structure per-mount: an option of the four-mount table (with --table)',
         ),
     ],
 )
@@ -61,6 +66,56 @@ def test_the_launcher_refuses_bad_arguments_with_one_line(args, line, capsys):
     assert code == 2
     assert len(err) == 1 and err[0].startswith('pneutdc-launch: error: '), err
     assert line in err[0], err[0]
+
+
+def test_the_chain_in_one_process_is_one_command_at_the_chains_priority():
+    args = launcher.parse_args(
+        ['--compose', 'per-mount', '--intra-process', '--rt-priority', '50', '--cpus', '0']
+    )
+    spec = launcher.build_spec(args)
+    assert spec.processes() == [
+        ('chain', ['state_estimator', 'tdc_controller', 'actuator_compensator']),
+        ('plant_sim', ['plant_sim']),
+    ]
+    cmd = launcher.node_command(spec, 'chain')
+    # the chain one SCHED_FIFO level above the plant, as its nodes are when apart
+    assert cmd[:6] == ['taskset', '-c', '0', 'chrt', '-f', '51'], cmd
+    at = cmd.index('pneutdc_bringup.compose')
+    assert cmd[at + 1 : at + 5] == [
+        '--intra-process',
+        'state_estimator',
+        'tdc_controller',
+        'actuator_compensator',
+    ]
+    assert launcher.node_command(spec, 'plant_sim')[:6] == [
+        'taskset',
+        '-c',
+        '0',
+        'chrt',
+        '-f',
+        '50',
+    ]
+    # the plant stops first (the valve to bias), the chain next, the recorder last
+    with_rec = launcher.build_spec(
+        launcher.parse_args(['--compose', 'per-mount', '--record', 'runs/never_written'])
+    )
+    assert launcher.GraphProcess(with_rec).stop_order() == ['plant_sim', 'chain', 'recorder']
+    apart = launcher.build_spec(launcher.parse_args([]))
+    assert [n for n, _ in apart.processes()] == [
+        'state_estimator',
+        'tdc_controller',
+        'actuator_compensator',
+        'plant_sim',
+    ]
+
+
+def test_compose_all_is_the_single_process(monkeypatch):
+    seen = []
+    monkeypatch.setattr(
+        launcher, 'run_single_process', lambda spec, intra_process: seen.append(intra_process)
+    )
+    launcher.main(['--compose', 'all', '--intra-process', '--duration', '1'])
+    assert seen == [True]
 
 
 def test_numbers_are_read_as_a_user_writes_them():

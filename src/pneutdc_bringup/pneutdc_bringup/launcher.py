@@ -3,13 +3,17 @@
 Each node runs as its own process (``python -m <module> --ros-args ...``) with one log file
 per node, in an isolated DDS domain if asked; Ctrl-C (or the plant reaching its
 ``duration``) stops the nodes in order, the recorder last, so its bag is closed. With
-``--single-process`` every node runs in this process on one executor.
+``--single-process`` (or ``--compose all``) every node runs in this process on one executor;
+with ``--compose per-mount`` the chain (estimator, TDC, compensator) runs in one process, its
+messages in-process with ``--intra-process`` (the recommended realtime setting on one CPU,
+``docs/design.md`` F12).
 
 Examples::
 
     pneutdc-launch --mode active --duration 60 --record runs/active_bag
     pneutdc-launch --mode passive --clock realtime --duration 30 --domain-id auto
     pneutdc-launch --single-process --duration 10 --set tdc_controller.gain=30000
+    pneutdc-launch --clock realtime --rt-priority 50 --cpus 1 --compose per-mount --intra-process
     pneutdc-launch --host-a NS_A --host-b NS_B --duration 10 --record runs/two_hosts
 
 Exit status: 0 the run completed as asked; 1 a node failed; 2 bad input or a chain that
@@ -146,6 +150,13 @@ class LaunchSpec:
         ``'UDPv4'``, ``'SHM'``, ``'DEFAULT'``). None: Fast DDS's default (shared memory and
         UDPv4) on one host; ``'UDPv4'`` across hosts, because namespaces of one machine
         share ``/dev/shm``, and with shared memory a "pulled cable" would not cut the data.
+    compose : {'none', 'per-mount'}
+        How the nodes are grouped into processes: one per node (``'none'``), or the chain
+        (estimator, TDC, compensator) in one process on one executor (``'per-mount'``, as
+        the table's ``--compose per-mount`` groups each mount's chain), the rest one each.
+    intra_process : bool
+        With ``compose='per-mount'``: the chain's nodes exchange their messages in-process,
+        not through DDS (:mod:`pneutdc_common.ros.local`, design.md F9).
     """
 
     nodes: Sequence[str]
@@ -162,8 +173,20 @@ class LaunchSpec:
     lifecycle_timeout: float = LIFECYCLE_TIMEOUT
     hosts: Mapping[str, str] = field(default_factory=dict)
     transport: str | None = None
+    compose: str = 'none'
+    intra_process: bool = False
 
     def __post_init__(self) -> None:
+        if self.compose not in SINGLE_COMPOSE:
+            raise ConfigurationError(
+                f'compose {self.compose!r}: must be one of {", ".join(SINGLE_COMPOSE)} '
+                '(the single mount in one process: --single-process)'
+            )
+        if self.intra_process and self.compose == 'none':
+            raise ConfigurationError(
+                'intra_process with compose none: only nodes sharing a process can exchange '
+                'their messages in-process (--compose per-mount)'
+            )
         if self.transport is not None and self.transport not in TRANSPORTS:
             raise ConfigurationError(
                 f'transport {self.transport!r}: must be one of {", ".join(TRANSPORTS)}'
@@ -188,6 +211,34 @@ class LaunchSpec:
             )
         return next(iter(where), None)
 
+    def processes(self) -> list[tuple[str, list[str]]]:
+        """(process name, its nodes) in :data:`START_ORDER`: one per node, or the chain as one.
+
+        Examples
+        --------
+        >>> nodes = ['plant_sim', *CHAIN, 'recorder']
+        >>> spec = LaunchSpec(nodes, Path('p.yaml'), compose='per-mount')
+        >>> spec.processes()
+        [('recorder', ['recorder']), ('chain', ['state_estimator', 'tdc_controller', \
+'actuator_compensator']), ('plant_sim', ['plant_sim'])]
+        """
+        out: list[tuple[str, list[str]]] = []
+        chain = [n for n in CHAIN if n in self.nodes]
+        for node in START_ORDER:
+            if node not in self.nodes:
+                continue
+            if self.compose == 'per-mount' and node in chain:
+                if node == chain[0]:
+                    out.append((CHAIN_PROCESS, chain))
+                continue
+            out.append((node, [node]))
+        return out
+
+
+#: ``--compose`` of the single mount (``'all'`` is ``--single-process``).
+SINGLE_COMPOSE = ('none', 'per-mount')
+#: Name of the process holding the chain with ``--compose per-mount`` (single mount).
+CHAIN_PROCESS = 'chain'
 
 #: Values of ``FASTDDS_BUILTIN_TRANSPORTS`` a launch accepts.
 TRANSPORTS = ('DEFAULT', 'UDPv4', 'SHM', 'LARGE_DATA')
@@ -263,8 +314,28 @@ def ros_args(spec: LaunchSpec, overrides_file: Path | None = None) -> list[str]:
 
 
 def node_command(spec: LaunchSpec, node: str, overrides_file: Path | None = None) -> list[str]:
-    """Command line that starts ``node`` as its own process."""
+    """Command line that starts ``node`` as its own process (or :data:`CHAIN_PROCESS`)."""
+    if node == CHAIN_PROCESS:
+        return process_command(spec, node, dict(spec.processes())[node], overrides_file)
     cmd = [sys.executable, '-m', NODES[node], *ros_args(spec, overrides_file)]
+    return _scheduled(spec, node, cmd)
+
+
+def process_command(
+    spec: LaunchSpec, name: str, members: Sequence[str], overrides_file: Path | None = None
+) -> list[str]:
+    """Command line of a process holding ``members`` (:mod:`pneutdc_bringup.compose`)."""
+    if len(members) == 1 and name == members[0]:
+        return node_command(spec, name, overrides_file)
+    cmd = [sys.executable, '-m', 'pneutdc_bringup.compose']
+    if spec.intra_process:
+        cmd.append('--intra-process')
+    cmd += [*members, *ros_args(spec, overrides_file)]
+    return _scheduled(spec, members[0], cmd)
+
+
+def _scheduled(spec: LaunchSpec, node: str, cmd: list[str]) -> list[str]:
+    """``cmd`` with the priority, CPUs and host of ``node`` (the first of its process)."""
     if node == 'recorder':
         # logging must not delay the loop; the recorder is left free to run on any CPU
         # (pinned to the other CPU, it held up the loop's DDS traffic: the plant then received
@@ -370,14 +441,12 @@ class GraphProcess:
         overrides = write_overrides(self.spec, where)
         managed = [n for n in CHAIN if n in self.spec.nodes]
         manage = self.spec.manage_lifecycle and bool(managed)
-        for node in START_ORDER:
-            if node not in self.spec.nodes:
-                continue
-            if manage and node in RIG_SIDE and self.manager is None:
+        for name, members in self.spec.processes():
+            if manage and members[0] in RIG_SIDE and self.manager is None:
                 # the chain is configured first, so the compensator answers the first
                 # sample (with the bias, until it is active)
                 self._start_manager(managed, env)
-            self._spawn(node, overrides, env)
+            self._spawn(name, members, overrides, env)
         if manage and self.manager is None:  # no sample source of ours (a lab's driver)
             self._start_manager(managed, env)
         if self.manager is not None:
@@ -409,11 +478,13 @@ class GraphProcess:
             raise LifecycleError('enable: the launcher does not manage the chain')
         return self.manager.enable(on)
 
-    def _spawn(self, node: str, overrides: Path, env: dict[str, str]) -> None:
-        out = self.open_log(node)
-        self.procs[node] = subprocess.Popen(
-            node_command(self.spec, node, overrides),
-            env=node_environment(self.spec, node, env),
+    def _spawn(
+        self, name: str, members: Sequence[str], overrides: Path, env: dict[str, str]
+    ) -> None:
+        out = self.open_log(name)
+        self.procs[name] = subprocess.Popen(
+            process_command(self.spec, name, members, overrides),
+            env=node_environment(self.spec, members[0], env),
             stdout=out,
             stderr=subprocess.STDOUT if out is not None else None,
             start_new_session=True,  # Ctrl-C reaches the launcher only; it stops the nodes
@@ -453,8 +524,17 @@ class GraphProcess:
         return proc.returncode
 
     def stop_order(self) -> list[str]:
-        """The order in which the processes get SIGINT: :data:`STOP_ORDER`."""
-        return list(STOP_ORDER)
+        """The order in which the processes get SIGINT: :data:`STOP_ORDER`.
+
+        A process holding several nodes stops at the place of the first of them there.
+        """
+        names = {m: name for name, members in self.spec.processes() for m in members}
+        order: list[str] = []
+        for node in STOP_ORDER:
+            name = names.get(node)
+            if name is not None and name not in order:
+                order.append(name)
+        return order
 
     def stop(self, grace: float = 10.0) -> dict[str, int | None]:
         """Deactivate the chain (compensator first); SIGINT the nodes; SIGKILL the rest.
@@ -836,6 +916,8 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
         lifecycle_timeout=lifecycle_timeout(args),
         hosts=hosts,
         transport=args.transport,
+        compose=args.compose or 'none',
+        intra_process=args.intra_process and not args.single_process,
     )
 
 
@@ -855,7 +937,10 @@ def host_map(args: argparse.Namespace, nodes: Sequence[str]) -> dict[str, str]:
     if a is None or b is None:
         raise ConfigurationError('--host-a and --host-b: give both (two network namespaces)')
     if args.single_process:
-        raise ConfigurationError('--host-a/--host-b: not with --single-process')
+        raise ConfigurationError(
+            '--host-a/--host-b: not with --single-process or --compose all (one process runs '
+            'on one host; --compose per-mount puts the chain in one process on host b)'
+        )
     known = _netns_list()
     for opt, ns in (('--host-a', a), ('--host-b', b)):
         if ns not in known:
@@ -891,7 +976,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line."""
     p = argparse.ArgumentParser(
         prog='pneutdc-launch',
-        description='Start the pneutdc node graph (one process per node) without ros2 launch.',
+        description='Start the pneutdc node graph (one process per node, or as --compose '
+        'groups them) without ros2 launch.',
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=__doc__.split('Examples::', 1)[1],
     )
@@ -999,8 +1085,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         '--compose',
         choices=('none', 'per-mount', 'all'),
         default=None,
-        help='processes: one per node, one per mount (default), or one for everything; the '
-        "recorder runs in its own (with --intra-process: in the plant's)",
+        help='processes: one per node, one per mount chain, or one for everything (the '
+        'table: default per-mount, its recorder in its own process, with --intra-process in '
+        "the plant's; the single mount: default none, per-mount puts the estimator, TDC and "
+        'compensator in one process, all is --single-process)',
     )
     table.add_argument(
         '--intra-process',
@@ -1037,22 +1125,28 @@ def _report_trips(trips: list[tuple[float, str, str]] | None, mode: str, status:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-launch``."""
     args = parse_args(argv)
-    table_only = [
-        f'--{name} {value}'
-        for name, value in (('structure', args.structure), ('compose', args.compose))
-        if value is not None
-    ]
-    if table_only and not args.table:
+    if args.structure is not None and not args.table:
         print(
-            f'pneutdc-launch: error: {", ".join(table_only)}: an option of the four-mount table '
-            '(with --table); the single mount in one process is --single-process',
+            f'pneutdc-launch: error: --structure {args.structure}: an option of the four-mount '
+            'table (with --table)',
             file=sys.stderr,
         )
         return 2
-    if args.intra_process and not (args.table or args.single_process):
+    if args.single_process and args.compose is not None:
+        print(
+            f'pneutdc-launch: error: --compose {args.compose} with --single-process: every node '
+            'already runs in this one process',
+            file=sys.stderr,
+        )
+        return 2
+    if not args.table and args.compose == 'all':  # the single mount in one process
+        args.single_process, args.compose = True, None
+    shared = args.table or args.single_process or args.compose == 'per-mount'
+    if args.intra_process and not shared:
         print(
             'pneutdc-launch: error: --intra-process: only where nodes share a process '
-            '(--table, or --single-process); the single mount runs one process per node',
+            '(--compose per-mount or all, --single-process, or --table); without --compose '
+            'the single mount runs one process per node',
             file=sys.stderr,
         )
         return 2
