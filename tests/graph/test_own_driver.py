@@ -72,6 +72,8 @@ class Lab:
         self.client = Client(self.domain)
         #: (wall ns, node, level, message, values) of every status on /diagnostics
         self.history: list[tuple[int, str, int, str, dict]] = []
+        #: (the node's own stamp of the array [ns], node, level, message) of every status
+        self.published: list[tuple[int, str, int, str]] = []
         self.status: dict[str, tuple[int, str, dict]] = {}
         self.valve: list[tuple[int, float]] = []
         self.tdc_active: list[tuple[int, bool]] = []
@@ -148,12 +150,14 @@ class Lab:
     # -- what the test process sees -------------------------------------------------------
     def _diag(self, msg) -> None:
         now = time.time_ns()
+        stamp = msg.header.stamp.sec * S + msg.header.stamp.nanosec
         for st in msg.status:
             level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
             values = {kv.key: kv.value for kv in st.values}
             node = st.name.split(':')[0]
             self.status[node] = (level, st.message, values)
             self.history.append((now, node, level, st.message, values))
+            self.published.append((stamp, node, level, st.message))
 
     def _valve(self, msg) -> None:
         self.valve.append((time.time_ns(), msg.data))
@@ -501,6 +505,14 @@ def test_an_incompatible_qos_is_an_error_that_names_the_fix(session):
     # node's endpoints matched, in CI under load)
     since = float(values['incompatible_qos_since'])
     assert since >= lab.driver_launched / S, (since, lab.driver_launched)
-    # (+0.1 s: the status's way to this process, the VM's host pausing vCPUs up to ~56 ms)
-    assert errors[0][0] / S - since <= 0.1 + 0.1, (errors[0][0] / S - since, lab.driver_seen)
+    # judged by the node's own stamp of the array that first said so, not by when it reached
+    # this process: a status published before this process's reader had matched the node's
+    # writer never comes here (volatile), and the next one does (once, in CI, 3.3 s later)
+    # (+0.1 s: the VM's host pausing vCPUs up to ~56 ms)
+    first = min(
+        t
+        for t, n, level, m in lab.published
+        if n == '/qos_check/state_estimator' and level == ERROR and 'incompatible QoS' in m
+    )
+    assert first / S - since <= 0.1 + 0.1, (first / S - since, errors[0][0] / S - since)
     assert values['lifecycle'] == 'inactive'  # it never activated on a topic it cannot read
