@@ -3,14 +3,15 @@
 Each fault runs on a fresh realtime graph (separate processes, SCHED_FIFO with the controller
 nodes one level above the plant, all on one CPU, recorder at nice 10) and prints one line:
 what was injected, after how many ms it was detected, after how many ms the safe state was
-reached (valve at bias / TDC off), and how many samples of data were lost.
+reached (valve at bias / TDC off), and how many samples of data were lost. A forger beside
+the compensator on ``valve/command`` (the rig side's own check, ``SoleCommander``) too.
 
 Detection: wall clock from the injection to the trip the node records (its diagnostics
 carry the trip's wall and sample time). Safe state: from the last good input to the valve at
 bias, in sample time (what the table sees) and in wall time. Each fault runs ``--repeat``
 times (3), each kill ``--kills`` times (20); the median, min and max are printed, and the 95th
 percentile from 20 runs on. Usage: ``.venv/bin/python benchmarks/bench_faults.py [--seconds 12]
-[--repeat 3] [--kills 20] [--only kills]``. Figures only.
+[--repeat 3] [--kills 20] [--only kills|forger]``. Figures only.
 """
 
 from __future__ import annotations
@@ -163,6 +164,52 @@ def bad_samples(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
     }
 
 
+def second_commander(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
+    """A forger commanding 0 V on valve/command at ~1 kHz for 2 s beside the compensator."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+
+    from pneutdc_common.ros.qos import CONTROL_QOS
+
+    name = f'forger_{run}'
+    graph = _graph(tmp, name, seconds)
+    time.sleep(3.0)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=graph.spec.domain_id)
+    node = rclpy.create_node('forger', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    pub = node.create_publisher(Float64, '/valve/command', CONTROL_QOS)
+    t0 = time.time_ns()
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end:
+        pub.publish(Float64(data=0.0))
+        ex.spin_once(timeout_sec=0.001)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    _finish(graph)
+    bag = tmp / f'{name}_bag'
+    plant = next(
+        (
+            s
+            for s in _statuses(bag)
+            if s[0].endswith('plant_sim: plant') and s[1] == 2 and 'publishers' in s[2]
+        ),
+        None,
+    )
+    if plant is None:
+        return None
+    stats = json.loads((tmp / f'{name}.json').read_text())
+    n_bag = len(bags.read_series(bag, {'/payload/accel': 'imu.z'})['/payload/accel'])
+    return {
+        'detected_ms': (plant[3]['_t'] - t0) / 1e6,
+        'bias_samples': stats['bias_on_second_commander'],
+        'applied_min': stats['applied_command_min'],
+        'lost': stats['samples_published'] - n_bag,
+    }
+
+
 def divergence(tmp: Path, seconds: float, run: int) -> dict[str, float] | None:
     """TDC started with b = 66 000, far beyond the stable range at 13 ms."""
     name = f'div_{run}'
@@ -224,7 +271,11 @@ def main() -> None:
     p.add_argument(
         '--kills', type=int, default=20, help='runs of each kill -9 fault (the distribution)'
     )
-    p.add_argument('--only', choices=('kills',), help='only the kill -9 faults')
+    p.add_argument(
+        '--only',
+        choices=('kills', 'forger'),
+        help='only the kill -9 faults, or only the second valve commander',
+    )
     args = p.parse_args()
     n = args.repeat
     print(
@@ -253,7 +304,7 @@ def main() -> None:
         def col(ok, key: str) -> str:
             return _fmt([r[key] for r in ok])
 
-        for node in ('state_estimator', 'tdc_controller'):
+        for node in ('state_estimator', 'tdc_controller') if args.only != 'forger' else ():
             report(
                 f'kill -9 {node}',
                 kill_node,
@@ -268,6 +319,20 @@ def main() -> None:
                 count=args.kills,
             )
         if args.only == 'kills':
+            return
+        forger = (
+            'a second valve commander',
+            second_commander,
+            lambda ok: (
+                f'the plant named both {col(ok, "detected_ms")} after the forger began (DDS '
+                f'discovery included); valve at bias for '
+                f'{_fmt([r["bias_samples"] for r in ok], "samples")}, the lowest valve input '
+                f'{min(r["applied_min"] for r in ok):.3f} V '
+                f'(the forger sent 0 V); data lost: {max(r["lost"] for r in ok)} samples'
+            ),
+        )
+        if args.only == 'forger':
+            report(*forger, failure='NOT named by the plant')
             return
         report(
             '100 NaN on payload/accel',
@@ -289,6 +354,7 @@ def main() -> None:
                 f'(wall) after the trip; data lost: 0'
             ),
         )
+        report(*forger, failure='NOT named by the plant')
         ok, _ = runs(recorder_kill)
         print(
             f'{"kill -9 recorder":26s}: bag readable in {len(ok)} of {n} runs; data lost: '

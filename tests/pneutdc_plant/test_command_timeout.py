@@ -152,3 +152,15 @@ def test_the_history_keeps_the_first_100_timeouts_and_each_ends_once():
     guard.command()
     assert guard.events == 105 and len(guard.history) == 100
     assert [h[2] for h in guard.history] == ends[:100]
+
+
+def test_armed_from_the_start_a_source_sends_the_bias_before_any_command():
+    # The sensor bridge: a DAQ's analog output at power-on need not be the bias, so no
+    # command for 10 scans and 10 ms from the start is a timeout too. Catches the flag
+    # being ignored (the DAQ output left at its power-on value until the chain commands).
+    clock = Clock()
+    guard = CommandTimeout(10, MS, 2.5, clock_ns=clock, armed=True)
+    out = run(guard, clock, 12, 0.0)
+    assert out[:10] == [0.0] * 10 and out[10:] == [2.5] * 2 and guard.events == 1
+    guard.command()
+    assert guard.tick(3.0) == 3.0 and not guard.timed_out

@@ -20,14 +20,21 @@ Each takes an injected clock, so the rules are tested without a graph and withou
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 import time
 
 from pneutdc_common.safety import Clock
 from pneutdc_common.timing import LatencyHistogram
 from pneutdc_common.validation import as_int_at_least, as_nonnegative, as_positive
 
-__all__ = ['BEHIND_FRACTION', 'CommandTimeout', 'LockstepPacer', 'RealtimeTicks', 'StartGate']
+__all__ = [
+    'BEHIND_FRACTION',
+    'CommandTimeout',
+    'LockstepPacer',
+    'RealtimeTicks',
+    'SoleCommander',
+    'StartGate',
+]
 
 
 class StartGate:
@@ -388,7 +395,9 @@ class CommandTimeout:
     ticks alone would trip when the source catches up a burst of ticks after a pause of the
     machine; clock time alone would trip on the pause itself, when no node ran at all.
     It arms with the first command: before it, the held input is the bias anyway, and the
-    start of a run (the chain activates once samples flow) is no timeout.
+    start of a run (the chain activates once samples flow) is no timeout. A source whose
+    output is not the bias before the first command (a DAQ's analog output at power-on) is
+    armed from the start (``armed``): it then sends the bias until the chain commands.
 
     Parameters
     ----------
@@ -400,6 +409,8 @@ class CommandTimeout:
         Valve input that holds the chamber.
     clock_ns : callable
         Clock [ns] (``time.monotonic_ns``; a test passes its own).
+    armed : bool
+        Armed at construction, not by the first command.
 
     Examples
     --------
@@ -423,6 +434,7 @@ class CommandTimeout:
         period_ns: int,
         bias: float,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        armed: bool = False,
     ) -> None:
         self.samples = as_int_at_least('command_timeout_samples', samples, 1, 'samples')
         self.limit_ns = self.samples * as_int_at_least('period_ns', period_ns, 1, 'ns')
@@ -430,7 +442,7 @@ class CommandTimeout:
         self._clock_ns = clock_ns
         self._since = 0
         self._last_ns = clock_ns()
-        self._armed = False  # by the first command
+        self._armed = bool(armed)  # (else by the first command)
         self.timed_out = False
         self.events = 0  # times it went to bias
         self.bias_outputs = 0  # ticks answered with the bias
@@ -461,3 +473,78 @@ class CommandTimeout:
             self.bias_outputs += 1
             return self.bias
         return latest
+
+
+class SoleCommander:
+    """The rig side's other safe state: the valve follows one commander, or holds its bias.
+
+    The valve command has one publisher by design (the compensator, or the excitation while
+    commissioning). A second one (a second graph in the domain, a forger, a lab's test
+    script) would drive the valve with the last command of either, and neither the chain's
+    trip nor its bias would hold the valve: the compensator names the second publisher and
+    goes to its safe state, but the other keeps commanding. So the rig side itself holds the
+    bias while more than one node publishes the command topic (:meth:`publishers`, called
+    by the node a few times a second with what the ROS graph shows), and says who they
+    were. When one publisher is left it follows the commands again: the chain, tripped on
+    the second publisher, sends only the bias until the operator re-arms it, so nothing
+    re-arms by itself here either.
+
+    Parameters
+    ----------
+    bias : float
+        Valve input that holds the chamber [V] (or [Pa] with the ideal actuator).
+
+    Examples
+    --------
+    >>> sole = SoleCommander(2.5)
+    >>> sole.publishers(1); sole.output(3.1)
+    3.1
+    >>> sole.publishers(2, ['/compensator', '/forger']); sole.output(0.0)
+    2.5
+    >>> print(sole.message('/valve/command'))  # doctest: +ELLIPSIS
+    /valve/command: 2 publishers (/compensator, /forger): valve at bias while more than one ...
+    >>> sole.publishers(1); sole.output(2.5), sole.events, sole.bias_outputs, sole.last_names
+    (2.5, 1, 1, ('/compensator', '/forger'))
+    """
+
+    def __init__(self, bias: float) -> None:
+        self.bias = float(bias)
+        self.blocked = False
+        #: Publishers seen at the last check, and their names while more than one.
+        self.count = 0
+        self.names: tuple[str, ...] = ()
+        #: The names of the last time there were more than one (kept for the report).
+        self.last_names: tuple[str, ...] = ()
+        self.events = 0  # times it went to bias for a second publisher
+        self.bias_outputs = 0  # valve inputs replaced by the bias
+
+    def publishers(self, count: int, names: Sequence[str] = ()) -> None:
+        """What the graph shows now: ``count`` publishers of the command topic, their names.
+
+        Names are asked only when ``count`` is above one (naming the nodes costs more than
+        counting them).
+        """
+        self.count = int(count)
+        blocked = self.count > 1
+        if blocked and not self.blocked:
+            self.events += 1
+        self.blocked = blocked
+        self.names = tuple(names) if blocked else ()
+        if blocked:
+            self.last_names = self.names
+
+    def output(self, latest: float) -> float:
+        """The valve input: ``latest`` with one publisher, the bias with more."""
+        if self.blocked:
+            self.bias_outputs += 1
+            return self.bias
+        return latest
+
+    def message(self, topic: str) -> str | None:
+        """The ERROR while blocked (None: one publisher or none)."""
+        if not self.blocked:
+            return None
+        who = f' ({", ".join(self.names)})' if self.names else ''
+        return (
+            f'{topic}: {self.count} publishers{who}: valve at bias while more than one commands it'
+        )

@@ -52,7 +52,7 @@ from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
 from pneutdc_common.ros.inputs import publisher_names
-from pneutdc_common.ros.lifecycle import ActiveWatch
+from pneutdc_common.ros.lifecycle import ERROR_LATENCY, ActiveWatch
 from pneutdc_common.ros.local import run_pending
 from pneutdc_common.ros.messages import stamp_from_ns
 from pneutdc_common.ros.parameters import declare, given_parameters
@@ -66,7 +66,13 @@ from pneutdc_plant.config import (
     build_table,
     table_parameter_problem,
 )
-from pneutdc_plant.pacing import CommandTimeout, LockstepPacer, RealtimeTicks, StartGate
+from pneutdc_plant.pacing import (
+    CommandTimeout,
+    LockstepPacer,
+    RealtimeTicks,
+    SoleCommander,
+    StartGate,
+)
 from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.plant import PlantSample
 from pneutdc_plant.sensor_topics import SensorPublishers
@@ -99,6 +105,7 @@ class _Mount:
         self.pacer = LockstepPacer(int(v['command_latency']), node.idle, v['command_timeout'])
         self.ticks = RealtimeTicks(node.period_ns)
         self.guard = CommandTimeout(v['command_timeout_samples'], node.period_ns, node.idle)
+        self.sole = SoleCommander(node.idle)
         self.loop_latency = LatencyHistogram()
         self.non_finite_commands = 0
         self.received_rt = 0  # realtime: commands received
@@ -154,6 +161,10 @@ class _Mount:
     def _on_command(self, raw: bytes) -> None:
         now = time.perf_counter_ns()
         node = self.node
+        if not self.sole.blocked and node.count_publishers(self.command_topic) > 1:
+            # counted on every command too (7 us), not only every ERROR_LATENCY: a second
+            # commander's first commands would reach the valve before the next check
+            node.check_commanders_now()
         try:
             value = decode_float64(raw)
         except RecordError:
@@ -180,7 +191,10 @@ class _Mount:
             self.applied = value
 
     def guarded(self) -> float:
-        """Realtime: the latest command, or the bias once commands stopped (CommandTimeout)."""
+        """Realtime: the latest command, or the bias (CommandTimeout, SoleCommander).
+
+        The bias once commands stopped, or while a second node publishes them.
+        """
         was = self.guard.timed_out
         out = self.guard.tick(self.applied)
         if self.guard.timed_out and not was:
@@ -188,7 +202,28 @@ class _Mount:
                 f'{self.command_topic}: none for {self.guard.samples} samples: valve at bias '
                 f'{self.node.idle:g} until commands return'
             )
-        return out
+        return self.sole.output(out)
+
+    def check_commanders(self) -> bool:
+        """Count the command topic's publishers (name them if more than one).
+
+        True on a change: a second publisher, one left, or their names (DDS may find an
+        endpoint before the name of its node).
+        """
+        node = self.node
+        n = node.count_publishers(self.command_topic)
+        names = publisher_names(node, [self.command_topic]) if n > 1 else []
+        was, named = self.sole.blocked, self.sole.names
+        self.sole.publishers(n, names)
+        if self.sole.blocked and self.sole.names != named:  # (names come after endpoints)
+            node.get_logger().error(str(self.sole.message(self.command_topic)))
+        elif was and not self.sole.blocked:
+            node.get_logger().warning(
+                f'{self.command_topic}: {n} publisher(s) now: the valve follows the commands '
+                'again (a chain that tripped on the second publisher stays at bias until '
+                're-armed)'
+            )
+        return self.sole.blocked != was or self.sole.names != named
 
     def stats(self, saturations: int) -> dict[str, object]:
         """The run statistics of the mount."""
@@ -275,6 +310,7 @@ class PlantSimNode(NodeShell):
         self._t0_ns = 0
         self._t_run = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(ERROR_LATENCY, self._check_commanders)
         if self.lockstep:
             self.create_timer(0.02, self._lockstep_watchdog)
         self._start_timer = self.create_timer(0.05, self._try_start)
@@ -394,6 +430,9 @@ class PlantSimNode(NodeShell):
             'applied_command_min': self.applied_min,
             'applied_command_max': self.applied_max,
             'valve_saturations': saturations[0] if not self.table else sum(saturations),
+            # valve inputs held at the bias while a second node commanded the valve
+            'second_commander_events': sum(m.sole.events for m in self.mounts),
+            'bias_on_second_commander': sum(m.sole.bias_outputs for m in self.mounts),
         }
         if self.table:
             out['mounts'] = {
@@ -460,9 +499,10 @@ class PlantSimNode(NodeShell):
                 return
             if self.published:
                 commands = [m.pacer.next_command() for m in self.mounts]
-                if any(c is None for c in commands):
+                held = [c for c in commands if c is not None]
+                if len(held) < len(commands):
                     return
-                self._advance(commands)  # type: ignore[arg-type]  # (no None left)
+                self._advance([m.sole.output(c) for m, c in zip(self.mounts, held, strict=True)])
             self._publish_sample()
 
     def _lockstep_watchdog(self) -> None:
@@ -592,6 +632,15 @@ class PlantSimNode(NodeShell):
             return {}
         return {key: max(p[key] for p in per) for key in per[0]}
 
+    def _check_commanders(self) -> None:
+        changed = [m.check_commanders() for m in self.mounts]
+        if any(changed):
+            self._publish_diagnostics()  # within ERROR_LATENCY of the change
+
+    def check_commanders_now(self) -> None:
+        """A mount saw a second publisher of its command: check (and report) at once."""
+        self._check_commanders()
+
     def _command_publishers(self) -> list[str]:
         """Fully qualified names of the nodes publishing any mount's valve command."""
         return publisher_names(self, [m.command_topic for m in self.mounts])
@@ -613,6 +662,10 @@ class PlantSimNode(NodeShell):
         if not self.lockstep and timed_out:
             level = Diagnostics.ERROR
             message = f'no valve/command ({", ".join(timed_out)}): valve at bias (command timeout)'
+        crowded = [m.sole.message(m.command_topic) for m in self.mounts if m.sole.blocked]
+        if crowded:
+            level = Diagnostics.ERROR
+            message = '; '.join(str(c) for c in crowded)
         saturations = self._saturations()
         values = {
             'clock_mode': self.values['clock_mode'],
@@ -625,6 +678,8 @@ class PlantSimNode(NodeShell):
             'valve_saturations': sum(saturations),
             'command_timeouts': sum(m.guard.events for m in self.mounts),
             'bias_on_command_timeout': sum(m.guard.bias_outputs for m in self.mounts),
+            'second_commander_events': sum(m.sole.events for m in self.mounts),
+            'bias_on_second_commander': sum(m.sole.bias_outputs for m in self.mounts),
             'sim_time_s': self.time,
             # who commands the valve: one node, the compensator (a second is a forger)
             'command_publishers': ','.join(self._command_publishers()),

@@ -11,7 +11,9 @@ scan, from the counter or by counting scans; t0 the wall time of that first scan
   dynamic pressure the sensor measures [Pa]).
 
 It subscribes ``valve/command`` (std_msgs/Float64 [V]) and publishes ``daq/analog_out``
-(std_msgs/Float64, clamped to the valve range; NaN/inf -> bias). A scan that is rejected
+(std_msgs/Float64, clamped to the valve range; NaN/inf -> bias). While more than one node
+publishes ``valve/command`` the output is the bias, with an ERROR naming them
+(:class:`~pneutdc_plant.pacing.SoleCommander`). A scan that is rejected
 (NaN, beyond full scale, short, repeated counter) is never forwarded; with
 ``hold_on_reject`` the held valve output is written back for it. Counts are on
 ``/diagnostics`` once a second. Calibration offsets and the valve range can be set live.
@@ -28,11 +30,14 @@ from std_msgs.msg import Float64, Float64MultiArray
 from pneutdc_common import topics
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.ros.diagnostics import Diagnostics
+from pneutdc_common.ros.inputs import publisher_names
+from pneutdc_common.ros.lifecycle import ERROR_LATENCY
 from pneutdc_common.ros.parameters import LiveParameters, declare
 from pneutdc_common.ros.qos import CONTROL_QOS
 from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
+from pneutdc_plant.pacing import CommandTimeout, SoleCommander
 from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.sensor_topics import SensorPublishers
 
@@ -68,16 +73,27 @@ class SensorBridgeNode(NodeShell):
             Float64MultiArray, v['daq_input_topic'], self._on_scan, CONTROL_QOS
         )
         self._input_topic = sub.topic_name
-        self.create_subscription(Float64, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS)
+        command = self.create_subscription(
+            Float64, topics.VALVE_COMMAND, self._on_command, CONTROL_QOS
+        )
+        self._command_topic = command.topic_name
+        #: the valve follows one commander: with two, the DAQ output holds the bias
+        self.sole = SoleCommander(self.bridge.config.valve_bias_voltage)
         self.diagnostics = Diagnostics(self, hardware_id='pneutdc-daq')
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(ERROR_LATENCY, self._check_commanders)
         self.t0_ns: int | None = None
         self.last_index: int | None = None
         self._last_scan: float | None = None
         self._reported: dict[str, int] = {}
-        self._scans_since_command = 0
-        self._command_timed_out = False
-        self.bias_on_timeout = 0
+        #: no command for command_timeout_scans scans and as long in wall time: bias on every
+        #: scan, from the first scan on (a DAQ's output need not be the bias at power-on)
+        self.guard = CommandTimeout(
+            v['command_timeout_scans'],
+            self.period_ns,
+            self.bridge.config.valve_bias_voltage,
+            armed=True,
+        )
 
     # -- DAQ -> graph ---------------------------------------------------------------------
     def _on_scan(self, msg: Float64MultiArray) -> None:
@@ -85,17 +101,17 @@ class SensorBridgeNode(NodeShell):
             return
         now_ns = time.time_ns()
         self._last_scan = time.monotonic()
-        self._scans_since_command += 1
-        if self._scans_since_command > self.values['command_timeout_scans']:
+        was = self.guard.timed_out
+        self.guard.bias = self.bridge.config.valve_bias_voltage  # (a live parameter)
+        out = self.guard.tick(self.bridge.last_output)
+        if self.guard.timed_out:
             # the controller stopped commanding the valve: passive, every scan
-            if not self._command_timed_out:
+            if not was:
                 self.get_logger().error(
-                    f'valve/command: none for {self.values["command_timeout_scans"]} scans: '
-                    'valve output at bias until commands return'
+                    f'valve/command: none for {self.guard.samples} scans: valve output at '
+                    'bias until commands return'
                 )
-            self._command_timed_out = True
-            self.bias_on_timeout += 1
-            self.pub_out.publish(Float64(data=self.values['valve_bias_voltage']))
+            self.pub_out.publish(Float64(data=out))
         result = self.bridge.convert(msg.data)
         if isinstance(result, Rejection):
             self.get_logger().warning(result.describe(), throttle_duration_sec=5.0)
@@ -128,9 +144,31 @@ class SensorBridgeNode(NodeShell):
     def _on_command(self, msg: Float64) -> None:
         if not self.context.ok():
             return
-        self._scans_since_command = 0
-        self._command_timed_out = False
-        self.pub_out.publish(Float64(data=self.bridge.valve_output(msg.data)))
+        self.guard.command()
+        if not self.sole.blocked and self.count_publishers(self._command_topic) > 1:
+            self._check_commanders()  # on every command too (7 us): not one forged gets out
+        out = self.bridge.valve_output(msg.data)  # (counted, clamped, never NaN)
+        self.sole.bias = self.bridge.config.valve_bias_voltage  # (a live parameter)
+        self.pub_out.publish(Float64(data=self.sole.output(out)))
+
+    def _check_commanders(self) -> None:
+        topic = self._command_topic
+        n = self.count_publishers(topic)
+        names = publisher_names(self, [topic]) if n > 1 else []
+        was, named = self.sole.blocked, self.sole.names
+        self.sole.publishers(n, names)
+        if self.sole.blocked and not was:
+            self.sole.bias = self.bridge.config.valve_bias_voltage
+            self.pub_out.publish(Float64(data=self.sole.bias))  # at once, not at the next one
+        if self.sole.blocked and self.sole.names != named:  # (names come after endpoints)
+            self.get_logger().error(str(self.sole.message(topic)))
+            self._publish_diagnostics()
+        elif was and not self.sole.blocked:
+            self.get_logger().warning(
+                f'{topic}: {n} publisher(s) now: the valve output follows the commands again '
+                '(a chain that tripped on the second publisher stays at bias until re-armed)'
+            )
+            self._publish_diagnostics()
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -140,7 +178,11 @@ class SensorBridgeNode(NodeShell):
             'last_sample_index': self.last_index if self.last_index is not None else -1,
             'last_command_v': self.bridge.last_command,
             'last_output_v': self.bridge.last_output,
-            'bias_outputs_on_command_timeout': self.bias_on_timeout,
+            'bias_outputs_on_command_timeout': self.guard.bias_outputs,
+            'command_timeouts': self.guard.events,
+            'second_commander_events': self.sole.events,
+            'bias_outputs_on_second_commander': self.sole.bias_outputs,
+            'command_publishers': ','.join(self.sole.last_names if self.sole.blocked else ()),
             'rejected_parameter_sets': self.live.rejected,
         }
         faults = {
@@ -157,7 +199,9 @@ class SensorBridgeNode(NodeShell):
         elif time.monotonic() - self._last_scan > SCAN_TIMEOUT:
             age = time.monotonic() - self._last_scan
             level, message = Diagnostics.ERROR, f'no DAQ scan for {age:.1f} s'
-        elif self._command_timed_out:
+        elif self.sole.blocked:
+            level, message = Diagnostics.ERROR, str(self.sole.message(self._command_topic))
+        elif self.guard.timed_out:
             level, message = Diagnostics.ERROR, 'no valve/command: valve output held at bias'
         elif new:
             level, message = Diagnostics.WARN, ', '.join(new) + ' in the last second'

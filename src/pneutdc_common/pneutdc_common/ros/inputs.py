@@ -33,17 +33,21 @@ __all__ = ['InputWatch', 'OutputWatch', 'policy_name', 'publisher_names']
 def publisher_names(node: Node, topics: list[str] | tuple[str, ...]) -> list[str]:
     """Fully qualified names (``/ns/node``) of the nodes publishing any of ``topics``, sorted.
 
-    A node that publishes several of the topics is named once; a publisher whose node is not
-    known yet (DDS has found the endpoint before the node's name) is named as such.
+    A node that publishes several of the topics is named once; publishers whose node is not
+    known yet (DDS has found the endpoint before the node's name) are counted as such, last.
     """
     out = set()
+    unknown = 0
     for topic in topics:
         for info in node.get_publishers_info_by_topic(topic):
             if info.node_name == UNKNOWN_NODE:
-                out.add('(a node not named yet)')
+                unknown += 1
             else:
                 out.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
-    return sorted(out)
+    named = sorted(out)
+    if unknown:
+        named.append('a node not named yet' if unknown == 1 else f'{unknown} not named yet')
+    return named
 
 
 #: The name rmw gives an endpoint whose node it does not know yet.
