@@ -37,17 +37,39 @@ def test_one_publisher_is_followed_two_hold_the_bias_and_are_named():
     assert sole.message('/v') == '/v: 2 publishers: valve at bias while more than one commands it'
 
 
-def _probe(domain: int, ns: str):
+def _probe(prefix: str, monkeypatch):
+    """A domain and namespace of the test's own, and a 'controller' node here in them.
+
+    Returns (env of the node processes, namespace, context, controller node, executor).
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rosutil import ros_env, unique_domain_id, unique_namespace
 
+    domain = unique_domain_id()
+    ns = unique_namespace(prefix)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     controller = Node('controller', namespace=ns, context=ctx)
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(controller)
-    return ctx, controller, executor
+    return ros_env(domain), ns, ctx, controller, executor
+
+
+def _errors(node, status: str, into: list) -> None:
+    """Collect (monotonic time, message) of every ERROR of the status named ``status``."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
+            if st.name == status and level == 2:
+                into.append((time.monotonic(), st.message))
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
 
 
 @pytest.mark.ros
@@ -59,34 +81,21 @@ def test_the_bridge_holds_the_bias_without_commands_and_with_two_commanders(tmp_
     # - with two commanders it holds the bias (not the last command of either), and
     #   /diagnostics names both; when the forger is gone it follows the controller again;
     # - when the commands stop and the scans go on, the bias within 10 scans and 10 ms.
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
-    from rosutil import ros_env, start_node, stop, unique_domain_id, unique_namespace
+    from rosutil import start_node, stop
     from std_msgs.msg import Float64, Float64MultiArray
 
     from pneutdc_common.ros.qos import CONTROL_QOS
 
-    domain = unique_domain_id()
-    env = ros_env(domain)
-    ns = unique_namespace('sole')
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
-    ctx, controller, executor = _probe(domain, ns)
+    env, ns, ctx, controller, executor = _probe('sole', monkeypatch)
     out: list[tuple[float, float]] = []
     errors: list[tuple[float, str]] = []
-
-    def on_diag(msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
-            if st.name == f'{ns}/sensor_bridge: bridge' and level == 2:
-                errors.append((time.monotonic(), st.message))
-
+    _errors(controller, f'{ns}/sensor_bridge: bridge', errors)
     cmd = controller.create_publisher(Float64, 'valve/command', CONTROL_QOS)
     daq = controller.create_publisher(Float64MultiArray, 'daq/analog_in', CONTROL_QOS)
     sub = controller.create_subscription(
         Float64, 'daq/analog_out', lambda m: out.append((time.monotonic(), m.data)), CONTROL_QOS
     )
-    controller.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     bridge = start_node(
         'pneutdc_plant.sensor_bridge_node',
         ['--ros-args', '-r', f'__ns:={ns}'],
@@ -191,28 +200,15 @@ def test_the_realtime_plant_holds_the_bias_while_two_nodes_command_it(tmp_path, 
     # plant's valve input is the bias from the forger's first command on (it counts the
     # publishers on every command, not only every 0.1 s), /diagnostics names both, and its
     # run statistics count it.
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
-    from rosutil import ros_env, start_node, stop, unique_domain_id, unique_namespace
+    from rosutil import start_node, stop
     from std_msgs.msg import Float64
 
     from pneutdc_common.ros.qos import CONTROL_QOS
 
-    domain = unique_domain_id()
-    env = ros_env(domain)
-    ns = unique_namespace('sole_plant')
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
-    ctx, controller, executor = _probe(domain, ns)
-    errors: list[str] = []
-
-    def on_diag(msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            level = st.level[0] if isinstance(st.level, bytes | bytearray) else int(st.level)
-            if st.name == f'{ns}/plant_sim: plant' and level == 2:
-                errors.append(st.message)
-
-    controller.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    env, ns, ctx, controller, executor = _probe('sole_plant', monkeypatch)
+    errors: list[tuple[float, str]] = []
+    _errors(controller, f'{ns}/plant_sim: plant', errors)
     cmd = controller.create_publisher(Float64, 'valve/command', CONTROL_QOS)
     stats = tmp_path / 'stats.json'
     plant = start_node(
@@ -255,7 +251,7 @@ def test_the_realtime_plant_holds_the_bias_while_two_nodes_command_it(tmp_path, 
     assert code == 0, log[-2000:]
     assert forger is not None, 'the run was over before the forger came'
     # named once DDS knows the nodes' names (it can find the endpoints first: 'not named yet')
-    named = [m for m in errors if f'{ns}/controller' in m and f'{ns}/forger' in m]
+    named = [m for _, m in errors if f'{ns}/controller' in m and f'{ns}/forger' in m]
     assert named, (errors, log[-2000:])
     assert '2 publishers' in named[0], named[0]
     result = json.loads(stats.read_text())
