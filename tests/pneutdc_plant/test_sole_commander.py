@@ -130,6 +130,19 @@ def test_the_bridge_holds_the_bias_without_commands_and_with_two_commanders(tmp_
         ):
             assert time.monotonic() < t_end, 'the bridge never matched the probe'
             executor.spin_once(timeout_sec=0.05)
+        # the bias is the rig's: not settable live (2.0 V would make every safe state drain)
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        params = controller.create_client(SetParameters, f'{ns}/sensor_bridge/set_parameters')
+        assert params.wait_for_service(timeout_sec=20.0), 'no set_parameters of the bridge'
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.0)
+        future = params.call_async(
+            SetParameters.Request(parameters=[Parameter(name='valve_bias_voltage', value=value)])
+        )
+        executor.spin_until_future_complete(future, timeout_sec=20.0)
+        refused = future.result().results[0]
+        assert not refused.successful and 'read-only' in refused.reason, refused
         command_for(0.5)  # scans, no command yet
         before = list(out)
         command_for(1.0, (cmd, 3.0))

@@ -385,7 +385,7 @@
 #     valve_min_voltage: 0.0
 #     # upper end of the valve input range (commands above are clamped) [V] (range -10 .. 10)
 #     valve_max_voltage: 5.0
-#     # valve voltage that holds P0; sent for a NaN/inf command [V] (range -10 .. 10)
+#     # valve voltage that holds P0 (the rig's, measured when commissioning); sent for a NaN/inf command, on a command timeout and while two nodes command the valve. Set at start only: a plausible wrong value set live would make the safe state drain or fill the chamber [V] (range -10 .. 10)
 #     valve_bias_voltage: 2.5
 #     # no valve command for this many DAQ scans (the controller stopped): the output goes to valve_bias_voltage, on every scan, until commands return [samples] (range 1 .. 100000)
 #     command_timeout_scans: 10

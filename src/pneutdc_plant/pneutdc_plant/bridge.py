@@ -205,10 +205,14 @@ BRIDGE_PARAMETERS: tuple[ParamSpec, ...] = (
     S(
         'valve_bias_voltage',
         _VALVE.bias_voltage,
-        'valve voltage that holds P0; sent for a NaN/inf command',
+        "valve voltage that holds P0 (the rig's, measured when commissioning); sent for a "
+        'NaN/inf command, on a command timeout and while two nodes command the valve. Set at '
+        'start only: a plausible wrong value set live would make the safe state drain or '
+        'fill the chamber',
         'V',
         -10.0,
         10.0,
+        read_only=True,
     ),
     S(
         'command_timeout_scans',

@@ -51,7 +51,7 @@ from pneutdc_common.cdr import decode_float64
 from pneutdc_common.errors import ParameterError, RecordError
 from pneutdc_common.rigid import MOUNT_NAMES
 from pneutdc_common.ros.diagnostics import Diagnostics
-from pneutdc_common.ros.inputs import publisher_names
+from pneutdc_common.ros.inputs import publisher_names, takes_part
 from pneutdc_common.ros.lifecycle import ERROR_LATENCY, ActiveWatch
 from pneutdc_common.ros.local import run_pending
 from pneutdc_common.ros.messages import stamp_from_ns
@@ -129,8 +129,9 @@ class _Mount:
         A recorder subscribes to the sensor topics too, so the subscribers of the nodes in
         ``recorders`` (namespace, name) do not count: counted with them, a recorder that came
         up first let the run start before the estimator was there, whose first samples were
-        then lost. Every subscriber the graph shows must also be matched by the publisher
-        (discovered is not yet matched: a sample published then reaches no one).
+        then lost. Nor do a lab's own observers (nodes that publish nothing of the loop).
+        Every subscriber the graph shows must also be matched by the publisher (discovered is
+        not yet matched: a sample published then reaches no one).
         """
         node = self.node
         return (
@@ -140,11 +141,22 @@ class _Mount:
         )
 
     def _consumers(self, pub: Any, recorders: frozenset[tuple[str, str]]) -> int:
-        """Subscribers of ``pub``'s topic that are no recorder, once all are matched (else 0)."""
-        subs = self.node.get_subscriptions_info_by_topic(pub.topic_name)
+        """Subscribers of ``pub``'s topic that take part in the loop, once all are matched.
+
+        Not counted: the nodes in ``recorders``, and every node that publishes nothing but
+        what an observer does (:func:`~pneutdc_common.ros.inputs.takes_part`: a lab's own
+        ``ros2 bag record`` or plotter, which would stand in for the estimator as pneutdc's
+        recorder once did). 0 while a subscriber the graph shows is not matched yet.
+        """
+        node = self.node
+        subs = node.get_subscriptions_info_by_topic(pub.topic_name)
         if pub.get_subscription_count() < len(subs):
             return 0
-        return sum((s.node_namespace, s.node_name) not in recorders for s in subs)
+        return sum(
+            (s.node_namespace, s.node_name) not in recorders
+            and takes_part(node, s.node_namespace, s.node_name)
+            for s in subs
+        )
 
     def publish(self, t_ns: int, meas: PlantSample) -> None:
         """Publish one sample of this mount."""

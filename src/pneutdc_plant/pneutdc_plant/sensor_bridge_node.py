@@ -102,7 +102,6 @@ class SensorBridgeNode(NodeShell):
         now_ns = time.time_ns()
         self._last_scan = time.monotonic()
         was = self.guard.timed_out
-        self.guard.bias = self.bridge.config.valve_bias_voltage  # (a live parameter)
         out = self.guard.tick(self.bridge.last_output)
         if self.guard.timed_out:
             # the controller stopped commanding the valve: passive, every scan
@@ -148,7 +147,6 @@ class SensorBridgeNode(NodeShell):
         if not self.sole.blocked and self.count_publishers(self._command_topic) > 1:
             self._check_commanders()  # on every command too (7 us): not one forged gets out
         out = self.bridge.valve_output(msg.data)  # (counted, clamped, never NaN)
-        self.sole.bias = self.bridge.config.valve_bias_voltage  # (a live parameter)
         self.pub_out.publish(Float64(data=self.sole.output(out)))
 
     def _check_commanders(self) -> None:
@@ -158,7 +156,6 @@ class SensorBridgeNode(NodeShell):
         was, named = self.sole.blocked, self.sole.names
         self.sole.publishers(n, names)
         if self.sole.blocked and not was:
-            self.sole.bias = self.bridge.config.valve_bias_voltage
             self.pub_out.publish(Float64(data=self.sole.bias))  # at once, not at the next one
         if self.sole.blocked and self.sole.names != named:  # (names come after endpoints)
             self.get_logger().error(str(self.sole.message(topic)))

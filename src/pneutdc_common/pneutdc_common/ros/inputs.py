@@ -27,7 +27,14 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 
 from pneutdc_common.safety import Clock
 
-__all__ = ['InputWatch', 'OutputWatch', 'policy_name', 'publisher_names']
+__all__ = [
+    'OBSERVER_TOPICS',
+    'InputWatch',
+    'OutputWatch',
+    'policy_name',
+    'publisher_names',
+    'takes_part',
+]
 
 
 def publisher_names(node: Node, topics: list[str] | tuple[str, ...]) -> list[str]:
@@ -52,6 +59,34 @@ def publisher_names(node: Node, topics: list[str] | tuple[str, ...]) -> list[str
 
 #: The name rmw gives an endpoint whose node it does not know yet.
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+#: Topics a node may publish without taking part in the loop: rclpy's own for every node,
+#: the diagnostics, and what a recorder announces (rosbag2's split events, pneutdc's
+#: readiness). A subscriber that publishes nothing else only watches: a lab's ``ros2 bag
+#: record``, ``ros2 topic echo``, a plotter.
+OBSERVER_TOPICS = frozenset(
+    {'/rosout', '/parameter_events', '/diagnostics', '/events/write_split', '/recorder/ready'}
+)
+
+
+def takes_part(node: Node, namespace: str, name: str) -> bool:
+    """Whether the node ``namespace``/``name`` publishes anything beyond :data:`OBSERVER_TOPICS`.
+
+    False for a node not known (yet, or any more), and for an endpoint whose node DDS has not
+    named yet: the caller waits rather than count it.
+    """
+    if name == UNKNOWN_NODE:
+        return False
+    try:
+        published = node.get_publisher_names_and_types_by_node(name, namespace)
+    except Exception:  # (rclpy: NodeNameNonExistentError, the node gone meanwhile)
+        return False
+    return any(not _observer_topic(topic) for topic, _ in published)
+
+
+def _observer_topic(topic: str) -> bool:
+    """A topic of :data:`OBSERVER_TOPICS`, also under a namespace (``/ns/recorder/ready``)."""
+    return topic in OBSERVER_TOPICS or any(topic.endswith(t) for t in OBSERVER_TOPICS)
 
 
 def policy_name(info: Any) -> str:
