@@ -254,11 +254,20 @@ def test_the_chain_closes_the_loop_behind_a_labs_own_driver(tmp_path):
     finally:
         lab.close()
     log = np.load(lab.log)
-    floor, table = log['floor'], log['table']
-    passive = band_rms(floor[4000:21000], table[4000:21000])
-    active = band_rms(floor[28000:], table[28000:])
+    floor, table, volts = log['floor'], log['table'], log['volts']
+    # The windows follow the driver's record, not this process's clock: a driver that fell
+    # behind the wall clock (CI under load: 3.5 s by 22 s) got the enable at its sample
+    # 18 547, and a passive window fixed at 4-21 s took 2.5 s of the active table in (rms
+    # 1.08 instead of 1.23: the only failure of this test seen, in CI). The TDC came on at
+    # the first valve input that is not the bias.
+    moved = np.flatnonzero(np.abs(volts[4000:] - volts[4000]) > 1e-9)
+    assert moved.size, 'the valve never left its bias: the TDC never came on'
+    on = 4000 + int(moved[0])
+    assert 15_000 <= on <= 30_000, on  # (enabled 22 s after the driver's start)
+    passive = band_rms(floor[4000:on], table[4000:on])
+    active = band_rms(floor[on + 6000 :], table[on + 6000 :])  # after the transient
     assert passive > 1.0, passive  # the resonance of the passive table
-    assert passive / active >= 5.0, (passive, active)
+    assert passive / active >= 5.0, (passive, active, on)
 
 
 # -- the commissioning session ------------------------------------------------------------
