@@ -28,8 +28,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# The tests run in two parts: those that hold no bound on the wall clock on TEST_WORKERS
+# processes side by side (pytest-xdist), then those marked `alone` (realtime loops, reaction
+# times: tests/conftest.py) one after the other with the machine to themselves.
+TEST_WORKERS ?= 2
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not alone" -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -m alone -p no:xdist
 
 demo: $(STAMP)
 	$(BIN)/pneutdc-demo

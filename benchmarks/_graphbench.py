@@ -88,11 +88,22 @@ def episodes_line(stats: dict[str, Any]) -> str:
     ep = stats.get('tick_episodes') or {}
     if not ep.get('late_episodes'):
         return '  episodes of lateness: none'
+    behind = (
+        f'; still behind at the end by {ep["behind_now_ticks"]} ticks'
+        if ep.get('behind_now_ticks')
+        else ''
+    )
+    if 'longest_late_episode_ticks' not in ep:  # none has ended: it never caught up
+        return (
+            f'  episodes of lateness: {ep["late_episodes"]}, none ended: the loop never '
+            f'caught up (no time to spare){behind}'
+        )
     return (
         f'  episodes of lateness: {ep["late_episodes"]}; the longest '
         f'{ep["longest_late_episode_ticks"]} ticks after falling '
         f'{ep["longest_late_episode_peak_ms"]:.1f} ms behind: it caught up with about '
         f'{100.0 * ep["spare_fraction_estimate"]:.0f} % of a period to spare per sample'
+        f'{behind}'
     )
 
 

@@ -12,6 +12,34 @@ import pytest
 
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
+#: Modules whose tests start ROS nodes but hold no bound on the wall clock (lockstep graphs,
+#: parameters, packaging, in-process delivery): ``make test`` runs them beside each other.
+#: Every other test marked ``ros`` is marked ``alone`` here: it runs a loop on the wall clock
+#: or bounds a reaction time, and ``make test`` runs it by itself, after the rest
+#: (docs/testing.md, "How the suite runs").
+PARALLEL_ROS_MODULES = frozenset(
+    {
+        'tests/packaging/test_colcon_ros2_run.py',
+        'tests/pneutdc_bringup/test_precedence.py',
+        'tests/pneutdc_common/test_local.py',
+        'tests/pneutdc_bringup/test_demo.py',
+        'tests/pneutdc_bringup/test_launcher_cli.py',
+        'tests/graph/test_table_graph.py',
+        'tests/pneutdc_bringup/test_launch_lifecycle.py',
+    }
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``alone`` every ``ros`` test outside :data:`PARALLEL_ROS_MODULES`."""
+    root = config.rootpath
+    for item in items:
+        if item.get_closest_marker('ros') is None:
+            continue
+        module = item.path.relative_to(root).as_posix() if item.path.is_relative_to(root) else ''
+        if module not in PARALLEL_ROS_MODULES:
+            item.add_marker(pytest.mark.alone)
+
 
 @pytest.fixture(scope='session')
 def table1():

@@ -31,7 +31,7 @@ def test_one_publisher_is_followed_two_hold_the_bias_and_are_named():
     assert sole.events == 1 and sole.bias_outputs == 3
     sole.publishers(1)
     assert sole.output(3.0) == 3.0 and sole.message('/valve/command') is None
-    assert sole.last_names == ('/a', '/b', '/c')  # kept for the report
+    assert sole.names == ()
     sole.publishers(2)  # a second episode, names not known
     assert sole.events == 2 and sole.output(1.0) == 2.5
     assert sole.message('/v') == '/v: 2 publishers: valve at bias while more than one commands it'
@@ -191,7 +191,7 @@ def test_the_bridge_holds_the_bias_without_commands_and_with_two_commanders(tmp_
     # see the forger's node leave)
     after = [v for t, v in out if t_gone + 2.0 < t <= stopped]
     assert after and set(after) == {3.0}, sorted(set(after))
-    assert 'the valve output follows the commands again' in log
+    assert 'the valve follows the commands again' in log
     # before the first command: the bias (the DAQ's own output at power-on need not be)
     assert before and set(v for _, v in before) == {BIAS}, before[:5]
     # the commands stopped: the bias on every scan after 10 scans and 10 ms without one
@@ -274,3 +274,79 @@ def test_the_realtime_plant_holds_the_bias_while_two_nodes_command_it(tmp_path, 
     # the valve got the controller's 2.6 V, then the bias: not one of the forger's 0 V
     assert result['applied_command_max'] == 2.6, result
     assert result['applied_command_min'] == 2.5, result
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_a_forger_beside_an_in_process_chain_never_reaches_the_valve(tmp_path, monkeypatch):
+    # The whole graph in one process with in-process delivery (--single-process
+    # --intra-process), realtime: there the plant counts the command topic's publishers
+    # every 0.1 s only, not on every command (commanders.CommanderWatch), because what DDS
+    # brings on a topic the process publishes itself is dropped. A forger here commanding
+    # 0 V from 1.5 s into the run: the plant holds the bias while it is there, names it,
+    # and not one of its 0 V reaches the valve.
+    import subprocess
+    import sys
+
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    from pneutdc_common.ros.qos import CONTROL_QOS
+
+    env, ns, ctx, controller, executor = _probe('sole_local', monkeypatch)
+    domain = env['ROS_DOMAIN_ID']
+    stats = tmp_path / 'stats.json'
+    log = tmp_path / 'launch.log'
+    cmd = [
+        sys.executable,
+        '-c',
+        'import sys; from pneutdc_bringup.launcher import main; sys.exit(main(sys.argv[1:]))',
+        '--single-process',
+        '--intra-process',
+        '--clock',
+        'realtime',
+        '--duration',
+        '6',
+        '--domain-id',
+        domain,
+        '--set',
+        f'plant_sim.stats_file={stats}',
+    ]
+    forger = None
+    with log.open('w') as out:
+        graph = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        t_end = time.monotonic() + 60
+        t_run = None
+        forged = None
+        while graph.poll() is None:
+            assert time.monotonic() < t_end, 'the graph did not finish'
+            if t_run is None and 'realtime run' in log.read_text():
+                t_run = time.monotonic()
+            if forger is None and t_run is not None and time.monotonic() > t_run + 1.5:
+                forger = Node('forger', context=ctx)
+                forged = forger.create_publisher(Float64, '/valve/command', CONTROL_QOS)
+                executor.add_node(forger)
+            if forged is not None:
+                forged.publish(Float64(data=0.0))
+            executor.spin_once(timeout_sec=0.002)
+    finally:
+        if graph.poll() is None:
+            graph.kill()
+        graph.wait(timeout=20)
+        executor.shutdown()
+        if forger is not None:
+            forger.destroy_node()
+        controller.destroy_node()
+        ctx.try_shutdown()
+    text = log.read_text()
+    assert forger is not None, 'the run was over before the forger came'
+    result = json.loads(stats.read_text())
+    assert result['samples_published'] == 6000, result
+    assert result['second_commander_events'] >= 1, result
+    assert result['bias_on_second_commander'] > 1000, result  # the last seconds of the run
+    # the valve never got the forger's 0 V (the chain's commands are about the bias)
+    assert result['applied_command_min'] > 1.0, result
+    assert '/forger' in text and 'valve at bias while more than one commands it' in text, text[
+        -3000:
+    ]

@@ -503,8 +503,8 @@ class SoleCommander:
     2.5
     >>> print(sole.message('/valve/command'))  # doctest: +ELLIPSIS
     /valve/command: 2 publishers (/compensator, /forger): valve at bias while more than one ...
-    >>> sole.publishers(1); sole.output(2.5), sole.events, sole.bias_outputs, sole.last_names
-    (2.5, 1, 1, ('/compensator', '/forger'))
+    >>> sole.publishers(1); sole.output(2.5), sole.events, sole.bias_outputs, sole.names
+    (2.5, 1, 1, ())
     """
 
     def __init__(self, bias: float) -> None:
@@ -513,8 +513,6 @@ class SoleCommander:
         #: Publishers seen at the last check, and their names while more than one.
         self.count = 0
         self.names: tuple[str, ...] = ()
-        #: The names of the last time there were more than one (kept for the report).
-        self.last_names: tuple[str, ...] = ()
         self.events = 0  # times it went to bias for a second publisher
         self.bias_outputs = 0  # valve inputs replaced by the bias
 
@@ -530,8 +528,6 @@ class SoleCommander:
             self.events += 1
         self.blocked = blocked
         self.names = tuple(names) if blocked else ()
-        if blocked:
-            self.last_names = self.names
 
     def output(self, latest: float) -> float:
         """The valve input: ``latest`` with one publisher, the bias with more."""

@@ -60,6 +60,7 @@ from pneutdc_common.ros.qos import CONTROL_QOS, LATCHED_QOS
 from pneutdc_common.ros.spin import NodeShell, flush_reliable, run, running
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_common.timing import LatencyHistogram
+from pneutdc_plant.commanders import CommanderWatch
 from pneutdc_plant.config import (
     PLANT_PARAMETERS,
     build_plant,
@@ -70,7 +71,6 @@ from pneutdc_plant.pacing import (
     CommandTimeout,
     LockstepPacer,
     RealtimeTicks,
-    SoleCommander,
     StartGate,
 )
 from pneutdc_plant.parameters import absolute_static_pressure
@@ -105,7 +105,8 @@ class _Mount:
         self.pacer = LockstepPacer(int(v['command_latency']), node.idle, v['command_timeout'])
         self.ticks = RealtimeTicks(node.period_ns)
         self.guard = CommandTimeout(v['command_timeout_samples'], node.period_ns, node.idle)
-        self.sole = SoleCommander(node.idle)
+        self.commanders = CommanderWatch(node, self.command_topic, node.idle)
+        self.sole = self.commanders.sole
         self.loop_latency = LatencyHistogram()
         self.non_finite_commands = 0
         self.received_rt = 0  # realtime: commands received
@@ -173,10 +174,8 @@ class _Mount:
     def _on_command(self, raw: bytes) -> None:
         now = time.perf_counter_ns()
         node = self.node
-        if not self.sole.blocked and node.count_publishers(self.command_topic) > 1:
-            # counted on every command too (7 us), not only every ERROR_LATENCY: a second
-            # commander's first commands would reach the valve before the next check
-            node.check_commanders_now()
+        if self.commanders.on_command():
+            node.commanders_changed()
         try:
             value = decode_float64(raw)
         except RecordError:
@@ -215,27 +214,6 @@ class _Mount:
                 f'{self.node.idle:g} until commands return'
             )
         return self.sole.output(out)
-
-    def check_commanders(self) -> bool:
-        """Count the command topic's publishers (name them if more than one).
-
-        True on a change: a second publisher, one left, or their names (DDS may find an
-        endpoint before the name of its node).
-        """
-        node = self.node
-        n = node.count_publishers(self.command_topic)
-        names = publisher_names(node, [self.command_topic]) if n > 1 else []
-        was, named = self.sole.blocked, self.sole.names
-        self.sole.publishers(n, names)
-        if self.sole.blocked and self.sole.names != named:  # (names come after endpoints)
-            node.get_logger().error(str(self.sole.message(self.command_topic)))
-        elif was and not self.sole.blocked:
-            node.get_logger().warning(
-                f'{self.command_topic}: {n} publisher(s) now: the valve follows the commands '
-                'again (a chain that tripped on the second publisher stays at bias until '
-                're-armed)'
-            )
-        return self.sole.blocked != was or self.sole.names != named
 
     def stats(self, saturations: int) -> dict[str, object]:
         """The run statistics of the mount."""
@@ -645,13 +623,13 @@ class PlantSimNode(NodeShell):
         return {key: max(p[key] for p in per) for key in per[0]}
 
     def _check_commanders(self) -> None:
-        changed = [m.check_commanders() for m in self.mounts]
+        changed = [m.commanders.check() for m in self.mounts]
         if any(changed):
             self._publish_diagnostics()  # within ERROR_LATENCY of the change
 
-    def check_commanders_now(self) -> None:
-        """A mount saw a second publisher of its command: check (and report) at once."""
-        self._check_commanders()
+    def commanders_changed(self) -> None:
+        """A mount's command topic has a second publisher (seen on a command): report now."""
+        self._publish_diagnostics()
 
     def _command_publishers(self) -> list[str]:
         """Fully qualified names of the nodes publishing any mount's valve command."""

@@ -30,14 +30,14 @@ from std_msgs.msg import Float64, Float64MultiArray
 from pneutdc_common import topics
 from pneutdc_common.errors import ParameterError
 from pneutdc_common.ros.diagnostics import Diagnostics
-from pneutdc_common.ros.inputs import publisher_names
 from pneutdc_common.ros.lifecycle import ERROR_LATENCY
 from pneutdc_common.ros.parameters import LiveParameters, declare
 from pneutdc_common.ros.qos import CONTROL_QOS
 from pneutdc_common.ros.spin import NodeShell, run
 from pneutdc_common.shared import SHARED_PARAMETERS
 from pneutdc_plant.bridge import BRIDGE_PARAMETERS, Rejection, SensorBridge, bridge_config
-from pneutdc_plant.pacing import CommandTimeout, SoleCommander
+from pneutdc_plant.commanders import CommanderWatch
+from pneutdc_plant.pacing import CommandTimeout
 from pneutdc_plant.parameters import absolute_static_pressure
 from pneutdc_plant.sensor_topics import SensorPublishers
 
@@ -78,7 +78,10 @@ class SensorBridgeNode(NodeShell):
         )
         self._command_topic = command.topic_name
         #: the valve follows one commander: with two, the DAQ output holds the bias
-        self.sole = SoleCommander(self.bridge.config.valve_bias_voltage)
+        self.commanders = CommanderWatch(
+            self, self._command_topic, self.bridge.config.valve_bias_voltage
+        )
+        self.sole = self.commanders.sole
         self.diagnostics = Diagnostics(self, hardware_id='pneutdc-daq')
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(ERROR_LATENCY, self._check_commanders)
@@ -144,28 +147,19 @@ class SensorBridgeNode(NodeShell):
         if not self.context.ok():
             return
         self.guard.command()
-        if not self.sole.blocked and self.count_publishers(self._command_topic) > 1:
-            self._check_commanders()  # on every command too (7 us): not one forged gets out
+        if self.commanders.on_command():  # (on every command too: not one forged gets out)
+            self._commanders_changed()
         out = self.bridge.valve_output(msg.data)  # (counted, clamped, never NaN)
         self.pub_out.publish(Float64(data=self.sole.output(out)))
 
     def _check_commanders(self) -> None:
-        topic = self._command_topic
-        n = self.count_publishers(topic)
-        names = publisher_names(self, [topic]) if n > 1 else []
-        was, named = self.sole.blocked, self.sole.names
-        self.sole.publishers(n, names)
-        if self.sole.blocked and not was:
+        if self.commanders.check():
+            self._commanders_changed()
+
+    def _commanders_changed(self) -> None:
+        if self.sole.blocked:
             self.pub_out.publish(Float64(data=self.sole.bias))  # at once, not at the next one
-        if self.sole.blocked and self.sole.names != named:  # (names come after endpoints)
-            self.get_logger().error(str(self.sole.message(topic)))
-            self._publish_diagnostics()
-        elif was and not self.sole.blocked:
-            self.get_logger().warning(
-                f'{topic}: {n} publisher(s) now: the valve output follows the commands again '
-                '(a chain that tripped on the second publisher stays at bias until re-armed)'
-            )
-            self._publish_diagnostics()
+        self._publish_diagnostics()
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -179,7 +173,7 @@ class SensorBridgeNode(NodeShell):
             'command_timeouts': self.guard.events,
             'second_commander_events': self.sole.events,
             'bias_outputs_on_second_commander': self.sole.bias_outputs,
-            'command_publishers': ','.join(self.sole.last_names if self.sole.blocked else ()),
+            'command_publishers': ','.join(self.sole.names),
             'rejected_parameter_sets': self.live.rejected,
         }
         faults = {
