@@ -79,7 +79,7 @@ def test_a_sample_answered_at_bias_is_not_commanded_again_when_its_demand_comes_
         node._on_demand(demand.encode(k * MS, (0.0, 0.0)))
     node._on_pressure(pressure.encode(80 * MS, p0 + 1.0))
     assert len(sent) == 60 + 15 + 5 + 1, len(sent)  # not 65-79 a second time
-    assert node.superseded == 15
+    assert node.supervisor.superseded == 15
     node.destroy_node()
 
 

@@ -56,6 +56,30 @@ def test_a_demand_that_stops_trips_at_the_sixth_pressure_sample_and_stays_at_bia
     assert sup.latch.last.stamp_ns == first_bias * MS
 
 
+def test_a_sample_answered_at_bias_is_not_commanded_again_when_its_demand_comes(clock):
+    # TDC off: the demand stops for a while (a live parameter set held the TDC), the
+    # pressure samples are answered with the bias; when their demands come late, each such
+    # sample is answered already (its pressure held by the pairing): no second command
+    sup = make(clock)
+    run_in_step(sup, clock, 0, 50, blend=0.0)
+    verdicts = []
+    for k in range(50, 70):
+        clock.t = k * 1e-3
+        verdicts.append(sup.pressure(k * MS))
+    assert sup.state == 'passive' and 'bias' in verdicts  # passive: bias, no fault
+    first = 50 + verdicts.index('bias')
+    assert sup.answered_at_bias == 69 * MS
+    # those before `first` waited for their demand (the pairing pairs both fresh): commanded
+    waited = [k for k in range(50, first) if sup.answered(k * MS, pressure_held=False)]
+    assert waited == [] and first - 50 == 5  # 5 samples of slack
+    # those answered at bias come with their pressure held: not commanded again
+    late = [k for k in range(first, 70) if sup.answered(k * MS, pressure_held=True)]
+    assert late == list(range(first, 70)) and sup.superseded == 70 - first
+    assert not sup.answered(70 * MS, pressure_held=True)  # not answered yet: commanded
+    sup.restart_pairing()  # a re-arm: the pairing starts again
+    assert not sup.answered(69 * MS, pressure_held=True)
+
+
 def test_the_fault_latches_until_the_tdc_is_seen_off(clock):
     sup = make(clock)
     run_in_step(sup, clock, 0, 50, desired=100.0)

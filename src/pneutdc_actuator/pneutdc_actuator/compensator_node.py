@@ -117,11 +117,6 @@ class CompensatorNode(LoopNode):
         self.backlog = Backlog(max(1, int(round(0.1e9 / period_ns))))
         self.trip_backlog: float | None = None  # the backlog when the last trip was reported
         self.bad_messages = 0
-        #: Newest stamp answered at bias because the demand was stale when its pressure came
-        #: (-1: none since the pairing started).
-        self._bias_answered = -1
-        #: Paired samples not commanded a second time: answered at bias already (above).
-        self.superseded = 0
         self._state_sent: tuple[str, str | None] | None = None
         self.out = OutputWatch()
         self.pub = self.create_publisher(
@@ -290,8 +285,6 @@ class CompensatorNode(LoopNode):
         if self._plausible(stamp, pressure):
             verdict = self.supervisor.pressure(stamp)
             self._report_trips()
-            if verdict == BIAS and stamp > self._bias_answered:
-                self._bias_answered = stamp
         else:  # rejected and counted by the pairer; it clocks nothing
             verdict = BIAS if self.supervisor.latch.tripped else PAIR
         if verdict == BIAS:
@@ -339,16 +332,12 @@ class CompensatorNode(LoopNode):
 
     def _restart_pairing(self) -> None:
         self.pairer.reset()
-        self._bias_answered = -1
+        self.supervisor.restart_pairing()
 
     def _emit(self, samples: list[PairedSample]) -> None:
         for s in samples:
-            if s.stamp <= self._bias_answered and 'pressure' in s.held:
-                # its pressure was answered at bias while the demand was stale; the demand
-                # came after: a second command for that sample would reach the valve late,
-                # in a burst, ahead of the commands of the samples that follow
-                self.superseded += 1
-                continue
+            if self.supervisor.answered(s.stamp, 'pressure' in s.held):
+                continue  # answered at bias already (its demand came late)
             desired, blend = s.values['demand']
             volts = self.supervisor.command(desired, s.values['pressure'][0], blend > 0.0)
             self._send(s.stamp, volts)
@@ -450,7 +439,7 @@ class CompensatorNode(LoopNode):
             hold_drift=self.hold.problem,
             trips=len(sup.latch.trips),
             safe_commands=sup.safe_commands,
-            superseded_samples=self.superseded,
+            superseded_samples=self.supervisor.superseded,
             fault=sup.fault,
             trip_stamp_ns=last.stamp_ns if last is not None else None,
             trip_wall_ns=self.trip_wall_ns,

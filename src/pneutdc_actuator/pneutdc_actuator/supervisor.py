@@ -141,6 +141,11 @@ none for 6 ms of pressure samples (stale_time 1 ms)'
         self.demands_seen = 0
         #: Pressure samples answered with the bias voltage (tripped, or warming up).
         self.safe_commands = 0
+        #: Newest stamp [ns] whose pressure was answered with the bias (-1: none since the
+        #: pairing started): its demand, should it come later, is not commanded again.
+        self.answered_at_bias = -1
+        #: Paired samples not commanded a second time (:meth:`answered`).
+        self.superseded = 0
 
     def _saturation_weight(self) -> float:
         n = int(round(self.core.config.saturation_time * self.core.config.sample_rate))
@@ -219,6 +224,7 @@ none for 6 ms of pressure samples (stale_time 1 ms)'
                 # yet: answer with the bias, clocked by the pressure, without a fault
                 self.core.hold()
                 self.safe_commands += 1
+                self.answered_at_bias = max(self.answered_at_bias, stamp)
                 return BIAS
             lag = (stamp - (self.last_demand or self._first_pressure)) // self.period_ns
             self.trip(
@@ -230,8 +236,44 @@ none for 6 ms of pressure samples (stale_time 1 ms)'
             )
         if self.latch.tripped:
             self.safe_commands += 1
+            self.answered_at_bias = max(self.answered_at_bias, stamp)
             return BIAS
         return PAIR
+
+    def answered(self, stamp: int, pressure_held: bool) -> bool:
+        """Whether a paired sample was answered already, with the bias: not to command again.
+
+        A pressure sample answered at bias because its demand was stale (or the valve
+        tripped) gets no second command when its demand comes later and the pairing delivers
+        the sample with that pressure held: a second command for it would reach the valve
+        late, in a burst, ahead of the commands of the samples that follow (458 such
+        commands once, in the realtime graph test). Counted in :attr:`superseded`.
+
+        Parameters
+        ----------
+        stamp : int
+            The paired sample's stamp [ns].
+        pressure_held : bool
+            The pairing delivered it with the pressure held (its demand came late).
+
+        Examples
+        --------
+        >>> from pneutdc_actuator.compensator import CompensatorConfig, PressureCompensator
+        >>> sup = ValveSupervisor(PressureCompensator(CompensatorConfig()), 1_000_000, 5, 0.5)
+        >>> sup.answered_at_bias = 7_000_000   # the pressure of sample 7 got the bias
+        >>> sup.answered(7_000_000, True), sup.answered(8_000_000, True), sup.superseded
+        (True, False, 1)
+        >>> sup.answered(6_000_000, False)     # its pressure was not held: a fresh pair
+        False
+        """
+        if pressure_held and stamp <= self.answered_at_bias:
+            self.superseded += 1
+            return True
+        return False
+
+    def restart_pairing(self) -> None:
+        """The caller's pairing starts again (a re-arm, a reset): no sample was answered."""
+        self.answered_at_bias = -1
 
     @property
     def longest_starvation(self) -> float:
