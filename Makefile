@@ -33,7 +33,7 @@ lint: $(STAMP)
 # times: tests/conftest.py) one after the other with the machine to themselves.
 TEST_WORKERS ?= 2
 test: lint
-	$(BIN)/python -m pytest -m "not alone" -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -m "not alone" -n $(TEST_WORKERS) --dist loadfile
 	$(BIN)/python -m pytest -m alone -p no:xdist
 
 demo: $(STAMP)

@@ -31,10 +31,13 @@ PARALLEL_ROS_MODULES = frozenset(
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark ``alone`` every ``ros`` test outside :data:`PARALLEL_ROS_MODULES`."""
+    """Mark ``alone`` every ``ros`` test outside :data:`PARALLEL_ROS_MODULES`.
+
+    A test of another module marked ``parallel`` (a lockstep run among realtime ones) is not.
+    """
     root = config.rootpath
     for item in items:
-        if item.get_closest_marker('ros') is None:
+        if item.get_closest_marker('ros') is None or item.get_closest_marker('parallel'):
             continue
         module = item.path.relative_to(root).as_posix() if item.path.is_relative_to(root) else ''
         if module not in PARALLEL_ROS_MODULES:

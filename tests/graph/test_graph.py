@@ -57,6 +57,7 @@ def graph_run(tmp_path_factory):
     return tmp / 'active_bag', graph
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_lockstep_graph_reproduces_the_offline_simulator(graph_run, offline):
     # Must show 1: same seed and configuration -> payload acceleration equal within 1e-9.
     bag, _ = graph_run
@@ -77,6 +78,7 @@ def test_lockstep_graph_reproduces_the_offline_simulator(graph_run, offline):
     assert np.all(np.diff(stamps) == 1_000_000) and stamps[0] == 0
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_bag_holds_every_loop_topic_with_qos_and_type_hashes(graph_run):
     bag, _ = graph_run
     topics = {t.name: t for t in bags.list_topics(bag)}
@@ -100,6 +102,7 @@ def test_bag_holds_every_loop_topic_with_qos_and_type_hashes(graph_run):
     assert meta.count('RIHS01_') >= 8  # a type hash per connection
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_every_node_reports_on_diagnostics(graph_run):
     bag, _ = graph_run
     from rosbags.highlevel import AnyReader
@@ -120,6 +123,7 @@ def test_every_node_reports_on_diagnostics(graph_run):
     } <= names
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_bag_analysis_writes_the_simulator_summary(graph_run, offline, tmp_path):
     # The bag analysis gives the same numbers as the analysis of the offline record.
     bag, _ = graph_run
@@ -135,6 +139,7 @@ def test_bag_analysis_writes_the_simulator_summary(graph_run, offline, tmp_path)
     assert json.loads((tmp_path / 'summary.json').read_text())['source'] == 'rosbag2'
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_transmissibility_cli_errors_are_one_clear_line(graph_run, tmp_path):
     bag, _ = graph_run
 
@@ -153,6 +158,10 @@ def test_transmissibility_cli_errors_are_one_clear_line(graph_run, tmp_path):
         '--active', str(bag), '--payload-topic', '/chamber/pressure', '--out', str(tmp_path / 'b')
     )
     assert proc.returncode == 2 and 'FluidPressure' in proc.stderr and 'Imu' in proc.stderr
+    for skip in ('-1', 'nan', 'inf'):  # (-1 once went into summary.json as the start)
+        proc = cli('--active', str(bag), '--skip', skip, '--out', str(tmp_path / 's'))
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+        assert f'--skip must be a number >= 0, got {float(skip)}' in proc.stderr, proc.stderr
     proc = cli('--active', str(bag), '--resolution', '0.05', '--out', str(tmp_path / 'c'))
     assert proc.returncode == 2 and 'too short' in proc.stderr
     proc = cli('--active', str(bag), '--out', str(tmp_path / 'd'), '--no-plots')
@@ -160,6 +169,7 @@ def test_transmissibility_cli_errors_are_one_clear_line(graph_run, tmp_path):
     assert 'active' in proc.stdout
 
 
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 @pytest.mark.parametrize('intra', [False, True], ids=['dds', 'in_process'])
 def test_single_process_graph_gives_the_same_record(tmp_path, offline, intra):
     # --single-process: every node in one process on one executor; lockstep stays exact,

@@ -230,6 +230,7 @@ def _payload(bag) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.timeout(120)
+@pytest.mark.parallel  # lockstep: no bound on the wall clock
 def test_lockstep_across_hosts_equals_lockstep_on_one_host_bit_for_bit(tmp_path, two_hosts):
     # one host: a process per node; across: the recommended grouping (the chain in one
     # process on host b, its messages in-process), so the grouping is held to it too

@@ -44,6 +44,27 @@ TAKEN = Path(__file__).resolve()
             '--host-a/--host-b: not with --single-process or --compose all (one process runs',
         ),
         (['--cpus', 'one'], "--cpus 'one': a CPU list as taskset -c takes it"),
+        (
+            ['--duration', 'nan'],
+            '--duration nan: must be a finite number of seconds in 0 .. 1e+07',
+        ),
+        (['--duration', '1e12'], '--duration 1e+12: must be a finite number of seconds'),
+        (['--duration', '0.0001'], '--duration 0.0001: shorter than one sample (1 ms)'),
+        (['--rt-priority', '99'], '--rt-priority 99: must be 1 .. 98 (the chain runs one level'),
+        (['--record', str(TAKEN / 'x' / 'bag')], f'{TAKEN} is not a directory'),
+        (['--namespace', 'a' * 200], '(200 characters): at most 150'),
+        (
+            ['--set', 'plant_sim.duration=3'],
+            "--set plant_sim.duration=3.0 and --duration 1.0: both set the plant's duration",
+        ),
+        (
+            ['--mode', 'passive', '--set', 'tdc_controller.enabled=true'],
+            'and --mode passive: both set',
+        ),
+        (
+            ['--table', '--mode', 'passive', '--set', 'table_controller.enabled=true'],
+            'and --mode passive: both set',
+        ),
         (['--storage', 'sqlite3'], '--storage sqlite3: only with --record'),
         (['--single-process', '--log-dir', 'x'], '--log-dir with --single-process: every node'),
         (['--single-process', '--lifecycle-timeout', '5'], '--lifecycle-timeout with --single'),
@@ -176,3 +197,127 @@ def test_the_bag_format_of_a_labs_file_is_not_overridden_by_a_launcher_default(t
     assert spec.extra_params == [lab]
     given = launcher.build_spec(launcher.parse_args([*base, '--storage', 'mcap']))
     assert given.overrides['recorder']['storage'] == 'mcap'
+
+
+@pytest.mark.parametrize(
+    ('args', 'line'),
+    [
+        (['--log-dir', str(TAKEN)], 'exists and is not a directory'),
+        (['--log-dir', ''], "argument --log-dir: empty path ''"),
+        (['--record', ' '], "argument --record: empty path ' '"),
+        (['--compose', 'bogus'], "argument --compose: invalid choice: 'bogus'"),
+    ],
+)
+def test_an_argument_argparse_refuses_is_one_line_too(args, line, capsys):
+    # not the usage block before the error (pneutdc_common.cli.ArgumentParser)
+    with pytest.raises(SystemExit) as exc:
+        launcher.main(['--duration', '1', *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2
+    assert len(err) == 1 and err[0].startswith('pneutdc-launch: error: '), err
+    assert line in err[0] and err[0].endswith('(see pneutdc-launch --help)'), err[0]
+
+
+@pytest.mark.parametrize(
+    ('text', 'args', 'line'),
+    [
+        (b'\xfd\x00binary', [], 'not a text (UTF-8) YAML file'),
+        (b'tdc_controller:\n  ros__parameters:\n    gain: [\n', [], 'is not valid YAML: '),
+        (b'just a string\n', [], 'must map node names to parameters'),
+        (b'tdc_controller:\n  gain: 1.0\n', [], 'needs a "ros__parameters:" mapping'),
+        (
+            b'nosuchnode:\n  ros__parameters:\n    gain: 1.0\n',
+            [],
+            "section 'nosuchnode': no node is named 'nosuchnode'",
+        ),
+        (  # ROS would not apply it to /lab1/tdc_controller, without a word
+            b'tdc_controller:\n  ros__parameters:\n    gain: 20000.0\n',
+            ['--namespace', 'lab1'],
+            "section 'tdc_controller': it does not reach /lab1/tdc_controller (--namespace "
+            "lab1): name it '/**/tdc_controller' or '/lab1/tdc_controller'",
+        ),
+        (
+            b'/lab2/tdc_controller:\n  ros__parameters:\n    gain: 20000.0\n',
+            [],
+            "section '/lab2/tdc_controller': it does not reach /tdc_controller",
+        ),
+        (
+            b'tdc_controller:\n  ros__parameters:\n    gian: 1.0\n',
+            [],
+            "lab.yaml: unknown parameter 'gian' for node 'tdc_controller'; did you mean gain?",
+        ),
+    ],
+)
+def test_a_labs_params_file_is_checked_before_any_node_starts(tmp_path, capsys, text, args, line):
+    # every section must reach a node of the run and every value be one the node takes; a
+    # file that is not a parameter file at all is one line, not the nodes' tracebacks
+    lab = tmp_path / 'lab.yaml'
+    lab.write_bytes(text)
+    code = launcher.main(['--duration', '1', '--params', str(lab), *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith('pneutdc-launch: error: '), err
+    assert line in err[0], err[0]
+
+
+def test_a_labs_params_file_that_reaches_the_nodes_is_taken(tmp_path):
+    lab = tmp_path / 'lab.yaml'
+    lab.write_text(
+        "'/**/tdc_controller':\n  ros__parameters:\n    gain: 20000\n    use_sim_time: false\n"
+        "'/**/state_estimator':\n  ros__parameters:\n    qos_overrides:\n      /payload/accel:\n"
+        '        subscription:\n          reliability: reliable\n'
+    )
+    spec = launcher.build_spec(launcher.parse_args(['--params', str(lab), '--namespace', 'lab1']))
+    assert spec.extra_params == [lab]
+    spec = launcher.build_spec(launcher.parse_args(['--params', str(lab)]))
+    assert spec.extra_params == [lab]
+
+
+def test_a_section_for_a_node_the_run_does_not_start_is_said_not_refused(tmp_path, capsys):
+    # a lab-wide overlay (the commissioning's has plant_sim, for the simulator, on a rig)
+    lab = tmp_path / 'lab.yaml'
+    lab.write_text("'/**/recorder':\n  ros__parameters:\n    flush_period: 0.5\n")
+    launcher.build_spec(launcher.parse_args(['--params', str(lab)]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"pneutdc-launch: note: --params {lab}: section '/**/recorder' is for recorder, which "
+        'this run does not start'
+    ]
+
+
+@pytest.mark.parametrize(
+    'args',
+    [
+        ['--duration=nan'],
+        ['--duration=-1'],
+        ['--resolution=0'],
+        ['--skip=100', '--duration', '20'],
+        ['--table-duration=inf'],
+    ],
+)
+def test_the_demo_refuses_what_its_runs_could_not_honour_before_any_run(args, capsys, tmp_path):
+    # they once started the passive graph (and left a bag in --out) or failed late, rc 1
+    from pneutdc_bringup import demo
+
+    out = tmp_path / 'demo'
+    code = demo.main(['--out', str(out), '--no-progress', *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith('pneutdc-demo: error: --'), err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    'main',
+    ['pneutdc_analysis.sim_cli', 'pneutdc_analysis.transmissibility', 'pneutdc_bringup.demo'],
+)
+def test_an_out_that_is_a_file_is_refused_in_one_line(main, capsys):
+    import importlib
+
+    module = importlib.import_module(main)
+    head = ['ideal', '--duration', '1'] if main.endswith('sim_cli') else []
+    entry = module.cli if main.endswith('transmissibility') else module.main  # the console script
+    with pytest.raises(SystemExit) as exc:
+        entry([*head, '--out', str(TAKEN)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert f'argument --out: {TAKEN} exists and is not a directory' in err[0], err[0]

@@ -43,6 +43,7 @@ from pneutdc_analysis import identification as idf
 from pneutdc_analysis.alignment import align
 from pneutdc_analysis.graphvalues import GraphValues, graph_values
 from pneutdc_common import topics
+from pneutdc_common.cli import ArgumentParser
 from pneutdc_common.errors import ConfigurationError, ParameterError, PneutdcError, RecordError
 from pneutdc_common.paramspec import ParamSpec, load_parameter_file
 
@@ -745,7 +746,7 @@ def overlay_text(overlay: Mapping[str, Mapping[str, Any]], report: Mapping[str, 
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='pneutdc-identify',
         description='Identify the valve, the isolator and the TDC gain of a table from its '
         'bags (Eq. 13-18, Figs. 7-12), and write a parameter overlay.',

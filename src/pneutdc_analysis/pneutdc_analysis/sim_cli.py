@@ -35,6 +35,7 @@ from pneutdc_analysis.runs import (
     run_transient,
 )
 from pneutdc_analysis.scenarios import FIG17_SET, SCENARIOS
+from pneutdc_common.cli import ArgumentParser, directory_argument
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_plant.config import residual_delay, transport_for_residual
 
@@ -65,7 +66,7 @@ class _Unset(list):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='pneutdc-sim',
         description='Offline closed-loop simulation of the TDC pneumatic isolator '
         '(Shin & Kim 2009) with the same core objects as the ROS 2 nodes.',
@@ -75,7 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('scenario', choices=(*SCENARIOS, *EXTRA), help='what to run')
     p.add_argument('--config', type=Path, help='parameter YAML (default: config/pneutdc.yaml)')
     p.add_argument(
-        '--out', type=Path, help='output directory (default: runs/sim-<scenario>-<time>)'
+        '--out',
+        type=directory_argument,
+        help='output directory (default: runs/sim-<scenario>-<time>)',
     )
     p.add_argument(
         '--duration',

@@ -55,6 +55,7 @@ from pneutdc_analysis.selection import (
 )
 from pneutdc_analysis.trust import as_dicts, record_flags, summary_flags, trip_records
 from pneutdc_common import topics
+from pneutdc_common.cli import ArgumentParser, directory_argument
 from pneutdc_common.errors import ConfigurationError, PneutdcError, RecordError
 from pneutdc_common.paramspec import ParamSpec
 
@@ -823,7 +824,7 @@ def band_lines(summary: dict[str, Any]) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='pneutdc-transmissibility',
         description='Transmissibility, coherence and 1/3-octave analysis of rosbag2 bags: '
         'a passive and/or an active bag, one bag split by TDC, or many bags (a directory or a '
@@ -838,7 +839,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument('--passive', type=Path, help='bag recorded with TDC off')
     p.add_argument('--active', type=Path, help='bag recorded with TDC on')
-    p.add_argument('--out', type=Path, help='output directory (default runs/analysis-<time>)')
+    p.add_argument(
+        '--out', type=directory_argument, help='output directory (default runs/analysis-<time>)'
+    )
     p.add_argument('--base-topic', default=topics.BASE_ACCEL)
     p.add_argument('--payload-topic', default=topics.PAYLOAD_ACCEL)
     p.add_argument(
@@ -941,7 +944,7 @@ def cli(argv: Sequence[str] | None = None) -> int:
 
 def analysis_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword arguments of :func:`analyse_bags` from the command line."""
-    for name in ('resolution', 'settle', 'coherence_threshold'):
+    for name in ('resolution', 'settle', 'skip', 'coherence_threshold'):
         value = getattr(args, name)
         if not math.isfinite(value) or value < 0 or (name == 'resolution' and value == 0):
             bound = '> 0' if name == 'resolution' else '>= 0'

@@ -44,6 +44,7 @@ from pneutdc_analysis.graphvalues import default_config_path, graph_values
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
 from pneutdc_bringup.progress import PlantClock
 from pneutdc_common import topics
+from pneutdc_common.cli import ArgumentParser
 from pneutdc_common.errors import ConfigurationError, PneutdcError, RecordError
 from pneutdc_common.ros.domain import resolve_domain_id
 
@@ -735,7 +736,7 @@ def report_lines(report: Mapping[str, Any]) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='pneutdc-commission',
         description='Commission a table from its own bags: passive record, excitation, '
         'identification, overlay, compensator check, active run, before/after.',

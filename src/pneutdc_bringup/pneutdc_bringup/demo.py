@@ -23,6 +23,7 @@ import argparse
 from collections.abc import Sequence
 from datetime import datetime
 import json
+import math
 from pathlib import Path
 import sys
 import threading
@@ -33,7 +34,8 @@ from pneutdc_analysis.graphvalues import default_config_path
 from pneutdc_analysis.transmissibility import analyse_bags, band_lines
 from pneutdc_bringup.launcher import LaunchSpec, experiment_overrides, launch
 from pneutdc_bringup.progress import PlantClock
-from pneutdc_common.errors import PneutdcError
+from pneutdc_common.cli import ArgumentParser, directory_argument
+from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
 
 __all__ = ['main', 'run_demo']
@@ -243,10 +245,40 @@ def run_lines(report: dict[str, Any]) -> list[str]:
     return lines
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """Refuse, before any run starts, what the runs could not honour (one line each).
+
+    Examples
+    --------
+    >>> ns = argparse.Namespace(duration=20.0, skip=25.0, resolution=0.5, table_duration=None)
+    >>> check_options(ns)
+    Traceback (most recent call last):
+    ...
+    pneutdc_common.errors.ConfigurationError: --skip 25: leaves nothing of --duration 20 to \
+analyse
+    """
+    for name in ('duration', 'skip', 'resolution', 'table_duration'):
+        value = getattr(args, name)
+        if value is None:
+            continue
+        positive = name in ('duration', 'resolution')
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            bound = '> 0' if positive else '>= 0'
+            raise ConfigurationError(
+                f'--{name.replace("_", "-")} {value:g}: must be a finite number {bound}'
+            )
+    if args.skip >= args.duration:
+        raise ConfigurationError(
+            f'--skip {args.skip:g}: leaves nothing of --duration {args.duration:g} to analyse'
+        )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``pneutdc-demo``."""
-    p = argparse.ArgumentParser(prog='pneutdc-demo', description=__doc__.split('\n\n')[0])
-    p.add_argument('--out', type=Path, help='output directory (default runs/<timestamp>)')
+    p = ArgumentParser(prog='pneutdc-demo', description=__doc__.split('\n\n')[0])
+    p.add_argument(
+        '--out', type=directory_argument, help='output directory (default runs/<timestamp>)'
+    )
     p.add_argument('--duration', type=float, help='simulated seconds per run (65; --quick: 20)')
     p.add_argument('--skip', type=float, help='start-up seconds left out (10; --quick: 2)')
     p.add_argument('--resolution', type=float, help='[Hz] (0.2; --quick: 0.5)')
@@ -271,6 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             setattr(args, name, value)
     out = args.out or Path('runs') / datetime.now().strftime('%Y%m%d-%H%M%S')
     try:
+        check_options(args)
         domain = resolve_domain_id(args.domain_id, default='auto')
     except PneutdcError as exc:
         print(f'pneutdc-demo: error: {exc}', file=sys.stderr)

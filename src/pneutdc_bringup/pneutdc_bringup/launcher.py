@@ -25,8 +25,10 @@ from __future__ import annotations
 import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -35,9 +37,15 @@ from typing import Any
 
 import yaml
 
-from pneutdc_analysis.graphvalues import default_config_path, parse_set
+from pneutdc_analysis.graphvalues import (
+    NODE_PARAMETERS,
+    default_config_path,
+    graph_values,
+    parse_set,
+)
 from pneutdc_bringup.chain import CHAIN, ChainManager, LifecycleError, RemoteChainManager
 from pneutdc_common import topics
+from pneutdc_common.cli import ArgumentParser, directory_argument, path_argument
 from pneutdc_common.errors import ConfigurationError, PneutdcError
 from pneutdc_common.ros.domain import resolve_domain_id
 from pneutdc_common.ros.spin import LAUNCHER_PID_ENV
@@ -734,25 +742,198 @@ def check_paths(args: argparse.Namespace) -> None:
     ConfigurationError
         One line naming the option and the value.
     """
-    import re
-
     if args.params is not None and not Path(args.params).is_file():
-        raise ConfigurationError(f'--params {args.params}: no such file')
+        what = 'a directory, not a file' if Path(args.params).is_dir() else 'no such file'
+        raise ConfigurationError(f'--params {args.params}: {what}')
+    if args.duration is not None:
+        d = args.duration
+        if not (math.isfinite(d) and 0.0 <= d <= MAX_DURATION):
+            raise ConfigurationError(
+                f'--duration {d:g}: must be a finite number of seconds in 0 .. {MAX_DURATION:g} '
+                '(0: until stopped)'
+            )
+        if 0.0 < d < 1e-3:
+            raise ConfigurationError(f'--duration {d:g}: shorter than one sample (1 ms)')
+    if not 0 <= args.rt_priority <= MAX_RT_PRIORITY:
+        raise ConfigurationError(
+            f'--rt-priority {args.rt_priority}: must be 1 .. {MAX_RT_PRIORITY} (the chain runs '
+            'one level above it; SCHED_FIFO ends at 99), or 0 for normal scheduling'
+        )
+    for option, value in (('--cpus', args.cpus), ('--log-dir', args.log_dir)):
+        if value is not None and not str(value).strip():
+            raise ConfigurationError(f'{option} {value!r}: empty')
+    if args.log_dir is not None and Path(args.log_dir).exists() and not args.log_dir.is_dir():
+        raise ConfigurationError(f'--log-dir {args.log_dir}: exists and is not a directory')
     if args.storage is not None and args.record is None:
         raise ConfigurationError(
             f'--storage {args.storage}: only with --record (the bag it would be the format of)'
         )
+    if args.record is not None and not str(args.record).strip():
+        raise ConfigurationError(f'--record {str(args.record)!r}: empty')
     if args.record is not None and Path(args.record).exists():
         raise ConfigurationError(
             f'--record {args.record}: already exists; a bag is never overwritten, choose a new '
             'path'
         )
+    if args.record is not None:
+        creatable_parent(Path(args.record), '--record')
     ns = args.namespace or ''
     if ns and not re.fullmatch(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*/?', ns):
         raise ConfigurationError(
             f'--namespace {ns!r}: a ROS namespace is names of letters, digits and _ (not '
             'starting with a digit) separated by /'
         )
+    if len(ns.strip('/')) > MAX_NAMESPACE:
+        raise ConfigurationError(
+            f'--namespace {ns[:20]}... ({len(ns.strip("/"))} characters): at most '
+            f'{MAX_NAMESPACE}, so that every topic and service name of the nodes stays within '
+            "ROS's 247"
+        )
+
+
+def creatable_parent(path: Path, option: str) -> None:
+    """Refuse ``path`` (one line) if its missing parent directories could not be made.
+
+    The parents are made by :func:`make_parent` when the run starts (``--record runs/a`` in a
+    fresh clone); what would fail then (an ancestor that is a file, or not writable) is
+    refused now, before any node starts.
+    """
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigurationError(f'{option} {path}: {ancestor} is not a directory')
+    if ancestor != path.absolute().parent and not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ConfigurationError(
+            f'{option} {path}: cannot make its directory: {ancestor} is not writable'
+        )
+
+
+def make_parent(path: Path | None) -> None:
+    """Make the missing parent directories of ``path`` (a bag about to be recorded)."""
+    if path is not None:
+        try:
+            Path(path).absolute().parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise ConfigurationError(
+                f'--record {path}: cannot make its directory: {err.strerror or err}'
+            ) from None
+
+
+#: The plant's ``duration`` range [s].
+MAX_DURATION = 1e7
+#: The plant's SCHED_FIFO priority at most: the chain runs one level above (99 at most).
+MAX_RT_PRIORITY = 98
+#: Characters of ``--namespace`` at most: ROS names end at 247 characters, and the longest
+#: name below a node (``/<node>/get_available_transitions`` and the like) needs about 60.
+MAX_NAMESPACE = 150
+
+#: Parameters rclpy declares on every node (not pneutdc's to check in a lab's file).
+ROS_OWN_PARAMETERS = ('qos_overrides', 'use_sim_time', 'start_type_description_service')
+
+#: A ``--set`` of these parameters contradicts the option that sets them.
+SET_BY_OPTION = {
+    ('plant_sim', 'duration'): '--duration',
+    ('sensor_bridge', 'duration'): '--duration',
+    ('plant_sim', 'clock_mode'): '--clock',
+    ('tdc_controller', 'enabled'): '--mode',
+    ('table_controller', 'enabled'): '--mode',
+    ('recorder', 'path'): '--record',
+    ('recorder', 'storage'): '--storage',
+}
+
+
+def check_set_against_options(
+    args: argparse.Namespace, given: Mapping[str, Mapping[str, Any]]
+) -> None:
+    """Refuse a ``--set`` of a parameter that an option given as well sets (one must lose).
+
+    Examples
+    --------
+    >>> args = argparse.Namespace(duration=1.0, clock=None, mode=None, record=None, storage=None)
+    >>> check_set_against_options(args, {'plant_sim': {'duration': 3.0}})
+    Traceback (most recent call last):
+    ...
+    pneutdc_common.errors.ConfigurationError: --set plant_sim.duration=3.0 and --duration 1.0: \
+both set the plant's duration; give one of them
+    >>> check_set_against_options(args, {'plant_sim': {'seed': 3}})  # nothing to contradict
+    """
+    for node, values in given.items():
+        for name, value in values.items():
+            option = SET_BY_OPTION.get((node, name))
+            if option is None:
+                continue
+            attr = option.lstrip('-').replace('-', '_')
+            if getattr(args, attr, None) is None:
+                continue  # the option not given: the --set is the only word on it
+            raise ConfigurationError(
+                f'--set {node}.{name}={value} and {option} {getattr(args, attr)}: both set the '
+                f"{'plant' if node == 'plant_sim' else node}'s {name}; give one of them"
+            )
+
+
+def _section_pattern(key: str) -> re.Pattern[str]:
+    """The node names a section of a parameter file reaches (rcl's rules: ``/**``, ``*``)."""
+    key = key if key.startswith('/') else '/' + key
+    out = ''
+    for token in key.strip('/').split('/'):
+        if token == '**':
+            out += '(/[^/]+)*'
+        else:
+            out += '/' + re.escape(token).replace(r'\*', '[^/]*')
+    return re.compile(out or '/')
+
+
+def check_params_file(path: Path, nodes: Sequence[str], namespace: str = '') -> None:
+    """A lab's ``--params`` file, before any node starts: readable, laid out, and used.
+
+    Every section must reach a node of this run (``nodes`` fully qualified, e.g.
+    ``/lab1/tdc_controller``): a section that reaches none would be ignored by ROS without a
+    word (a ``tdc_controller:`` section under ``--namespace lab1``, a misspelt name). A
+    section for a pneutdc node this run does not start (the commissioning overlay's
+    ``plant_sim`` on a rig) is said in a note on stderr and left out. The values are then
+    checked as the nodes would check them (unknown parameters, ranges, types),
+    ``qos_overrides`` left to the nodes.
+
+    Raises
+    ------
+    ConfigurationError
+        One line naming the file, the section and what to do.
+    ParameterError
+        A value the node would refuse.
+    """
+    from pneutdc_common.paramspec import load_parameter_file
+
+    load_parameter_file(path)  # text, YAML, the <node>: {ros__parameters: ...} layout
+    sections = yaml.safe_load(Path(path).read_text()) or {}
+    by_node: dict[str, dict[str, Any]] = {}
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    for key, body in sections.items():
+        key = str(key)
+        base = key.rsplit('/', 1)[-1]
+        if not any(_section_pattern(key).fullmatch(n) for n in nodes):
+            if base not in NODE_PARAMETERS and base != '**':
+                why = f'no node is named {base!r} (nodes: {", ".join(NODE_PARAMETERS)})'
+            elif any(n.rsplit('/', 1)[-1] == base for n in nodes):
+                target = next(n for n in nodes if n.rsplit('/', 1)[-1] == base)
+                under = f' (--namespace {ns.lstrip("/")})' if ns else ''
+                why = f"it does not reach {target}{under}: name it '/**/{base}' or '{target}'"
+            else:  # a lab-wide overlay (the commissioning's has plant_sim for the rig too)
+                print(
+                    f'pneutdc-launch: note: --params {path}: section {key!r} is for {base}, '
+                    'which this run does not start',
+                    file=sys.stderr,
+                )
+                continue
+            raise ConfigurationError(f'--params {path}: section {key!r}: {why}')
+        params = dict((body or {}).get('ros__parameters') or {})
+        for name in ROS_OWN_PARAMETERS:  # rclpy's own; the nodes check QoS on their topics
+            params.pop(name, None)
+        by_node.setdefault('**' if base == '**' else base, {}).update(params)
+    try:
+        graph_values(overrides=by_node)
+    except PneutdcError as exc:  # an unknown parameter, a value out of range
+        raise ConfigurationError(f'--params {path}: {exc}') from None
 
 
 def cpu_list(text: str) -> set[int]:
@@ -882,18 +1063,24 @@ def build_spec(args: argparse.Namespace) -> LaunchSpec:
     if args.record:
         nodes.append('recorder')
     check_paths(args)
+    if args.params is not None:
+        ns = '/' + args.namespace.strip('/') if args.namespace.strip('/') else ''
+        fake = ['fake_daq'] if args.fake_daq else []
+        check_params_file(args.params, [f'{ns}/{n}' for n in nodes + fake], args.namespace)
     hosts = host_map(args, nodes)
     if args.fake_daq:
         nodes.append('fake_daq')
         if hosts:
             hosts['fake_daq'] = hosts['sensor_bridge']
+    set_values = parse_set(args.set, nodes)
+    check_set_against_options(args, set_values)
     overrides = experiment_overrides(
         clock,
         args.duration,
-        tdc_enabled=args.mode == 'active',
+        tdc_enabled=args.mode != 'passive',
         bag=args.record or None,
         storage=args.storage,
-        extra=parse_set(args.set, nodes),
+        extra=set_values,
     )
     if args.rig and args.duration is not None:
         overrides.setdefault('sensor_bridge', {}).setdefault('duration', args.duration)
@@ -974,7 +1161,7 @@ def _netns_list() -> list[str]:
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line."""
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog='pneutdc-launch',
         description='Start the pneutdc node graph (one process per node, or as --compose '
         'groups them) without ros2 launch.',
@@ -984,7 +1171,6 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         '--mode',
         choices=('passive', 'active'),
-        default='active',
         help='TDC off or on from the start (default active)',
     )
     p.add_argument(
@@ -994,7 +1180,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         'sets the clock (realtime)',
     )
     p.add_argument('--duration', type=float, help='simulated seconds, then stop (0: forever)')
-    p.add_argument('--record', type=Path, help='record the control-loop topics to this bag')
+    p.add_argument(
+        '--record', type=path_argument, help='record the control-loop topics to this bag'
+    )
     p.add_argument(
         '--storage',
         choices=('mcap', 'sqlite3'),
@@ -1015,7 +1203,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument('--domain-id', help="ROS_DOMAIN_ID for the graph, or 'auto'")
     p.add_argument('--namespace', default='', help='namespace of every node')
-    p.add_argument('--log-dir', type=Path, help='write one <node>.log per node here')
+    p.add_argument('--log-dir', type=directory_argument, help='write one <node>.log per node here')
     p.add_argument(
         '--single-process',
         action='store_true',
@@ -1163,6 +1351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGHUP, _sigterm_as_interrupt)
     try:
         spec = build_spec(args)
+        make_parent(args.record)
         if args.single_process:
             return run_single_process(spec, intra_process=args.intra_process)
         if spec.domain_id is not None:
@@ -1180,7 +1369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             tail = graph.log(node).strip().splitlines()[-5:]
             for line in tail:
                 print(f'  {node}: {line}', file=sys.stderr)
-        return _report_trips(graph.trips, args.mode, status)
+        return _report_trips(graph.trips, args.mode or 'active', status)
     except LifecycleError as exc:
         hint = ' (--rig: is the DAQ driver publishing daq/analog_in?)' if args.rig else ''
         print(f'pneutdc-launch: error: {exc}{hint}', file=sys.stderr)

@@ -54,10 +54,13 @@ from pneutdc_bringup.launcher import (
     RECORDER_NICE,
     GraphProcess,
     LaunchSpec,
+    check_params_file,
     check_paths,
+    check_set_against_options,
     cpu_list,
     graph_environment,
     lifecycle_timeout,
+    make_parent,
 )
 from pneutdc_common import topics
 from pneutdc_common.errors import ConfigurationError, PneutdcError
@@ -549,6 +552,11 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
             'themselves, no lifecycle is driven that could time out'
         )
     structure = STRUCTURES[args.structure or 'modal']
+    user = parse_set(args.set, TABLE_NODES)
+    check_set_against_options(args, user)
+    if args.params is not None:
+        members = processes(structure, args.compose or 'per-mount', args.record is not None)
+        check_params_file(args.params, [_fq(n, ns) for _, group in members for n, ns in group])
     launch = LaunchSpec(
         nodes=(),
         params_file=default_config_path(),
@@ -566,10 +574,10 @@ def table_spec(args: argparse.Namespace) -> TableSpec:
         clock_mode=args.clock or 'lockstep',
         duration=args.duration,
         launch=launch,
-        tdc_enabled=args.mode == 'active',
+        tdc_enabled=args.mode != 'passive',
         bag=args.record or None,
         storage=args.storage,
-        user=parse_set(args.set, TABLE_NODES),
+        user=user,
         intra_process=args.intra_process,
     )
 
@@ -578,6 +586,7 @@ def table_main(args: argparse.Namespace) -> int:
     """``pneutdc-launch --table``: start the table's graph; exit status as the launcher's."""
     try:
         spec = table_spec(args)
+        make_parent(args.record)
         table_parameters(spec)  # every refusal before a process starts
         if spec.launch.domain_id is not None:
             print(f'ROS_DOMAIN_ID={spec.launch.domain_id}', file=sys.stderr)

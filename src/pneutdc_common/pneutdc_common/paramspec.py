@@ -164,10 +164,17 @@ def load_parameter_file(path: str | Path) -> dict[str, dict[str, Any]]:
         text = path.read_text()
     except OSError as exc:
         raise ConfigurationError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except UnicodeDecodeError:
+        raise ConfigurationError(f'parameter file {path}: not a text (UTF-8) YAML file') from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigurationError(f'parameter file {path} is not valid YAML: {exc}') from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+        problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        raise ConfigurationError(
+            f'parameter file {path} is not valid YAML: {problem}{where}'
+        ) from None
     if data is None:
         return {}  # only comments: nothing set
     if not isinstance(data, dict):
