@@ -579,3 +579,22 @@ def test_every_bag_summary_key_is_documented(toggled, tmp_path):
     assert not missing, missing
     for name in summary['files']:
         assert (tmp_path / name).exists(), name
+
+
+def test_split_by_tdc_with_one_side_too_short_is_a_flag_and_strict_fails(toggled, tmp_path):
+    # the active stretch, 20-40 s, less 15 s of settling: 5 s, short of one 6 s segment; the
+    # passive side (0-20 s: 5 averages) is analysed, the active one is not, and --strict
+    # exits 2 (it exited 0)
+    args = (toggled['blend'], '--split-by-tdc', '--settle', '15', '--resolution', '0.16667',
+            '--no-plots')  # fmt: skip
+    proc = run(*args, '--out', tmp_path / 'a')
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / 'a' / 'summary.json').read_text())
+    assert 'passive' in summary and 'active' not in summary
+    assert 'no active stretch holds one 6 s segment' in summary['not_analysed']['active']
+    assert [f['kind'] for f in summary['flags']] == ['not_analysed']
+    assert 'the active side is not analysed' in proc.stderr
+    proc = run(*args, '--out', tmp_path / 'b', '--strict')
+    assert (
+        proc.returncode == 2 and '--strict: the figures are flagged (not_analysed)' in proc.stderr
+    )

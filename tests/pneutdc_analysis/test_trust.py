@@ -22,6 +22,7 @@ from pneutdc_analysis.transmissibility import cli
 from pneutdc_analysis.trust import (
     ABSURD_ACCEL,
     MIN_ACTIVE_SHARE,
+    MIN_AVERAGES,
     record_flags,
     summary_flags,
     trips_in_bag,
@@ -108,7 +109,9 @@ def test_absurd_and_non_finite_samples_are_flagged_by_side_and_stream():
     assert record_flags('active', base, payload) == []
 
 
-def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1, conflicting=0) -> dict:
+def summary(
+    share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1, conflicting=0, averages=20, skipped=None
+) -> dict:
     """A summary as ``pneutdc-transmissibility`` writes it (``data_quality.<side>.<stream>``)."""
     q = {
         'tdc': {'on_fraction': share, 'source': 'blend'},
@@ -116,8 +119,12 @@ def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1, conflicting=0) 
         'payload': {'gaps': gaps, 'duplicates': conflicting, 'conflicting': conflicting},
         'trips': list(trips),
     }
-    figures = {'min_coherence_1.6-10Hz': coherence, 'rms_1.6-10Hz': rms}
-    return {'active': figures, 'passive': dict(figures), 'data_quality': {'active': q}}
+    figures = {'min_coherence_1.6-10Hz': coherence, 'rms_1.6-10Hz': rms, 'averages': averages}
+    out = {'active': figures, 'passive': dict(figures), 'data_quality': {'active': q}}
+    if skipped is not None:  # --split-by-tdc: that side had no stretch long enough
+        del out[skipped]
+        out['not_analysed'] = {skipped: f'bag b: no {skipped} stretch ...'}
+    return out
 
 
 @pytest.mark.parametrize(
@@ -132,6 +139,9 @@ def summary(share=1.0, coherence=0.9, gaps=0, trips=(), rms=0.1, conflicting=0) 
         ({'conflicting': 1}, ['gaps', 'two_sources']),  # a duplicate, and not a repeat
         ({'trips': [{'time': 1.0, 'node': '/tdc', 'cause': 'x'}]}, ['trips']),
         ({'rms': float('inf')}, ['absurd', 'absurd']),
+        ({'averages': MIN_AVERAGES}, []),
+        ({'averages': MIN_AVERAGES - 1}, ['few_averages', 'few_averages']),  # (1: coherence 1)
+        ({'skipped': 'passive'}, ['not_analysed']),  # --strict then exits 2, not 0
     ],
 )
 def test_summary_flags_at_their_limits(kwargs, kinds):

@@ -622,6 +622,8 @@ def analyse_bags(
         ramp=ramp,
     )
     warns: list[str] = []
+    skipped: list[str] = []  # --split-by-tdc: a side with no stretch long enough
+    not_analysed: dict[str, str] = {}
     records: dict[str, Record] = {}
     loaded: dict[str, BagRecord] = {}
     selection: dict[str, dict[str, Any]] = {}
@@ -642,11 +644,12 @@ def analyse_bags(
             longest = max((b - a for a, b in ranges), default=0)
             nperseg = max(1, round(rec.sample_rate / resolution))
             if longest < nperseg:
-                warns.append(
+                skipped.append(
                     f'bag {rec.path}: no {side} stretch holds one {nperseg / rec.sample_rate:g} '
                     f's segment ({len(ranges)} stretch(es), the longest '
                     f'{longest / rec.sample_rate:.3g} s): the {side} side is not analysed'
                 )
+                not_analysed[side] = skipped[-1]  # a flag (--strict: exit 2)
                 continue
             loaded[side] = rec
             records[side] = rec.stretch_record(ranges)
@@ -662,7 +665,7 @@ def analyse_bags(
             selection[side] = _selection(rec, ranges, True, settle)
         if not records:
             raise RecordError(f'bag {rec.path}: neither side has a stretch long enough; '
-                              + '; '.join(warns))  # fmt: skip
+                              + '; '.join(skipped))  # fmt: skip
     else:
         given: dict[str, BagRecord] = {}
         if bag is not None:
@@ -701,6 +704,8 @@ def analyse_bags(
         'warnings': warns,
         **analysis.summary,
     }
+    if not_analysed:
+        summary['not_analysed'] = not_analysed
     flags = [
         f for side, r in records.items() for f in record_flags(side, r.base_accel, r.payload_accel)
     ]

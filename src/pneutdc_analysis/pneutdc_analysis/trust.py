@@ -14,6 +14,9 @@ number prints it with what it knows against it:
 * **gaps**: samples missing, duplicated or running backwards in the base or payload record;
 * **two_sources**: samples sharing a stamp with a different value (two publishers on one
   topic: a second graph in the domain, a foreign node); the figures mix the two;
+* **few_averages**: fewer than :data:`MIN_AVERAGES` averaged segments in a spectral
+  estimate (a record short for the resolution): its coherence says nothing;
+* **not_analysed**: one side of a ``--split-by-tdc`` record has no stretch long enough;
 * **absurd**: non-finite samples or accelerations beyond :data:`ABSURD_ACCEL` (a sensor
   that clipped, a forged message), or a band figure that is not finite.
 
@@ -35,6 +38,7 @@ __all__ = [
     'ABSURD_ACCEL',
     'HOLES',
     'MIN_ACTIVE_SHARE',
+    'MIN_AVERAGES',
     'MIN_COHERENCE',
     'Flag',
     'Trip',
@@ -49,6 +53,10 @@ __all__ = [
 MIN_ACTIVE_SHARE = 0.95
 #: Least coherence over 1.6-10 Hz for |T| to mean transmission.
 MIN_COHERENCE = 0.5
+#: Averaged segments of the spectral estimates at least. Noise alone gives a coherence of
+#: about 1/N over N averages (exactly 1 with one), so with fewer than 4 the coherence check
+#: (:data:`MIN_COHERENCE`) cannot tell noise from transmission.
+MIN_AVERAGES = 4
 #: Largest plausible |acceleration| of a floor or a table top [m/s^2] (100 g).
 ABSURD_ACCEL = 1000.0
 #: What a stream's accounting counts as holes in the record (``data_quality.<side>.<stream>``).
@@ -147,10 +155,13 @@ def summary_flags(summary: Mapping[str, Any]) -> list[Flag]:
     flags: list[Flag] = []
     quality = summary.get('data_quality', {})
     for side in ('passive', 'active'):
+        q = quality.get(side, {})
+        skipped = summary.get('not_analysed', {}).get(side)
+        if skipped:
+            flags.append(Flag('not_analysed', side, str(skipped)))
         figures = summary.get(side)
         if not isinstance(figures, Mapping):
             continue
-        q = quality.get(side, {})
         tdc = q.get('tdc') or {}
         share = tdc.get('on_fraction')
         if side == 'active' and share is not None and share < MIN_ACTIVE_SHARE:
@@ -164,6 +175,17 @@ def summary_flags(summary: Mapping[str, Any]) -> list[Flag]:
                 )
             )
         flags += trip_flags(side, q.get('trips'))
+        averages = figures.get('averages')
+        if isinstance(averages, int) and averages < MIN_AVERAGES:
+            flags.append(
+                Flag(
+                    'few_averages',
+                    side,
+                    f'{side}: {averages} average(s) of the spectra (< {MIN_AVERAGES}): noise '
+                    f'alone would give a coherence of about 1/{averages}, so the coherence '
+                    'says nothing; a longer record or a coarser --resolution',
+                )
+            )
         coherence = figures.get('min_coherence_1.6-10Hz')
         if coherence is not None and coherence < MIN_COHERENCE:
             flags.append(
