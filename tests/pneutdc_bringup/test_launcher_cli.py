@@ -152,6 +152,14 @@ def test_numbers_are_read_as_a_user_writes_them():
     [
         (['--set', 'tdc_controller.gain='], '--set tdc_controller.gain=: no value'),
         (['--set', 'nope.gain=1'], "--set nope.gain=1: no node 'nope'"),
+        # ground options the run's ground does not read (they were accepted, without effect)
+        (['--ground-criterion', 'VC-Z'], '--ground-criterion VC-Z: not read by the random'),
+        (
+            ['--ground-kind', 'criterion', '--ground-criterion', 'VC-A', '--ground-rms', '1e-3'],
+            '--ground-rms 0.001: not read by the criterion ground (it reads --ground-criterion',
+        ),
+        (['--ground-kind', 'none', '--ground-rms', '0.1'], 'not read by the none ground'),
+        (['--ground-kind', 'sine', '--ground-band', '1', '5'], '--ground-band 1.0 5.0: not read'),
     ],
 )
 def test_the_simulator_refuses_bad_sets(args, line, capsys, tmp_path):

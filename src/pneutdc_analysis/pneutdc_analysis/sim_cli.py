@@ -235,7 +235,46 @@ def user_overrides(args: argparse.Namespace, values: dict[str, dict[str, Any]]) 
     for node, given in parse_set(args.set).items():
         for param, value in given.items():
             put(node, param, value)
+    kind = {**values.get('plant_sim', {}), **out.get('plant_sim', {})}.get('ground_kind')
+    refuse_unread_ground(args, kind)
     return out
+
+
+#: The ground options each ``ground_kind`` reads (:func:`pneutdc_plant.ground.from_config`).
+GROUND_READS = {
+    'random': ('ground_rms', 'ground_band'),
+    'criterion': ('ground_criterion', 'ground_band'),
+    'sine': ('ground_rms',),
+    'sweep': ('ground_rms', 'ground_band'),
+    'none': (),
+}
+
+
+def refuse_unread_ground(args: argparse.Namespace, kind: str | None) -> None:
+    """Refuse a ground option the ground ``kind`` of the run does not read (one line).
+
+    Examples
+    --------
+    >>> ns = argparse.Namespace(ground_rms=1e-3, ground_criterion=None, ground_band=None)
+    >>> refuse_unread_ground(ns, 'criterion')
+    Traceback (most recent call last):
+    ...
+    pneutdc_common.errors.ConfigurationError: --ground-rms 0.001: not read by the criterion \
+ground (it reads --ground-criterion, --ground-band)
+    """
+    reads = GROUND_READS.get(str(kind))
+    if reads is None:
+        return  # an unknown kind is the parameter check's to refuse
+    for dest in ('ground_rms', 'ground_criterion', 'ground_band'):
+        value = getattr(args, dest, None)
+        if value is None or dest in reads:
+            continue
+        if isinstance(value, list | tuple):
+            value = ' '.join(map(str, value))
+        what = ', '.join('--' + r.replace('_', '-') for r in reads) or 'no ground option'
+        raise ConfigurationError(
+            f'--{dest.replace("_", "-")} {value}: not read by the {kind} ground (it reads {what})'
+        )
 
 
 def _print_table(summaries: dict[str, dict[str, Any]]) -> None:
