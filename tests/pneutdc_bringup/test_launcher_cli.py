@@ -48,6 +48,17 @@ TAKEN = Path(__file__).resolve()
             ['--duration', 'nan'],
             '--duration nan: must be a finite number of seconds in 0 .. 1e+07',
         ),
+        (
+            [
+                '--set',
+                'state_estimator.qos_overrides./payload/accel.subscription.reliability=sure',
+            ],
+            'reliability must be one of reliable, best_effort, system_default',
+        ),
+        (
+            ['--set', 'state_estimator.qos_overrides./payload/accel.reader.depth=5'],
+            'a QoS override is qos_overrides./TOPIC.publisher|subscription.POLICY',
+        ),
         (['--duration', '1e12'], '--duration 1e+12: must be a finite number of seconds'),
         (['--duration', '0.0001'], '--duration 0.0001: shorter than one sample (1 ms)'),
         (['--rt-priority', '99'], '--rt-priority 99: must be 1 .. 98 (the chain runs one level'),
@@ -329,3 +340,11 @@ def test_an_out_that_is_a_file_is_refused_in_one_line(main, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert exc.value.code == 2 and len(err) == 1, err
     assert f'argument --out: {TAKEN} exists and is not a directory' in err[0], err[0]
+
+
+def test_a_qos_override_can_be_set_as_in_a_params_file():
+    # the ROS way (qos_overrides./TOPIC.subscription.POLICY) from --set too: it was refused
+    # ("has no parameter"), while the same override in a --params file ran
+    key = 'qos_overrides./payload/accel.subscription.reliability'
+    spec = launcher.build_spec(launcher.parse_args(['--set', f'state_estimator.{key}=reliable']))
+    assert spec.overrides['state_estimator'][key] == 'reliable'

@@ -168,6 +168,47 @@ def _set_value(item: str, raw: str) -> Any:
     return value
 
 
+#: QoS policies a ``qos_overrides`` parameter may set, with the values each takes (None: a
+#: number, as rclpy reads it).
+QOS_POLICIES: dict[str, tuple[str, ...] | None] = {
+    'reliability': ('reliable', 'best_effort', 'system_default'),
+    'durability': ('volatile', 'transient_local', 'system_default'),
+    'history': ('keep_last', 'keep_all', 'system_default'),
+    'depth': None,
+}
+
+
+def _qos_override(item: str, param: str, raw: str) -> str | int:
+    """The value of ``--set NODE.qos_overrides.TOPIC.publisher|subscription.POLICY=VALUE``.
+
+    The form and the value are checked here; whether the node has that endpoint, the node
+    checks at start (it refuses an override that matches none of its topics).
+    """
+    topic, _, rest = param[len('qos_overrides.') :].rpartition('.')
+    topic, _, entity = topic.rpartition('.')
+    policy = rest
+    if not topic.startswith('/') or entity not in ('publisher', 'subscription'):
+        raise ConfigurationError(
+            f'--set {item}: a QoS override is qos_overrides./TOPIC.publisher|subscription.POLICY'
+        )
+    if policy not in QOS_POLICIES:
+        raise ConfigurationError(
+            f'--set {item}: QoS policy {policy!r}: one of {", ".join(QOS_POLICIES)}'
+        )
+    choices = QOS_POLICIES[policy]
+    if choices is None:
+        try:
+            depth = int(raw)
+        except ValueError:
+            depth = -1
+        if depth < 0:
+            raise ConfigurationError(f'--set {item}: {policy} must be an integer >= 0')
+        return depth
+    if raw not in choices:
+        raise ConfigurationError(f'--set {item}: {policy} must be one of {", ".join(choices)}')
+    return raw
+
+
 def parse_set(
     items: Sequence[str], nodes: Sequence[str] | None = None
 ) -> dict[str, dict[str, Any]]:
@@ -186,6 +227,8 @@ def parse_set(
     --------
     >>> parse_set(['tdc_controller.gain=3e4', 'tdc_controller.enabled=true'])
     {'tdc_controller': {'gain': 30000.0, 'enabled': True}}
+    >>> parse_set(['state_estimator.qos_overrides./payload/accel.subscription.depth=10'])
+    {'state_estimator': {'qos_overrides./payload/accel.subscription.depth': 10}}
     >>> try:
     ...     parse_set(['tdc_controller.gain=abc'])
     ... except ConfigurationError as exc:
@@ -205,6 +248,9 @@ def parse_set(
             raise ConfigurationError(
                 f'--set {item}: no node {node!r} in this graph (nodes: {", ".join(known)})'
             )
+        if param.startswith('qos_overrides.'):
+            out.setdefault(node, {})[param] = _qos_override(item, param, raw.strip())
+            continue
         specs = {s.name: s for s in SHARED_PARAMETERS + NODE_PARAMETERS.get(node, ())}
         if param not in specs:
             import difflib

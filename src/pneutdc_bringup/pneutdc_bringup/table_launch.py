@@ -322,6 +322,11 @@ def table_values(spec: TableSpec) -> GraphValues:
     """The graph's parameter values (declarations, the shipped file, the lab's, ``--set``)."""
     given = _given(spec)
     check_given(spec, given)
+    # QoS overrides are the nodes' to check against their topics (not pneutdc parameters)
+    given = {
+        node: {k: v for k, v in values.items() if not k.startswith('qos_overrides.')}
+        for node, values in given.items()
+    }
     plant = {**given.get('plant_sim', {}), 'plant': 'table'}
     return graph_values(spec.launch.params_file, {**given, 'plant_sim': plant})
 
