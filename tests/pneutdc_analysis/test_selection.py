@@ -553,6 +553,10 @@ def test_many_bags_in_parallel_one_row_each_sorted_by_time_and_a_trend(toggled, 
     for d in good['out_dir']:
         assert (Path(d) / 'summary.json').exists() and (Path(d) / 'transmissibility.csv').exists()
         assert not (Path(d) / 'transmissibility.png').exists()  # per-bag plots: --bag-plots
+    # a bag named twice is analysed once, and that is said (it was dropped without a word)
+    proc = run(week / 'run1', week / 'run1', '--resolution', '1', '--out', tmp_path / 'twice')
+    assert proc.returncode == 0, proc.stderr
+    assert f'note: named more than once, analysed once: {week / "run1"}' in proc.stderr
 
 
 def test_every_bag_summary_key_is_documented(toggled, tmp_path):

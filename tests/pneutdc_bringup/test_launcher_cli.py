@@ -27,6 +27,14 @@ TAKEN = Path(__file__).resolve()
         ),
         (['--set', 'foo.gain=1'], "--set foo.gain=1: no node 'foo' in this graph (nodes: "),
         (['--set', 'x.y='], '--set x.y=: no value'),
+        (
+            ['--set', 'tdc_controller.gain=30000 # x'],
+            "'30000 # x' holds a YAML comment (#): give the value alone",
+        ),
+        (  # once printed as '--set ...: --set ...: ...'
+            ['--set', 'tdc_controller.gain=[1,2]'],
+            "error: --set tdc_controller.gain=[1,2]: '[1,2]' is not a single value",
+        ),
         (['--set', 'tdc_controller.gian=1'], "tdc_controller has no parameter 'gian'; did you"),
         (['--set', 'tdc_controller.gain=1e9'], 'tdc_controller.gain=1e9: '),
         (['--set', 'recorder.path=x'], "no node 'recorder' in this graph"),  # not recording

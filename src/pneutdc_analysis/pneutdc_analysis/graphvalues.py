@@ -154,6 +154,11 @@ def _set_value(item: str, raw: str) -> Any:
 
     if not raw.strip():
         raise ConfigurationError(f'--set {item}: no value')
+    if raw.lstrip().startswith('#') or ' #' in raw or '\t#' in raw:
+        # YAML would drop it without a word ('30000 # x' is 30000)
+        raise ConfigurationError(
+            f'--set {item}: {raw!r} holds a YAML comment (#): give the value alone'
+        )
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
@@ -258,8 +263,9 @@ def parse_set(
             close = difflib.get_close_matches(param, sorted(specs), n=3)
             hint = f'; did you mean {", ".join(close)}?' if close else ''
             raise ConfigurationError(f'--set {item}: {node} has no parameter {param!r}{hint}')
+        given = _set_value(item, raw)  # (its errors name the item already)
         try:
-            value = specs[param].validate(_set_value(item, raw))
+            value = specs[param].validate(given)
         except PneutdcError as exc:
             raise ConfigurationError(f'--set {item}: {exc}') from None
         out.setdefault(node, {})[param] = value

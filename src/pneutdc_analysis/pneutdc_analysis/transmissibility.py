@@ -996,6 +996,11 @@ def _cli(args: argparse.Namespace, prog: str) -> int:
             from pneutdc_analysis.batch import analyse_many, find_bags, is_bag
 
             found = find_bags(args.bags)
+            named = [Path(b) for b in args.bags if is_bag(b)]
+            if len(named) > len(set(named)):  # the same bag named twice: analysed once
+                twice = sorted({str(b) for b in named if named.count(b) > 1})
+                print(f'{prog}: note: named more than once, analysed once: {", ".join(twice)}',
+                      file=sys.stderr)  # fmt: skip
             if len(found) > 1 or len(args.bags) > 1 or not is_bag(args.bags[0]):
                 return analyse_many(
                     found, out, args.jobs, options, plots=args.bag_plots and not args.no_plots,
