@@ -115,9 +115,15 @@ def test_killed_estimator_sends_the_valve_to_bias(tmp_path):
     stamps = s['/payload/accel'].stamp_ns
     assert stamps.size == 9000 and np.all(np.diff(stamps) == 1_000_000)  # the bag is whole
     # the TDC switched off with ERROR: as a rule because the compensator went to its safe
-    # state 5 ms after the last demand (the stale demand is named), else on the estimate
+    # state 5 ms after the last demand (the stale demand is named), else on the estimate;
+    # where the compensator's chamber pressure stalled (above), it names that safe state.
+    # Seen once (CI, 2026-12-25): the plant's samples reached the recorder with no gap
+    # over 14 ms, yet none reached the compensator for 0.5 s after the kill: the stall was
+    # in its reception, not in the plant (design.md F8)
     tdc = [d for d in diag if d[1].endswith('tdc_controller: tdc') and d[2] == 2]
     causes = ('tdc/pressure_demand stale', 'payload/state_estimate')
+    if stalled:
+        causes += ('actuator_compensator in its safe state: chamber/pressure: no sample for',)
     assert tdc and any(c in tdc[0][3] for c in causes), [d[3] for d in tdc]
     assert tdc[-1][4]['enabled'] == 'False'  # and stays off: nothing re-arms by itself
     limit_ns = 1_000_000_000 if stalled else 200_000_000
