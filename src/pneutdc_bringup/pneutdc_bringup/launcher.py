@@ -759,17 +759,14 @@ def check_paths(args: argparse.Namespace) -> None:
             f'--rt-priority {args.rt_priority}: must be 1 .. {MAX_RT_PRIORITY} (the chain runs '
             'one level above it; SCHED_FIFO ends at 99), or 0 for normal scheduling'
         )
-    for option, value in (('--cpus', args.cpus), ('--log-dir', args.log_dir)):
-        if value is not None and not str(value).strip():
-            raise ConfigurationError(f'{option} {value!r}: empty')
+    if args.cpus is not None and not args.cpus.strip():
+        raise ConfigurationError(f'--cpus {args.cpus!r}: empty')
     if args.log_dir is not None and Path(args.log_dir).exists() and not args.log_dir.is_dir():
         raise ConfigurationError(f'--log-dir {args.log_dir}: exists and is not a directory')
     if args.storage is not None and args.record is None:
         raise ConfigurationError(
             f'--storage {args.storage}: only with --record (the bag it would be the format of)'
         )
-    if args.record is not None and not str(args.record).strip():
-        raise ConfigurationError(f'--record {str(args.record)!r}: empty')
     if args.record is not None and Path(args.record).exists():
         raise ConfigurationError(
             f'--record {args.record}: already exists; a bag is never overwritten, choose a new '
@@ -820,8 +817,10 @@ def make_parent(path: Path | None) -> None:
             ) from None
 
 
-#: The plant's ``duration`` range [s].
-MAX_DURATION = 1e7
+#: The plant's ``duration`` range [s]: its declaration's.
+MAX_DURATION = float(
+    next(spec.high or 0.0 for spec in NODE_PARAMETERS['plant_sim'] if spec.name == 'duration')
+)
 #: The plant's SCHED_FIFO priority at most: the chain runs one level above (99 at most).
 MAX_RT_PRIORITY = 98
 #: Characters of ``--namespace`` at most: ROS names end at 247 characters, and the longest
